@@ -1,0 +1,1 @@
+"""Fast decoupled terminal sliding-mode control on ROS 2."""

@@ -1,0 +1,54 @@
+"""Parameter rules, written once: the core's constructors and the ROS parameter callbacks both call them."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+
+class ParameterError(ValueError):
+    """A value broke a rule; the message names the parameter, the rule and the value."""
+
+    def __init__(self, name: str, rule: str, value: object) -> None:
+        super().__init__(f'{name} must be {rule} (got {value!r})')
+        self.name = name
+        self.rule = rule
+        self.value = value
+
+
+@dataclass(frozen=True)
+class Rule:
+    """A named predicate on one finite float."""
+
+    text: str
+    ok: Callable[[float], bool]
+
+    def check(self, name: str, value: object) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ParameterError(name, 'a number', value)
+        v = float(value)
+        if not math.isfinite(v):
+            raise ParameterError(name, 'finite', value)
+        if not self.ok(v):
+            raise ParameterError(name, self.text, value)
+        return v
+
+
+POSITIVE = Rule('> 0', lambda v: v > 0.0)
+NON_NEGATIVE = Rule('>= 0', lambda v: v >= 0.0)
+ABOVE_ONE = Rule('> 1', lambda v: v > 1.0)
+ONE_TO_TWO = Rule('in (1, 2]', lambda v: 1.0 < v <= 2.0)
+OPEN_UNIT = Rule('in (0, 1)', lambda v: 0.0 < v < 1.0)
+HALF_OPEN_UNIT = Rule('in (0, 1]', lambda v: 0.0 < v <= 1.0)
+FINITE = Rule('finite', lambda v: True)
+
+
+def check_positive(name: str, value: object) -> float:
+    return POSITIVE.check(name, value)
+
+
+def check_rules(values: dict[str, object], rules: dict[str, Rule]) -> None:
+    """Check every ruled entry of ``values``; the first violation raises ParameterError."""
+    for name, rule in rules.items():
+        if name in values:
+            rule.check(name, values[name])

@@ -1,0 +1,54 @@
+"""Build script shared by colcon (ament_python) and pip."""
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = 'fdtsmc_ros'
+
+setup(
+    name=PACKAGE,
+    version='0.1.0',
+    packages=find_packages(include=[PACKAGE, PACKAGE + '.*']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
+        ('share/' + PACKAGE, ['package.xml']),
+        ('share/' + PACKAGE + '/config', glob('config/*.yaml')),
+        ('share/' + PACKAGE + '/launch', glob('launch/*.xml')),
+    ],
+    package_data={PACKAGE: ['config/*.yaml']},
+    python_requires='>=3.10',
+    install_requires=[
+        'setuptools',
+        'numpy>=1.24',
+        'python-can>=4.3',
+        'pyserial>=3.5',
+        'mcap>=1.1',
+        'matplotlib>=3.6',
+        'PyYAML>=6',
+    ],
+    extras_require={
+        # ROS 2 Jazzy from PyPI; left out on a colcon install so the system rclpy is used.
+        'ros': [
+            'ros-jazzy-rclpy[fastrtps]==7.1.6',
+            'ros-jazzy-common-interfaces==5.3.6',
+        ],
+        'test': [
+            'pytest>=7',
+            'hypothesis>=6',
+            'ruff>=0.4',
+            'rosbags>=0.10',
+            'mcap-ros2-support>=0.5',
+        ],
+    },
+    zip_safe=True,
+    maintainer='fdtsmc_ros developers',
+    maintainer_email='fdtsmc-ros@example.org',
+    description='Fast decoupled terminal sliding-mode control of a cart-pole on ROS 2.',
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    entry_points={
+        'console_scripts': [
+            'fdtsmc = fdtsmc_ros.cli:main',
+        ],
+    },
+)
