@@ -7,8 +7,8 @@ The source tree is the last resort so that an editable checkout finds its own co
 from __future__ import annotations
 
 import os
-import sys
 from pathlib import Path
+import sys
 
 SOURCE_ROOT = Path(__file__).resolve().parent.parent
 

@@ -30,3 +30,18 @@ def as_state(x: Sequence[float]) -> np.ndarray:
     if arr.shape[-1] != 4:
         raise ValueError(f'state must have 4 entries, got {arr.shape[-1]}')
     return arr
+
+
+def rk4_scalar(rates: Callable, x: tuple, u: float, d1: float, d2: float, dt: float) -> tuple:
+    """RK4 on a 4-tuple of floats: the single-rollout fast path (no numpy per-call overhead)."""
+    a1, a2, a3, a4 = x
+    k1 = rates(a1, a2, a3, a4, u, d1, d2)
+    h = 0.5 * dt
+    k2 = rates(a1 + h * k1[0], a2 + h * k1[1], a3 + h * k1[2], a4 + h * k1[3], u, d1, d2)
+    k3 = rates(a1 + h * k2[0], a2 + h * k2[1], a3 + h * k2[2], a4 + h * k2[3], u, d1, d2)
+    k4 = rates(a1 + dt * k3[0], a2 + dt * k3[1], a3 + dt * k3[2], a4 + dt * k3[3], u, d1, d2)
+    s = dt / 6.0
+    return (a1 + s * (k1[0] + 2.0 * (k2[0] + k3[0]) + k4[0]),
+            a2 + s * (k1[1] + 2.0 * (k2[1] + k3[1]) + k4[1]),
+            a3 + s * (k1[2] + 2.0 * (k2[2] + k3[2]) + k4[2]),
+            a4 + s * (k1[3] + 2.0 * (k2[3] + k3[3]) + k4[3]))

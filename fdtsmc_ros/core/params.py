@@ -1,8 +1,8 @@
-"""Parameter rules, written once: the core's constructors and the ROS parameter callbacks both call them."""
+"""Parameter rules, written once: core constructors and ROS parameter callbacks both call them."""
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+import math
 from typing import Callable
 
 

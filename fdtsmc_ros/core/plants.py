@@ -13,8 +13,8 @@ Every function accepts one state (shape (4,)) or a batch (shape (N, 4)).
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+import math
 
 import numpy as np
 
@@ -42,25 +42,27 @@ class CartPole:
 
     def affine(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(f1, b1, f2, b2) at x: the terms the control laws cancel."""
-        x1, x2 = x[..., 0], x[..., 1]
-        s, c = np.sin(x1), np.cos(x1)
-        den = 4.0 * self.m_t - 3.0 * self.m_p * c * c
-        f1 = 3.0 * (self.m_t * self.g * s - self.m_p * self.L * x2 * x2 * s * c) / (self.L * den)
-        b1 = 3.0 * c / (self.L * den)
-        f2 = self.m_p * s * (3.0 * self.g * c - 4.0 * self.L * x2 * x2) / den
+        return self.terms(x[..., 0], x[..., 1], x[..., 2], x[..., 3], np.sin, np.cos)
+
+    def terms(self, x1, x2, x3, x4, sin=math.sin, cos=math.cos):
+        """(f1, b1, f2, b2) from scalars (math) or arrays (numpy sin/cos): one formula for both."""
+        s, c = sin(x1), cos(x1)
+        m_t, m_p, L = self.m_c + self.m_p, self.m_p, self.L
+        den = 4.0 * m_t - 3.0 * m_p * c * c
+        f1 = 3.0 * (m_t * self.g * s - m_p * L * x2 * x2 * s * c) / (L * den)
+        b1 = 3.0 * c / (L * den)
+        f2 = m_p * s * (3.0 * self.g * c - 4.0 * L * x2 * x2) / den
         b2 = 4.0 / den
         return f1, b1, f2, b2
 
+    def rates(self, x1, x2, x3, x4, u, d1=0.0, d2=0.0, sin=math.sin, cos=math.cos):
+        """x-dot for force u and additive disturbances d1, d2 (scalars or arrays)."""
+        f1, b1, f2, b2 = self.terms(x1, x2, x3, x4, sin, cos)
+        return x2, f1 + b1 * u + d1, x4, f2 + b2 * u + d2
+
     def derivative(self, x, u, d=(0.0, 0.0)) -> np.ndarray:
-        """x-dot for force u and additive disturbances d = (d1, d2)."""
-        x = np.asarray(x, dtype=float)
-        f1, b1, f2, b2 = self.affine(x)
-        out = np.empty_like(x)
-        out[..., 0] = x[..., 1]
-        out[..., 1] = f1 + b1 * u + d[0]
-        out[..., 2] = x[..., 3]
-        out[..., 3] = f2 + b2 * u + d[1]
-        return out
+        """x-dot as an array, for one state or a batch."""
+        return _stack(self, x, u, d)
 
     def energy(self, x) -> np.ndarray:
         """Kinetic plus potential energy (J), zero-referenced at the cart's height."""
@@ -93,25 +95,25 @@ class Tora:
 
     def affine(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(f1, b1, f2, b2): the cart subsystem is unactuated (b1 = 0)."""
-        x1, x3, x4 = x[..., 0], x[..., 2], x[..., 3]
-        s, c = np.sin(x3), np.cos(x3)
-        den = 1.0 - self.eps * self.eps * c * c
-        f1 = -x1 + self.eps * s
-        f2 = self.eps * c * (x1 - self.eps * (1.0 + x4 * x4) * s) / den
-        return f1, np.zeros_like(f1), f2, 1.0 / den
+        return self.terms(x[..., 0], x[..., 1], x[..., 2], x[..., 3], np.sin, np.cos)
+
+    def terms(self, x1, x2, x3, x4, sin=math.sin, cos=math.cos):
+        """(f1, b1, f2, b2) from scalars (math) or arrays (numpy sin/cos): one formula for both."""
+        s, c = sin(x3), cos(x3)
+        e = self.eps
+        den = 1.0 - e * e * c * c
+        f1 = -x1 + e * s
+        f2 = e * c * (x1 - e * (1.0 + x4 * x4) * s) / den
+        return f1, 0.0 * f1, f2, 1.0 / den
+
+    def rates(self, x1, x2, x3, x4, u, d1=0.0, d2=0.0, sin=math.sin, cos=math.cos):
+        """x-dot for torque u and disturbance force F_d = d1 on the cart (d2 unused)."""
+        f1, _, f2, b2 = self.terms(x1, x2, x3, x4, sin, cos)
+        return x2, f1 + d1, x4, f2 + b2 * (u - self.eps * cos(x3) * d1)
 
     def derivative(self, x, u, d=(0.0, 0.0)) -> np.ndarray:
-        """x-dot for torque u and disturbance force F_d = d[0] on the cart."""
-        x = np.asarray(x, dtype=float)
-        f_d = d[0]
-        f1, _, f2, b2 = self.affine(x)
-        c = np.cos(x[..., 2])
-        out = np.empty_like(x)
-        out[..., 0] = x[..., 1]
-        out[..., 1] = f1 + f_d
-        out[..., 2] = x[..., 3]
-        out[..., 3] = f2 + b2 * (u - self.eps * c * f_d)
-        return out
+        """x-dot as an array, for one state or a batch."""
+        return _stack(self, x, u, d)
 
     def energy(self, x) -> np.ndarray:
         x = np.asarray(x, dtype=float)
@@ -132,3 +134,9 @@ class Tora:
 
 
 Plant = CartPole | Tora
+
+
+def _stack(plant: Plant, x, u, d) -> np.ndarray:
+    x = np.asarray(x, dtype=float)
+    r = plant.rates(x[..., 0], x[..., 1], x[..., 2], x[..., 3], u, d[0], d[1], np.sin, np.cos)
+    return np.stack(np.broadcast_arrays(*r), axis=-1)

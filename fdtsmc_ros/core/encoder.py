@@ -1,0 +1,55 @@
+"""Incremental encoder model: what the rig's 500 count/rev encoders let a controller see.
+
+``count`` quantises a joint value the way a quadrature counter does (floor), offset by the
+calibration: ``zero_offset`` is the joint value at count 0 (pi for a pole that hangs at
+power-on), ``centred`` puts the calibrated zero in the middle of a count, which removes the
+half-count bias of a floor quantiser (README, "Realistic sensing"). ``scale`` converts shaft
+radians into joint units (the pulley radius in metres for the cart axis).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+
+from fdtsmc_ros.core.params import POSITIVE, ParameterError
+
+TWO_PI = 2.0 * math.pi
+
+
+@dataclass(frozen=True)
+class Encoder:
+    cpr: int = 500
+    direction: int = 1
+    zero_offset: float = 0.0
+    centred: bool = False
+    scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        if isinstance(self.cpr, bool) or not isinstance(self.cpr, int) or self.cpr <= 0:
+            raise ParameterError('cpr', 'a positive integer', self.cpr)
+        if self.direction not in (1, -1):
+            raise ParameterError('direction', '1 or -1', self.direction)
+        POSITIVE.check('scale', self.scale)
+        if not math.isfinite(self.zero_offset):
+            raise ParameterError('zero_offset', 'finite', self.zero_offset)
+
+    @property
+    def step(self) -> float:
+        """Joint units per count."""
+        return TWO_PI * self.scale / self.cpr
+
+    def count(self, value: float) -> int:
+        raw = self.direction * (value - self.zero_offset) / self.step
+        return math.floor(raw + 0.5) if self.centred else math.floor(raw)
+
+    def value(self, count: int) -> float:
+        """The joint value a count decodes to: always a whole number of counts from zero."""
+        return self.zero_offset + self.direction * count * self.step
+
+    def measure(self, value: float) -> float:
+        return self.value(self.count(value))
+
+
+def wrap_angle(a: float) -> float:
+    """Wrap to [-pi, pi), so a pole measured from a hanging zero reads near 0 upright."""
+    return (a + math.pi) % TWO_PI - math.pi

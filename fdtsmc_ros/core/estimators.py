@@ -1,0 +1,49 @@
+"""Velocity estimators from quantised positions.
+
+``first_difference`` is the paper's (rates by first-order difference, no filtering).
+``lowpass`` passes that difference through a first-order low-pass with time constant tau;
+README "Realistic sensing" shows why it is the recommended default on the rig.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from fdtsmc_ros.core.params import NON_NEGATIVE, ParameterError
+
+ESTIMATORS = ('first_difference', 'lowpass')
+
+
+@dataclass
+class VelocityEstimator:
+    """Joint rates from successive positions; ``update(p, dt) -> v`` per sample."""
+
+    kind: str = 'first_difference'
+    tau: float = 0.02
+    _prev: float | None = field(default=None, init=False)
+    _v: float = field(default=0.0, init=False)
+
+    def __post_init__(self) -> None:
+        if self.kind not in ESTIMATORS:
+            raise ParameterError('estimator', 'one of ' + ', '.join(ESTIMATORS), self.kind)
+        NON_NEGATIVE.check('velocity_tau', self.tau)
+
+    def reset(self) -> None:
+        self._prev = None
+        self._v = 0.0
+
+    def update(self, p: float, dt: float) -> float:
+        prev = self._prev
+        self._prev = p
+        if prev is None or dt <= 0.0:
+            return self._v
+        raw = (p - prev) / dt
+        if self.kind == 'first_difference' or self.tau == 0.0:
+            self._v = raw
+        else:
+            self._v += (raw - self._v) * (dt / (self.tau + dt))
+        return self._v
+
+
+def state_estimator(kind: str = 'first_difference', tau: float = 0.02):
+    """A pair of estimators (pole, cart) sharing one configuration."""
+    return VelocityEstimator(kind, tau), VelocityEstimator(kind, tau)

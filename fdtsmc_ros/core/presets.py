@@ -1,0 +1,59 @@
+"""Parameter sets: as printed in the paper's Section 4, and the tuned sets this package recommends.
+
+Where the paper prints no value, the choice is stated next to it. NDTSMC's printed G3..G8
+cannot be mapped onto a law the paper does not restate (errata 8), so its set is built
+from FDTSMC13's with the hybrid term removed: the comparison then isolates what the
+hybrid surface adds.
+"""
+from __future__ import annotations
+
+import math
+
+from fdtsmc_ros.core.gains import Gains
+
+CARTPOLE_X0 = (-math.pi / 6, 0.0, 0.0, 0.0)
+TORA_X0 = (1.0, 0.0, math.pi / 6, 0.0)
+
+PRINTED: dict[str, dict[str, Gains]] = {
+    'cartpole': {
+        'FDTSMC12': Gains(lambda1=5, lambda2=1, lambda3=0.5, lambda4=0.5, K=5, k1=2, k2=5,
+                          phi1=5, phi_z=10, gamma1=21 / 19, gamma3=21 / 19, gamma2=7 / 5,
+                          rho=5 / 7),
+        'FDTSMC13': Gains(lambda1=5, lambda2=5, lambda3=0.8, K=5, k1=10, k2=8, phi1=5,
+                          phi_z=10, gamma1=21 / 19, gamma3=21 / 19, gamma2=7 / 5, rho=5 / 7),
+    },
+    'tora': {
+        # lambda2 is not printed (errata 7); taken equal to lambda1.
+        'FDTSMC12': Gains(lambda1=3, lambda2=3, lambda3=3, lambda4=1, K=0.8, k1=0.5, k2=0.5,
+                          phi1=1, phi_z=1, gamma1=21 / 19, gamma3=21 / 19, gamma4=5 / 3,
+                          rho=3 / 7),
+        'FDTSMC13': Gains(lambda1=6, lambda3=1, lambda4=1, K=1, k1=0.5, k2=0.5, phi1=1,
+                          phi_z=1, gamma1=21 / 19, gamma3=21 / 19, gamma4=7 / 5, rho=5 / 7),
+    },
+}
+
+# Baselines the paper does not print in a usable form.
+BASELINES: dict[str, dict[str, Gains]] = {
+    'cartpole': {
+        'NDTSMC': PRINTED['cartpole']['FDTSMC13'],
+        'DSMC': Gains(lambda1=5, lambda3=0.5, K=5, k1=2, k2=0.0, phi1=5, phi_z=10, z_max=0.5),
+        'LQR': Gains(lqr_q=(10.0, 1.0, 10.0, 1.0), lqr_r=0.1),
+    },
+    'tora': {
+        'NDTSMC': PRINTED['tora']['FDTSMC13'],
+        'DSMC': Gains(lambda1=1, lambda3=1, K=1, k1=0.5, k2=0.0, phi1=1, phi_z=1, z_max=0.5),
+        'LQR': Gains(lqr_q=(1.0, 1.0, 1.0, 1.0), lqr_r=1.0),
+    },
+}
+
+# Tuned sets (README "The paper, reproduced"): filled in where the printed set misses a claim.
+TUNED: dict[str, dict[str, Gains]] = {'cartpole': {}, 'tora': {}}
+
+
+def recommended(system: str, law: str) -> tuple[str, Gains]:
+    """(param_set label, gains) this package recommends for a law on a system."""
+    if law in TUNED[system]:
+        return 'tuned', TUNED[system][law]
+    if law in PRINTED[system]:
+        return 'printed', PRINTED[system][law]
+    return 'tuned', BASELINES[system][law]
