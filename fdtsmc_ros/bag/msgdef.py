@@ -12,9 +12,9 @@ on a colcon install and in a venv of PyPI wheels alike. No rclpy import.
 """
 from __future__ import annotations
 
+from functools import cache
 import json
 import re
-from functools import cache
 
 from fdtsmc_ros.resources import find_share_file
 

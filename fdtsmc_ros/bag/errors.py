@@ -1,0 +1,38 @@
+"""Exceptions of the bag layer: one class per failure a user can act on.
+
+The CLI catches :class:`BagError` and prints its message, so every message names the file
+and says what happened and, where there is one, what to do next.
+"""
+from __future__ import annotations
+
+
+class BagError(Exception):
+    """Base class: anything wrong with writing or reading a bag."""
+
+
+class BagExistsError(BagError):
+    """The output bag directory exists and is not empty (never overwrite a recording)."""
+
+
+class BagPathError(BagError):
+    """The bag path cannot be created, written or opened (permissions, not a directory...)."""
+
+
+class DiskFullError(BagError):
+    """The disk filled up while writing (ENOSPC); data up to the last chunk is on disk."""
+
+
+class BagWriteError(BagError):
+    """Another I/O failure while writing, or a misuse such as writing to an unknown topic."""
+
+
+class CorruptBagError(BagError):
+    """A file is not MCAP, or is damaged beyond what can be skipped."""
+
+
+class UnsupportedEncodingError(BagError):
+    """A topic's schema or message encoding is not ros2msg/ros2idl + cdr."""
+
+
+class MissingTopicError(BagError):
+    """Requested topics are not in the bag."""
