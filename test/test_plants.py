@@ -1,0 +1,119 @@
+"""The plant models against their Lagrangian derivation and the paper's errata."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from fdtsmc_ros.core.integrate import rk4_step
+from fdtsmc_ros.core.plants import CartPole, Tora
+
+
+def _energy_drift(plant, x0, seconds=5.0, dt=1e-3):
+    x = np.array(x0, dtype=float)
+    e0 = float(plant.energy(x))
+    worst = 0.0
+    for _ in range(int(seconds / dt)):
+        x = rk4_step(lambda s, u: plant.derivative(s, u), x, 0.0, dt)
+        worst = max(worst, abs(float(plant.energy(x)) - e0))
+    return worst, e0
+
+
+@pytest.mark.parametrize('plant', [CartPole(), CartPole(m_c=0.411, m_p=0.078, L=0.175)])
+def test_cartpole_conserves_energy_unforced(plant):
+    drift, e0 = _energy_drift(plant, [2.5, 0.3, 0.0, 0.2])
+    assert drift < 1e-8 * max(1.0, abs(e0))
+
+
+def test_tora_conserves_energy_unforced():
+    drift, _ = _energy_drift(Tora(), [1.0, 0.0, math.pi / 6, 0.5], seconds=20.0)
+    assert drift < 1e-9
+
+
+def test_tora_as_printed_does_not_conserve_energy():
+    """Erratum 3: eq. (33) with a minus on the coupling term is not a physical model."""
+    t = Tora()
+    e = t.eps
+
+    def printed(x, u):
+        s, c = math.sin(x[2]), math.cos(x[2])
+        den = 1 - e * e * c * c
+        x4d = -e * c / den * (x[0] - e * (1 + x[3] ** 2) * s) + u / den
+        return np.array([x[1], -x[0] + e * s, x[3], x4d])
+
+    x = np.array([1.0, 0.0, math.pi / 6, 0.5])
+    e0 = float(t.energy(x))
+    for _ in range(20000):
+        x = rk4_step(printed, x, 0.0, 1e-3)
+    assert abs(float(t.energy(x)) - e0) > 1e-3
+
+
+def _numeric_jacobian(plant):
+    h = 1e-6
+    a = np.zeros((4, 4))
+    for j in range(4):
+        dx = np.zeros(4)
+        dx[j] = h
+        a[:, j] = (plant.derivative(dx, 0.0) - plant.derivative(-dx, 0.0)) / (2 * h)
+    b = (plant.derivative(np.zeros(4), h) - plant.derivative(np.zeros(4), -h)) / (2 * h)
+    return a, b
+
+
+@pytest.mark.parametrize('plant', [CartPole(), CartPole(m_c=0.411, m_p=0.078, L=0.175), Tora()])
+def test_linearization_matches_numeric(plant):
+    a, b = plant.linearization()
+    an, bn = _numeric_jacobian(plant)
+    np.testing.assert_allclose(a, an, atol=1e-6)
+    np.testing.assert_allclose(b, bn, atol=1e-6)
+
+
+def test_cartpole_terms_match_paper_where_paper_is_right():
+    """Eqs. (29), (30), (32) as printed; eq. (31) without its stray L (erratum 2)."""
+    p = CartPole()
+    m_t, m_p, L, g = 1.05, 0.05, 0.5, 9.81
+    x1, x2 = 0.3, -0.7
+    s, c = math.sin(x1), math.cos(x1)
+    f1 = (m_t * g * s - m_p * x2 ** 2 * L * s * c) / (L * (4 * m_t / 3 - m_p * c ** 2))
+    b1 = 3 * c / (L * (4 * m_t - 3 * m_p * c ** 2))
+    f2_printed = (-4 / 3 * m_p * L * x2 ** 2 * s + m_p * g * math.sin(2 * x1) / 2) / (
+        L * (4 * m_t / 3 - m_p * c ** 2))
+    b2 = 4 / (4 * m_t - 3 * m_p * c ** 2)
+    got = p.terms(x1, x2, 0.0, 0.0)
+    assert got[0] == pytest.approx(f1, rel=1e-12)
+    assert got[1] == pytest.approx(b1, rel=1e-12)
+    assert got[3] == pytest.approx(b2, rel=1e-12)
+    assert got[2] == pytest.approx(f2_printed * L, rel=1e-12)  # the stray L
+    assert got[1] > 0  # the paper's sign convention
+
+
+def test_cartpole_b1_positive_means_force_raises_angle():
+    p = CartPole()
+    xd = p.derivative([0.0, 0.0, 0.0, 0.0], 1.0)
+    assert xd[1] > 0 and xd[3] > 0
+
+
+def test_disturbance_enters_additively():
+    p = CartPole()
+    base = p.derivative([0.1, 0, 0, 0], 0.0)
+    dist = p.derivative([0.1, 0, 0, 0], 0.0, (0.05, -0.02))
+    np.testing.assert_allclose(dist - base, [0, 0.05, 0, -0.02], atol=1e-15)
+
+
+def test_batch_equals_single():
+    p = CartPole()
+    xs = np.random.default_rng(1).normal(size=(5, 4))
+    batch = p.derivative(xs, 2.0)
+    for i in range(5):
+        np.testing.assert_allclose(batch[i], p.derivative(xs[i], 2.0), rtol=1e-14)
+
+
+@pytest.mark.parametrize('bad', [dict(m_c=0), dict(L=-1), dict(g=float('nan'))])
+def test_bad_plant_values_refused(bad):
+    with pytest.raises(ValueError, match=next(iter(bad))):
+        CartPole(**bad)
+
+
+def test_tora_eps_range():
+    with pytest.raises(ValueError, match='eps'):
+        Tora(eps=1.0)
