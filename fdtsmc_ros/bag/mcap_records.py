@@ -9,10 +9,10 @@ has no summary and ends mid-record. Integers are little-endian.
 """
 from __future__ import annotations
 
-import struct
-import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass, field
+import struct
+import zlib
 
 MAGIC = b'\x89MCAP0\r\n'
 

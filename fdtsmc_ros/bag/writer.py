@@ -15,15 +15,15 @@ No rclpy import.
 """
 from __future__ import annotations
 
-import errno
-import os
-import threading
-import zlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+import errno
+import os
 from pathlib import Path
+import threading
 from types import TracebackType
 from typing import Any, BinaryIO
+import zlib
 
 import yaml
 
