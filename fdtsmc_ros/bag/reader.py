@@ -258,7 +258,7 @@ def _scan_linear(scan: FileScan) -> None:
             f'file is truncated or damaged: {size - position} of {size} bytes after the last '
             'complete record are unreadable (no summary: the writer did not finish; '
             '`fdtsmc bag recover` rewrites the readable part)',
-            messages_lost=lost, at_least=True))
+            messages_lost=lost or None, at_least=True))
     elif not finished:
         scan.problems.append(Problem(scan.path, position,
                                      'file has no summary (the writer did not finish)'))

@@ -96,7 +96,8 @@ def _io_error(exc: OSError, what: str) -> BagError:
         return DiskFullError(f'disk full while {what}: {reason}. Data up to the last complete '
                              'chunk is on disk; free space and run `fdtsmc bag recover`.')
     if isinstance(exc, PermissionError) or exc.errno in (errno.EROFS, errno.EACCES,
-                                                         errno.ENOTDIR, errno.EISDIR):
+                                                         errno.ENOTDIR, errno.EISDIR,
+                                                         errno.ENOENT, errno.EPERM):
         return BagPathError(f'cannot write while {what}: {reason}')
     return BagWriteError(f'I/O error while {what}: {reason}')
 
@@ -221,8 +222,25 @@ class McapFileWriter:
 
     def add_raw_chunk(self, chunk_record: bytes, start: int, end: int, compression: str,
                       compressed_size: int, uncompressed_size: int,
-                      index: Mapping[int, tuple[list[int], list[int]]]) -> None:
-        """Write an already framed Chunk record plus message indexes built from ``index``."""
+                      index: Mapping[int, tuple[list[int], list[int]]], *,
+                      count: bool = False) -> None:
+        """Write an already framed Chunk record plus message indexes built from ``index``.
+
+        ``count`` adds the chunk's messages to the statistics (recovery copies chunks
+        verbatim; chunks built here were counted message by message).
+        """
+        if count:
+            stats = self.stats
+            for cid, (times, _offsets) in index.items():
+                if not times:
+                    continue
+                first, last = min(times), max(times)
+                if stats.message_count == 0:
+                    stats.start, stats.end = first, last
+                else:
+                    stats.start, stats.end = min(stats.start, first), max(stats.end, last)
+                stats.message_count += len(times)
+                stats.channel_counts[cid] = stats.channel_counts.get(cid, 0) + len(times)
         info = rec.ChunkInfo(start, end, self._pos, len(chunk_record), {}, 0, compression,
                              compressed_size, uncompressed_size)
         self._emit(chunk_record)
