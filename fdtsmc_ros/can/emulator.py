@@ -130,13 +130,17 @@ class OdriveEmulator:
         self._deriv: Callable = self.plant.derivative
         self.x = np.array(cfg.initial_state, dtype=float)
         self.step_index = 0
-        self._hb_every = max(1, round(cfg.heartbeat_period_s / cfg.plant_dt_s))
-        self._est_every = max(1, round(cfg.estimates_period_s / cfg.plant_dt_s))
+        self._hb_every = self._every(cfg.heartbeat_period_s)
+        self._est_every = self._every(cfg.estimates_period_s)
         self.silent = False
         self.stats = EmulatorStats()
         self.sent: list[tuple[float, can.Message]] | None = [] if log_sent else None
         self._nodes = frozenset(cfg.node_ids)
         self._power_on()
+
+    def _every(self, period_s: float) -> int:
+        """Plant steps per cyclic frame; 0 disables it (as rate_ms = 0 on the drive)."""
+        return max(1, round(period_s / self.config.plant_dt_s)) if period_s > 0 else 0
 
     def _power_on(self) -> None:
         cfg = self.config
@@ -344,10 +348,10 @@ class OdriveEmulator:
         self.step_index += 1
         self._checks()
         k = self.step_index
-        if k % self._hb_every == 0:
+        if self._hb_every and k % self._hb_every == 0:
             for axis in self.axes.values():
                 self._send(p.heartbeat(axis.node_id, axis.error, axis.state))
-        if k % self._est_every == 0:
+        if self._est_every and k % self._est_every == 0:
             for axis in self.axes.values():
                 self._send(self._estimates(axis))
 
