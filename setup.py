@@ -49,6 +49,9 @@ setup(
     entry_points={
         'console_scripts': [
             'fdtsmc = fdtsmc_ros.cli:main',
+            'sim_node = fdtsmc_ros.nodes.sim_node:main',
+            'controller_node = fdtsmc_ros.nodes.controller_node:main',
+            'recorder_node = fdtsmc_ros.nodes.recorder_node:main',
         ],
     },
 )

@@ -1,0 +1,216 @@
+"""The controller's flat parameter set (what ``ros2 param`` sees) and its validated configuration.
+
+One table declares every parameter: the node declares from it, ``--help`` prints it, and
+``controller_config`` turns a flat dict of values into checked core objects, raising
+ParameterError on the first broken rule. The node calls it for the params file at start
+and for every live change, so both are refused the same way.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from typing import Any
+
+from fdtsmc_ros.core.encoder import Encoder
+from fdtsmc_ros.core.estimators import ESTIMATORS, VelocityEstimator
+from fdtsmc_ros.core.gains import LAWS, SYSTEMS, Gains, validate
+from fdtsmc_ros.core.laws import Law, make_law
+from fdtsmc_ros.core.params import NON_NEGATIVE, POSITIVE, ParameterError
+from fdtsmc_ros.core.plants import CartPole, Plant, Tora
+from fdtsmc_ros.core.supervisor import SafetyConfig
+
+
+@dataclass(frozen=True)
+class Param:
+    name: str
+    default: Any
+    description: str
+    low: float | None = None
+    high: float | None = None
+
+
+_G = Gains()
+_GAIN_TEXT = {
+    'lambda1': 'sigma1 coefficient lambda1 (> 0)',
+    'lambda2': 'sigma1 coefficient lambda2 (> 0; TORA FDTSMC12: linear term, not printed)',
+    'lambda3': 'sigma2 coefficient lambda3 (> 0)',
+    'lambda4': 'sigma2 coefficient lambda4 (> 0)',
+    'gamma1': 'exponent gamma1 (> 1; in (1, 2] where the surface is s3)',
+    'gamma2': 'exponent gamma2 (in (1, 2], erratum 1 of eq. 22)',
+    'gamma3': 'exponent gamma3 (> 1; in (1, 2] for FDTSMC13/NDTSMC on the cart-pole)',
+    'gamma4': 'exponent gamma4 (TORA, in (1, 2])',
+    'k1': 'linear reaching gain k1 (> 0; >= 0 for DSMC)',
+    'k2': 'power reaching gain k2 (> 0; >= 0 for DSMC)',
+    'K': 'switching gain K of K sat(sigma b / phi1) (> 0)',
+    'rho': 'reaching exponent rho (0 < rho < 1)',
+    'phi1': 'boundary layer phi1 of the switching term (> 0)',
+    'phi_z': 'boundary layer phi_z of z = z_max sat(sigma / phi_z) (> 0)',
+    'z_max': 'bound on the intermediate variable z (paper: 1; DSMC: < 1)',
+    'u_max': 'effort saturation, N (cart-pole) or normalised torque (TORA)',
+    'use_zdot': "keep z' in the equivalent control (backward difference); the paper drops it",
+    'lqr_q': 'LQR state weights [q1, q2, q3, q4] (>= 0)',
+    'lqr_r': 'LQR effort weight (> 0)',
+}
+
+CONTROLLER_PARAMS: tuple[Param, ...] = (
+    Param('system', 'cartpole', 'plant model: cartpole or tora'),
+    Param('law', 'FDTSMC12', 'control law: ' + ', '.join(LAWS)),
+    *(Param(f.name, tuple(getattr(_G, f.name)) if f.name == 'lqr_q' else getattr(_G, f.name),
+            _GAIN_TEXT[f.name]) for f in fields(Gains)),
+    Param('rate_hz', 500.0, 'control rate, Hz', 1.0, 5000.0),
+    Param('estimator', 'first_difference', 'velocity estimator: ' + ', '.join(ESTIMATORS)),
+    Param('velocity_tau', 0.02, 'low-pass time constant of the lowpass estimator, s', 0.0, 1.0),
+    Param('m_c', 1.0, 'cart mass used by the law, kg'),
+    Param('m_p', 0.05, 'pole mass used by the law, kg'),
+    Param('L', 0.5, 'pole half-length used by the law, m'),
+    Param('g', 9.81, 'gravity, m/s^2'),
+    Param('eps', 0.1, 'TORA coupling eps (0 < eps < 1)'),
+    Param('pole_cpr', 500, 'pole encoder counts per revolution (first difference in counts)',
+          1, 1 << 24),
+    Param('cart_cpr', 500, 'cart encoder counts per revolution of the pulley', 1, 1 << 24),
+    Param('pulley_radius', 0.0125, 'cart pulley radius, m'),
+    Param('engage_angle', 0.6, 'engage when |pole angle| <= this, rad'),
+    Param('disengage_angle', 1.2, 'disengage when |pole angle| > this, rad'),
+    Param('track_limit', 5.0, 'zero effort when |cart position| > this, m'),
+    Param('stale_periods', 10, 'zero effort when no joint state for this many periods', 1, 10000),
+    Param('spin_us', 200, 'busy-wait before each deadline, us (timing vs CPU)', 0, 5000),
+)
+PARAM_NAMES = tuple(p.name for p in CONTROLLER_PARAMS)
+DEFAULTS = {p.name: p.default for p in CONTROLLER_PARAMS}
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    system: str
+    law_name: str
+    plant: Plant
+    gains: Gains
+    rate_hz: float
+    estimator: str
+    velocity_tau: float
+    pole_encoder: Encoder
+    cart_encoder: Encoder
+    safety: SafetyConfig
+    spin_s: float
+
+    def make_law(self) -> Law:
+        return make_law(self.plant, self.law_name, self.gains)
+
+    def make_estimators(self) -> tuple[VelocityEstimator, VelocityEstimator]:
+        return (VelocityEstimator(self.estimator, self.velocity_tau),
+                VelocityEstimator(self.estimator, self.velocity_tau))
+
+
+def _choice(name: str, value: object, options: tuple[str, ...]) -> str:
+    if value not in options:
+        raise ParameterError(name, 'one of ' + ', '.join(options), value)
+    return str(value)
+
+
+def controller_config(values: dict[str, Any]) -> ControllerConfig:
+    """Validate a full flat parameter dict; ParameterError names the first broken rule."""
+    unknown = set(values) - set(PARAM_NAMES)
+    if unknown:
+        raise ParameterError(sorted(unknown)[0], 'a known parameter', values[sorted(unknown)[0]])
+    v = dict(DEFAULTS)
+    v.update(values)
+    system = _choice('system', v['system'], SYSTEMS)
+    law = _choice('law', v['law'], LAWS)
+    plant: Plant
+    if system == 'cartpole':
+        plant = CartPole(m_c=v['m_c'], m_p=v['m_p'], L=v['L'], g=v['g'])
+    else:
+        plant = Tora(eps=v['eps'])
+    gain_values = {f.name: v[f.name] for f in fields(Gains)}
+    gain_values['lqr_q'] = tuple(gain_values['lqr_q'])
+    gains = validate(system, law, Gains(**gain_values))
+    rate = POSITIVE.check('rate_hz', v['rate_hz'])
+    estimator = _choice('estimator', v['estimator'], ESTIMATORS)
+    VelocityEstimator(estimator, v['velocity_tau'])
+    pole = Encoder(cpr=v['pole_cpr'])
+    cart = Encoder(cpr=v['cart_cpr'], scale=POSITIVE.check('pulley_radius', v['pulley_radius']))
+    stale_periods = v['stale_periods']
+    if isinstance(stale_periods, bool) or not isinstance(stale_periods, int) or stale_periods < 1:
+        raise ParameterError('stale_periods', 'an integer >= 1', stale_periods)
+    safety = SafetyConfig(engage_angle=v['engage_angle'], disengage_angle=v['disengage_angle'],
+                          track_limit=v['track_limit'], stale_timeout=stale_periods / rate)
+    spin = v['spin_us']
+    if isinstance(spin, bool) or not isinstance(spin, int) or spin < 0:
+        raise ParameterError('spin_us', 'an integer >= 0', spin)
+    return ControllerConfig(system, law, plant, gains, rate, estimator,
+                            float(v['velocity_tau']), pole, cart, safety, spin * 1e-6)
+
+
+SIM_PARAMS: tuple[Param, ...] = (
+    Param('system', 'cartpole', 'plant: cartpole or tora'),
+    Param('m_c', 1.0, 'cart mass, kg'),
+    Param('m_p', 0.05, 'pole mass, kg'),
+    Param('L', 0.5, 'pole half-length, m'),
+    Param('g', 9.81, 'gravity, m/s^2'),
+    Param('eps', 0.1, 'TORA coupling (0 < eps < 1)'),
+    Param('x0', (-0.5235987755982988, 0.0, 0.0, 0.0), 'initial state [x1, x2, x3, x4]'),
+    Param('physics_rate_hz', 1000.0, 'RK4 step rate, Hz', 10.0, 20000.0),
+    Param('publish_rate_hz', 1000.0, 'joint state rate, Hz (divides the physics rate)',
+          1.0, 20000.0),
+    Param('quantize', True, 'publish positions as whole encoder counts'),
+    Param('pole_cpr', 500, 'pole encoder counts per revolution', 1, 1 << 24),
+    Param('cart_cpr', 500, 'cart encoder counts per pulley revolution', 1, 1 << 24),
+    Param('pulley_radius', 0.0125, 'cart pulley radius, m'),
+    Param('centred', False, 'encoder zero calibrated to the middle of a count'),
+    Param('disturbance_bound', 0.0873, 'bound on d1, d2 (paper: 0.0873)', 0.0, 100.0),
+    Param('disturbance_seed', 1, 'seed of the disturbance waveform', 0, 1 << 31),
+    Param('command_timeout', 0.05, 'apply zero force when no command for this long, s'),
+    Param('publish_ground_truth', True, 'also publish the true state on ~/ground_truth'),
+    Param('track_limit', 10.0, 'hard stops of the cart, m (velocity zeroed there)'),
+    Param('hold_until_command', True, 'hold x0 until the first effort command arrives'),
+)
+SIM_DEFAULTS = {p.name: p.default for p in SIM_PARAMS}
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    system: str
+    plant: Plant
+    x0: tuple[float, float, float, float]
+    physics_rate_hz: float
+    publish_every: int
+    pole_encoder: Encoder | None
+    cart_encoder: Encoder | None
+    disturbance_bound: float
+    disturbance_seed: int
+    command_timeout: float
+    publish_ground_truth: bool
+    track_limit: float
+    hold_until_command: bool
+
+
+def sim_config(values: dict[str, Any]) -> SimConfig:
+    """Validate the simulator's flat parameters; ParameterError names the first broken rule."""
+    v = dict(SIM_DEFAULTS)
+    v.update(values)
+    system = _choice('system', v['system'], SYSTEMS)
+    plant: Plant = (CartPole(m_c=v['m_c'], m_p=v['m_p'], L=v['L'], g=v['g'])
+                    if system == 'cartpole' else Tora(eps=v['eps']))
+    x0 = tuple(float(a) for a in v['x0'])
+    if len(x0) != 4 or not all(map(_finite, x0)):
+        raise ParameterError('x0', 'four finite numbers', v['x0'])
+    phys = POSITIVE.check('physics_rate_hz', v['physics_rate_hz'])
+    pub = POSITIVE.check('publish_rate_hz', v['publish_rate_hz'])
+    every = round(phys / pub)
+    if every < 1 or abs(every * pub - phys) > 1e-6 * phys:
+        raise ParameterError('publish_rate_hz', f'a divisor of physics_rate_hz ({phys:g})', pub)
+    pole = cart = None
+    if v['quantize']:
+        pole = Encoder(cpr=v['pole_cpr'], centred=bool(v['centred']))
+        cart = Encoder(cpr=v['cart_cpr'], centred=bool(v['centred']),
+                       scale=POSITIVE.check('pulley_radius', v['pulley_radius']))
+    return SimConfig(system, plant, x0, phys, every, pole, cart,
+                     NON_NEGATIVE.check('disturbance_bound', v['disturbance_bound']),
+                     int(v['disturbance_seed']),
+                     POSITIVE.check('command_timeout', v['command_timeout']),
+                     bool(v['publish_ground_truth']),
+                     POSITIVE.check('track_limit', v['track_limit']),
+                     bool(v['hold_until_command']))
+
+
+def _finite(a: float) -> bool:
+    return a == a and abs(a) != float('inf')

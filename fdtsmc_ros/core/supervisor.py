@@ -1,0 +1,69 @@
+"""When the controller may act: engage window, disengage window, track limits, stale sensing.
+
+Pure logic with explicit time, shared by the controller node and tests. The rig's pole is
+raised by hand, so the law engages only inside a narrow window around upright and lets go
+outside a wider one; past the cart's track limits or with stale joint states the effort is
+zero and the state says why.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+
+from fdtsmc_ros.core.params import POSITIVE, ParameterError
+
+WAITING = 'waiting'        # no joint state yet
+IDLE = 'idle'              # sensing fine, pole outside the engage window: zero effort
+ENGAGED = 'engaged'
+STALE = 'stale'            # joint states stopped: zero effort
+TRACK_LIMIT = 'track_limit'
+STATES = (WAITING, IDLE, ENGAGED, STALE, TRACK_LIMIT)
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    engage_angle: float = 0.6
+    disengage_angle: float = 1.2
+    track_limit: float = 5.0
+    stale_timeout: float = 0.02
+
+    def __post_init__(self) -> None:
+        for name in ('engage_angle', 'disengage_angle', 'track_limit', 'stale_timeout'):
+            POSITIVE.check(name, getattr(self, name))
+        if self.disengage_angle < self.engage_angle:
+            raise ParameterError('disengage_angle', f'>= engage_angle ({self.engage_angle})',
+                                 self.disengage_angle)
+
+
+class Supervisor:
+    """``update(now, last_sample_time, angle, cart) -> state``; effort allowed only when ENGAGED."""
+
+    def __init__(self, config: SafetyConfig) -> None:
+        self.config = config
+        self.state = WAITING
+        self.reason = 'no joint state received yet'
+
+    def update(self, now: float, sample_time: float | None, angle: float, cart: float) -> str:
+        c = self.config
+        if sample_time is None:
+            return self._set(WAITING, 'no joint state received yet')
+        age = now - sample_time
+        if age > c.stale_timeout:
+            return self._set(STALE, f'joint states stale: last one {age * 1e3:.1f} ms ago')
+        if not (math.isfinite(angle) and math.isfinite(cart)):
+            return self._set(STALE, 'joint state not finite')
+        if abs(cart) > c.track_limit:
+            return self._set(TRACK_LIMIT, f'cart at {cart:+.3f} m, past the track limit '
+                                          f'+-{c.track_limit:.3f} m')
+        if self.state == ENGAGED:
+            if abs(angle) > c.disengage_angle:
+                return self._set(IDLE, f'pole at {angle:+.3f} rad left the disengage window '
+                                       f'+-{c.disengage_angle:.3f} rad')
+            return ENGAGED
+        if abs(angle) <= c.engage_angle:
+            return self._set(ENGAGED, f'pole at {angle:+.3f} rad inside the engage window')
+        return self._set(IDLE, f'waiting for the pole inside +-{c.engage_angle:.3f} rad')
+
+    def _set(self, state: str, reason: str) -> str:
+        self.state, self.reason = state, reason
+        return state

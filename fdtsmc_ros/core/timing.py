@@ -1,0 +1,101 @@
+"""A fixed-rate loop on absolute deadlines, for control and physics threads.
+
+rclpy's ``create_timer`` wakes through the executor and drifts with its load; DESIGN.md
+measured its p99 period error at about 0.57 ms at 1 kHz. This loop sleeps to just before
+an absolute deadline and spins the last ``spin_s`` seconds, so the period does not
+accumulate error; missed deadlines are counted and skipped, never bunched up.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable
+import sys
+import threading
+import time
+
+import numpy as np
+
+SWITCH_INTERVAL_S = 1e-4
+
+
+class PeriodStats:
+    """Ring buffer of measured periods; percentiles of |period - nominal| in seconds."""
+
+    def __init__(self, size: int = 10000) -> None:
+        self._buf = np.zeros(size)
+        self._n = 0
+        self.overruns = 0
+
+    def add(self, period: float) -> None:
+        self._buf[self._n % self._buf.size] = period
+        self._n += 1
+
+    def periods(self) -> np.ndarray:
+        return self._buf[:min(self._n, self._buf.size)].copy()
+
+    def summary(self, nominal: float) -> dict[str, float]:
+        p = self.periods()
+        if p.size == 0:
+            return {'n': 0, 'p50_us': float('nan'), 'p99_us': float('nan'),
+                    'max_us': float('nan'), 'mean_period_s': float('nan')}
+        err = np.abs(p - nominal) * 1e6
+        return {'n': int(p.size), 'p50_us': float(np.percentile(err, 50)),
+                'p99_us': float(np.percentile(err, 99)), 'max_us': float(err.max()),
+                'mean_period_s': float(p.mean()), 'overruns': self.overruns}
+
+
+class FixedRateLoop:
+    """Call ``step(now)`` every 1/rate seconds from a daemon thread until ``stop()``."""
+
+    def __init__(self, rate_hz: float, step: Callable[[float], None], spin_s: float = 2e-4,
+                 name: str = 'fixed-rate-loop') -> None:
+        self.period = 1.0 / rate_hz
+        self.spin_s = spin_s
+        self.stats = PeriodStats()
+        self._step = step
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self.error: BaseException | None = None
+
+    def set_rate(self, rate_hz: float) -> None:
+        """Takes effect from the next deadline."""
+        self.period = 1.0 / rate_hz
+
+    def start(self) -> None:
+        # The loop thread must get the GIL back within microseconds of its deadline; with
+        # CPython's default 5 ms switch interval an executor thread can hold it that long.
+        sys.setswitchinterval(min(sys.getswitchinterval(), SWITCH_INTERVAL_S))
+        self._thread.start()
+
+    def stop(self, timeout: float = 1.0) -> None:
+        self._stop.set()
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join(timeout)
+
+    @property
+    def running(self) -> bool:
+        return self._thread.is_alive()
+
+    def _run(self) -> None:
+        clock = time.perf_counter
+        deadline = clock()
+        last = None
+        try:
+            while not self._stop.is_set():
+                now = clock()
+                if last is not None:
+                    self.stats.add(now - last)
+                last = now
+                self._step(now)
+                deadline += self.period
+                now = clock()
+                if now > deadline:  # overrun: skip the missed deadlines
+                    missed = int((now - deadline) / self.period) + 1
+                    self.stats.overruns += missed
+                    deadline += missed * self.period
+                remaining = deadline - now - self.spin_s
+                if remaining > 0:
+                    self._stop.wait(remaining)
+                while clock() < deadline:
+                    pass
+        except BaseException as exc:  # surfaced by the owner, which decides to fail safe
+            self.error = exc

@@ -1,0 +1,264 @@
+"""``controller_node`` (node ``fdtsmc_controller``): the law at a fixed rate over /joint_states.
+
+Velocities are first differences of encoder counts over the sample period (stamps), or the
+configured estimator. The loop runs on absolute deadlines in its own thread
+(core.timing); the executor thread only stores the latest joint state and serves
+parameters. Every live parameter change goes through core.config.controller_config, so a
+refused value changes nothing and an accepted one takes effect at the next step.
+"""
+from __future__ import annotations
+
+import math
+import sys
+import threading
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+from fdtsmc_ros.core.config import CONTROLLER_PARAMS, PARAM_NAMES, controller_config
+from fdtsmc_ros.core.integrate import saturate
+from fdtsmc_ros.core.joints import STATE_JOINTS, STATUS_FIELDS
+from fdtsmc_ros.core.params import ParameterError
+from fdtsmc_ros.core.supervisor import ENGAGED, Supervisor
+from fdtsmc_ros.core.timing import FixedRateLoop
+from fdtsmc_ros.nodes.common import (
+    DIAGNOSTICS_TOPIC,
+    EFFORT_TOPIC,
+    JOINT_STATES_TOPIC,
+    STATUS_TOPIC,
+    StartupError,
+    accept,
+    declare,
+    print_help,
+    refuse,
+    reliable_qos,
+    run,
+    sensor_qos,
+    wants_help,
+)
+
+NODE_NAME = 'fdtsmc_controller'
+
+
+class ControllerNode(Node):
+    def __init__(self) -> None:
+        super().__init__(NODE_NAME)
+        for p in CONTROLLER_PARAMS:
+            declare(self, p.name, list(p.default) if isinstance(p.default, tuple) else p.default,
+                    p.description, p.low, p.high)
+        values = self._values()
+        try:
+            self.config = controller_config(values)
+        except ParameterError as exc:
+            raise StartupError(f'{NODE_NAME}: bad parameter: {exc}') from exc
+        self._lock = threading.Lock()
+        self._build(self.config, keep_state=False)
+        self.supervisor = Supervisor(self.config.safety)
+        self._sample = None       # (receive perf time, stamp s, x1 position, x3 position)
+        self._index = None        # cached (names tuple, i1, i3)
+        self._last_used = None    # stamp of the last sample fed to the estimators
+        self._state = (0.0, 0.0, 0.0, 0.0)
+        self._last_tick = None
+        self._compute = 0.0
+        self.effort_pub = self.create_publisher(Float64MultiArray, EFFORT_TOPIC, reliable_qos())
+        self.status_pub = self.create_publisher(Float64MultiArray, STATUS_TOPIC, sensor_qos())
+        self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, reliable_qos())
+        self.create_subscription(JointState, JOINT_STATES_TOPIC, self._on_joint_state,
+                                 sensor_qos())
+        self.add_on_set_parameters_callback(self._validate)
+        self.add_post_set_parameters_callback(self._apply)
+        self._effort = Float64MultiArray()
+        self._status = Float64MultiArray()
+        self._status.layout.dim = [MultiArrayDimension(label=','.join(STATUS_FIELDS),
+                                                       size=len(STATUS_FIELDS),
+                                                       stride=len(STATUS_FIELDS))]
+        self._last_state = None
+        self.failed: str | None = None
+        self.create_timer(1.0, self._publish_diagnostics)
+        self.loop = FixedRateLoop(self.config.rate_hz, self._tick, self.config.spin_s,
+                                  name='fdtsmc-control')
+        self.loop.start()
+        c = self.config
+        self.get_logger().info(
+            f'{c.law_name} on {c.system} at {c.rate_hz:g} Hz, estimator {c.estimator}, '
+            f'engage within +-{c.safety.engage_angle:g} rad, u_max {c.gains.u_max:g}')
+
+    # --- parameters -------------------------------------------------------------------
+    def _values(self, overrides: dict | None = None) -> dict:
+        values = {n: self.get_parameter(n).value for n in PARAM_NAMES}
+        values.update(overrides or {})
+        for key in ('lqr_q',):
+            values[key] = tuple(values[key])
+        return values
+
+    def _validate(self, params: list[Parameter]) -> SetParametersResult:
+        """Refuse the whole set if any value breaks a rule, naming the rule."""
+        try:
+            controller_config(self._values({p.name: p.value for p in params}))
+        except ParameterError as exc:
+            self.get_logger().warning(f'refused parameter change: {exc}')
+            return refuse(str(exc))
+        except (TypeError, ValueError) as exc:
+            self.get_logger().warning(f'refused parameter change: {exc}')
+            return refuse(str(exc))
+        return accept()
+
+    def _apply(self, params: list[Parameter]) -> None:
+        old = self.config
+        new = controller_config(self._values())
+        with self._lock:
+            self._build(new, keep_state=True)
+            self.supervisor.config = new.safety
+        if new.rate_hz != old.rate_hz:
+            self.loop.set_rate(new.rate_hz)
+        for p in params:
+            self.get_logger().info(f'parameter {p.name} set to {p.value!r}')
+
+    def _build(self, config, keep_state: bool) -> None:
+        """Swap in a new law; z history and velocity estimates carry over, so no glitch."""
+        law = config.make_law()
+        if keep_state and hasattr(self.law, '_z') and hasattr(law, '_z'):
+            law._z = self.law._z
+        if not keep_state or config.estimator != self.config.estimator \
+                or config.velocity_tau != self.config.velocity_tau:
+            est = config.make_estimators()
+            if keep_state:
+                for new_e, old_e in zip(est, self.estimators):
+                    new_e._prev, new_e._v = old_e._prev, old_e._v
+            self.estimators = est
+        self.law = law
+        self.config = config
+
+    # --- sensing ------------------------------------------------------------------------
+    def _on_joint_state(self, msg: JointState) -> None:
+        names = tuple(msg.name)
+        idx = self._index
+        if idx is None or idx[0] != names:
+            j1, j3 = STATE_JOINTS[self.config.system]
+            try:
+                idx = (names, names.index(j1), names.index(j3))
+            except ValueError:
+                self.get_logger().error(f'joint state lacks {j1!r} or {j3!r}: {names}',
+                                        throttle_duration_sec=5.0)
+                return
+            self._index = idx
+        pos = msg.position
+        if len(pos) <= max(idx[1], idx[2]):
+            return
+        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        self._sample = (time.perf_counter(), stamp, pos[idx[1]], pos[idx[2]])
+
+    def _measure(self, sample) -> tuple[float, float, float, float]:
+        """Positions as whole encoder counts, rates by the estimator over the stamp interval."""
+        _, stamp, p1, p3 = sample
+        if stamp == self._last_used:
+            return self._state
+        c = self.config
+        if c.system == 'cartpole':
+            p1 = round(p1 / c.pole_encoder.step) * c.pole_encoder.step
+            p3 = round(p3 / c.cart_encoder.step) * c.cart_encoder.step
+        dt = stamp - self._last_used if self._last_used is not None else 0.0
+        if dt <= 0.0 and self._last_used is not None:
+            dt = 1.0 / c.rate_hz
+        e1, e3 = self.estimators
+        v1 = e1.update(p1, dt)
+        v3 = e3.update(p3, dt)
+        self._last_used = stamp
+        self._state = (p1, v1, p3, v3)
+        return self._state
+
+    # --- the loop -----------------------------------------------------------------------
+    def _tick(self, now: float) -> None:
+        t0 = time.perf_counter()
+        period = now - self._last_tick if self._last_tick is not None else 0.0
+        self._last_tick = now
+        sample = self._sample
+        u = 0.0
+        diag = None
+        with self._lock:
+            law, config = self.law, self.config
+            if sample is None:
+                state = self.supervisor.update(now, None, 0.0, 0.0)
+                x = self._state
+            else:
+                x = self._measure(sample)
+                state = self.supervisor.update(now, sample[0], x[0], x[2])
+            if state == ENGAGED:
+                u, diag = law.step(x, 1.0 / config.rate_hz)
+                u = saturate(u, config.gains.u_max)
+                if not math.isfinite(u):
+                    u = 0.0
+            elif self._last_state == ENGAGED:
+                law.reset()
+        if state != self._last_state:
+            self.get_logger().info(f'state {self._last_state} -> {state}: '
+                                   f'{self.supervisor.reason}')
+            self._last_state = state
+        self._effort.data = [u]
+        self.effort_pub.publish(self._effort)
+        compute = time.perf_counter() - t0
+        self._compute = compute
+        stamp = self.get_clock().now().nanoseconds * 1e-9
+        age = (now - sample[0]) if sample is not None else float('nan')
+        d = diag or {'sigma1': 0.0, 'sigma2': 0.0, 'z': 0.0}
+        self._status.data = [stamp, x[0], x[1], x[2], x[3], u, d['sigma1'], d['sigma2'],
+                             d['z'], 1.0 if state == ENGAGED else 0.0, period, compute, age]
+        self.status_pub.publish(self._status)
+
+    def _publish_diagnostics(self) -> None:
+        if self.loop.error is not None:
+            self.get_logger().fatal(f'control loop died: {self.loop.error!r}; effort zeroed')
+            self._zero()
+            self.failed = f'control loop died: {self.loop.error!r}'
+            return
+        c = self.config
+        timing = self.loop.stats.summary(1.0 / c.rate_hz)
+        state = self.supervisor.state
+        level = DiagnosticStatus.OK if state == ENGAGED else DiagnosticStatus.WARN
+        values = {'state': state, 'reason': self.supervisor.reason, 'law': c.law_name,
+                  'rate_hz': f'{c.rate_hz:g}',
+                  'period_err_p50_us': f"{timing['p50_us']:.1f}",
+                  'period_err_p99_us': f"{timing['p99_us']:.1f}",
+                  'period_err_max_us': f"{timing['max_us']:.1f}",
+                  'overruns': str(timing.get('overruns', 0)),
+                  'compute_us': f'{self._compute * 1e6:.1f}'}
+        msg = DiagnosticArray()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.status = [DiagnosticStatus(level=level, name=f'{NODE_NAME}: loop',
+                                       message=self.supervisor.reason, hardware_id='sim',
+                                       values=[KeyValue(key=k, value=v)
+                                               for k, v in values.items()])]
+        self.diag_pub.publish(msg)
+
+    def _zero(self) -> None:
+        self._effort.data = [0.0]
+        for _ in range(3):
+            self.effort_pub.publish(self._effort)
+
+    def close(self) -> None:
+        """Stop the loop and leave a zero command behind."""
+        self.loop.stop()
+        self._zero()
+        timing = self.loop.stats.summary(1.0 / self.config.rate_hz)
+        self.get_logger().info(
+            f"stopped; period error p50 {timing['p50_us']:.0f} us, p99 {timing['p99_us']:.0f} "
+            f"us, max {timing['max_us']:.0f} us over {timing['n']} periods")
+
+
+def main(args: list[str] | None = None) -> int:
+    argv = sys.argv if args is None else args
+    if wants_help(argv):
+        print_help('controller_node', NODE_NAME, __doc__,
+                   {p.name: f'{p.description} [default {p.default!r}]'
+                    for p in CONTROLLER_PARAMS})
+        return 0
+    return run(ControllerNode, argv)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
