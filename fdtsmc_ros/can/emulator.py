@@ -2,8 +2,8 @@
 
 Axis 0 (node `node_ids[0]`) drives the cart: motor torque tau becomes cart force
 F = sign * tau * gear_ratio / r_pulley, and its encoder turns with the motor. Axis 1 has no
-motor; its encoder input reads the pole. At power-on both counts are 0; the pole hangs, so
-the pole count 0 is `pole_zero_angle` (pi) away from upright.
+motor; its encoder input reads the pole. Count 0 is cart position 0 and the hanging pole
+(`pole_zero_angle`, pi from upright), as at the rig's power-on.
 
 Behaviour emulated (and the simplifications, marked *):
 
@@ -142,14 +142,21 @@ class OdriveEmulator:
         """Plant steps per cyclic frame; 0 disables it (as rate_ms = 0 on the drive)."""
         return max(1, round(period_s / self.config.plant_dt_s)) if period_s > 0 else 0
 
-    def _power_on(self) -> None:
+    def _power_on(self, rezero: bool = False) -> None:
+        """Firmware defaults; `rezero` (a reboot) makes the current positions count 0.
+
+        At construction counts are 0 at cart position 0 and pole angle `pole_zero_angle`,
+        so an emulator started with the pole near upright behaves like a rig whose pole was
+        lifted after power-on.
+        """
         cfg = self.config
         self.axes = {n: AxisSim(n, i == 0, cfg.vel_limit_rev_s, cfg.current_limit_a,
                                 last_feed=self.t)
                      for i, n in enumerate(cfg.node_ids)}
         self.cart, self.pole = (self.axes[n] for n in cfg.node_ids)
-        self.cart.count_offset = -self._cart_counts_raw()
-        self.pole.count_offset = -self._pole_counts_raw()
+        if rezero:
+            self.cart.count_offset = -self._cart_counts_raw()
+            self.pole.count_offset = -self._pole_counts_raw()
 
     # ------------------------------------------------------------ kinematics
 
@@ -291,7 +298,7 @@ class OdriveEmulator:
 
     def _on_reboot(self, axis: AxisSim, rec: p.Reboot) -> None:
         stalled = self.cart.stalled
-        self._power_on()
+        self._power_on(rezero=True)
         self.stall_encoders(stalled)
 
     _handlers: dict[type, Callable] = {
