@@ -104,8 +104,8 @@ def test_counts_answer_rtr_with_rig_geometry(rig_factory) -> None:
     rig.emu.advance(0.0)
     rig.drain()
     counts = {r.node_id: r for _, r in rig.of(p.EncoderCount)}
-    # cart: 0.1 m / (2 pi 0.0125 m) * 500 counts = 636.6 -> 636
-    assert counts[0] == p.EncoderCount(0, 636, 136)
+    # cart: 0.1 m / (2 pi 0.0125 m) * 500 counts = 636.6 -> 637 (count 0 spans -0.5..0.5)
+    assert counts[0] == p.EncoderCount(0, 637, 137)
     assert counts[1] == p.EncoderCount(1, -250, 250)
 
 
@@ -149,7 +149,7 @@ def test_armed_torque_moves_the_cart_with_pulley_force(rig_factory) -> None:
     assert rig.emu.x[2] > x0[2] + 1e-3
     rig.send(p.poll(p.Cmd.GET_ENCODER_COUNT, 0))
     rig.run(rig.emu.t + 0.001)
-    expected = math.floor(rig.emu.x[2] / (2 * math.pi * 0.0125) * 500)
+    expected = round(rig.emu.x[2] / (2 * math.pi * 0.0125) * 500)
     assert rig.of(p.EncoderCount, 0)[-1][1].shadow_count == pytest.approx(expected, abs=1)
 
 
@@ -259,7 +259,7 @@ def test_int32_wrap_of_shadow_count(rig_factory) -> None:
     rig.emu.advance(rig.emu.t)                                     # answer without stepping
     rig.drain()
     assert rig.mons[0].count > 1 << 31                             # continuous on the host
-    assert rig.mons[0].count == math.floor(rig.emu._counts(rig.emu.cart))
+    assert rig.mons[0].count == rig.emu.linear_count(0)
     travelled = rig.emu.x[2] / (2 * math.pi * 0.0125) * 500
     assert rig.mons[0].count - start == pytest.approx(travelled, abs=2)
 

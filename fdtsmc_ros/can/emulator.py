@@ -182,9 +182,13 @@ class OdriveEmulator:
             return cfg.cart_sign * self.x[3] * cfg.gear_ratio / (2 * math.pi * cfg.r_pulley_m)
         return cfg.pole_sign * self.x[1] / (2 * math.pi)
 
+    def linear_count(self, node_id: int) -> int:
+        """The count before int32 wrapping; the start pose sits mid-count, not on an edge."""
+        return math.floor(self._counts(self.axes[node_id]) + 0.5)
+
     def shadow_count(self, node_id: int) -> int:
         """What the drive's int32 shadow_count register holds now."""
-        return wrap_int32(math.floor(self._counts(self.axes[node_id])))
+        return wrap_int32(self.linear_count(node_id))
 
     def cart_force(self) -> float:
         cfg = self.config
@@ -294,7 +298,7 @@ class OdriveEmulator:
 
     def _on_linear_count(self, axis: AxisSim, rec: p.SetLinearCount) -> None:
         raw = self._counts(axis) - axis.count_offset
-        axis.count_offset = rec.count - math.floor(raw)
+        axis.count_offset = rec.count - math.floor(raw + 0.5)
 
     def _on_reboot(self, axis: AxisSim, rec: p.Reboot) -> None:
         stalled = self.cart.stalled

@@ -13,7 +13,8 @@ bus: a frame line (`t`, `T`, `r`, `R`) written by one port goes to every other o
 Details that matter:
 
 - A port forwards and receives only between the adapter commands `O` (open) and `C`
-  (close), like a real adapter; `O` also discards frames queued for a previous user.
+  (close), like a real adapter; the first `O` also discards frames queued for a previous
+  user. Frames sent before a port is open do not reach it (`wait_open` helps tests).
   Config commands (`S8`, an empty line, ...) get the slcan OK (a CR); a malformed or
   unknown line gets a BEL; both are ignored by python-can's reader.
 - The hub keeps every slave fd open itself, and sets it raw at once: otherwise the pty
@@ -127,6 +128,20 @@ class PtyHub:
     def paths(self) -> list[str]:
         return [port.path for port in self.ports]
 
+    def wait_open(self, indices: Sequence[int] | None = None, timeout: float = 2.0) -> bool:
+        """Wait until the given ports (default all) have been opened by their clients.
+
+        Frames sent before a port is open are not delivered to it, as on a real bus whose
+        adapter is not yet on; tests that must see the first frames wait here first.
+        """
+        ports = [self.ports[i] for i in (range(len(self.ports)) if indices is None else indices)]
+        end = time.monotonic() + timeout
+        while not all(port.open for port in ports):
+            if time.monotonic() > end:
+                return False
+            time.sleep(0.001)
+        return True
+
     def _queue(self, port: _Port, index: int, data: bytes) -> None:
         if len(port.outbuf) + len(data) > self.max_backlog:
             self.stats.dropped[index] += 1
@@ -158,8 +173,9 @@ class PtyHub:
             self.stats.forwarded += 1
             return
         if head in (ord('O'), ord('L')):
-            termios.tcflush(port.slave, termios.TCIFLUSH)
-            port.outbuf.clear()
+            if not port.open:                 # python-can sends O twice; flush only once
+                termios.tcflush(port.slave, termios.TCIFLUSH)
+                port.outbuf.clear()
             port.open = True
         elif head == ord('C'):
             port.open = False
@@ -237,7 +253,7 @@ def _bench_peer(path: str, ready: object, pings: int, burst: int) -> None:
     blast = can.Message(arbitration_id=0x200, is_extended_id=False, data=bytes(8))
     for _ in range(burst):
         bus.send(blast)
-    time.sleep(1.0)
+    time.sleep(0.2)
     bus.shutdown()
 
 
@@ -257,6 +273,7 @@ def bench(pings: int = 1000, burst: int = 20000) -> dict[str, float]:
         peer.start()
         ready.wait(10.0)
         bus = open_bus('slcan', hub.paths[0])
+        hub.wait_open()
         rtts = []
         ping = can.Message(arbitration_id=0x100, is_extended_id=False, data=bytes(range(8)))
         for k in range(pings):
