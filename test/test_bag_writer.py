@@ -384,3 +384,9 @@ def test_write_throughput_well_over_5000_per_second(tmp_path: Path) -> None:
     print(f'bag write: best {max(rates):.0f} msg/s of {[round(r) for r in rates]} '
           f'({len(data)} B JointState, zstd)')
     assert max(rates) > 15_000, rates
+
+
+def test_bag_package_does_not_import_rclpy() -> None:
+    code = ('import sys, fdtsmc_ros.bag as b; b.BagWriter; '
+            'sys.exit(1 if "rclpy" in sys.modules else 0)')
+    assert subprocess.run([sys.executable, '-c', code], check=False).returncode == 0
