@@ -47,7 +47,31 @@ BASELINES: dict[str, dict[str, Gains]] = {
 }
 
 # Tuned sets (README "The paper, reproduced"): filled in where the printed set misses a claim.
-TUNED: dict[str, dict[str, Gains]] = {'cartpole': {}, 'tora': {}}
+TUNED: dict[str, dict[str, Gains]] = {
+    'cartpole': {},
+    'tora': {
+        'FDTSMC12': PRINTED['tora']['FDTSMC12'].with_values(
+            lambda1=20.0, lambda2=5.28, lambda3=3.59, lambda4=0.173, k1=0.409, k2=0.0856,
+            K=2.19, phi1=1.09, phi_z=1.88),
+        'FDTSMC13': PRINTED['tora']['FDTSMC13'].with_values(
+            lambda1=5.64, lambda3=2.34, lambda4=0.302, k1=0.423, k2=0.0129, K=1.01, phi1=1.04,
+            phi_z=0.506),
+    },
+}
+
+
+def ndtsmc_from(g: Gains) -> Gains:
+    """NDTSMC built from an FDTSMC13 set: the same gains, the hybrid term simply unused."""
+    return g
+
+
+def as_printed(system: str, law: str) -> Gains | None:
+    """The as-printed set a law is compared against, or None where the paper prints none."""
+    if law in PRINTED[system]:
+        return PRINTED[system][law]
+    if law == 'NDTSMC':
+        return ndtsmc_from(PRINTED[system]['FDTSMC13'])
+    return None
 
 
 def recommended(system: str, law: str) -> tuple[str, Gains]:

@@ -1,0 +1,104 @@
+"""Many ideal-sensing rollouts at once: one law, a batch of gain sets, numpy arrays throughout.
+
+The tuner needs thousands of closed-loop runs; the scalar ``core.simulate`` takes about
+20 us a step, so a population of 60 gain sets would cost a minute a generation. Here the
+law's own per-step closure (``core.laws.make_core`` with numpy ops) runs with every gain
+an array of shape (N,), so one step advances all N runs. Same ZOH, same RK4, same
+saturation and same disturbance sampler as ``core.simulate``; the tuner's answers are
+always re-checked with ``core.simulate`` before they are quoted.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from typing import Sequence
+
+import numpy as np
+
+from fdtsmc_ros.core.disturbance import Disturbance
+from fdtsmc_ros.core.gains import Gains
+from fdtsmc_ros.core.laws import NUMPY_OPS, make_core
+from fdtsmc_ros.core.metrics import SETTLE_BAND
+from fdtsmc_ros.core.plants import Plant
+
+_FLOAT_FIELDS = tuple(f.name for f in fields(Gains) if f.name not in ('use_zdot', 'lqr_q'))
+
+
+@dataclass
+class BatchResult:
+    settle_time_s: np.ndarray  # NaN where the run ends outside the band
+    peak_effort: np.ndarray
+    effort_tv_per_s: np.ndarray
+    tail_max: np.ndarray  # max(|x1|, |x3|) over the last 10 % of the run
+    final_state: np.ndarray  # (N, 4)
+
+
+def stack_gains(gains: Sequence[Gains]) -> Gains:
+    """One Gains whose float fields are arrays of shape (N,): what make_core broadcasts over."""
+    zdot = {g.use_zdot for g in gains}
+    if len(zdot) != 1:
+        raise ValueError('a batch must share use_zdot')
+    values = {name: np.array([getattr(g, name) for g in gains], dtype=float)
+              for name in _FLOAT_FIELDS}
+    return Gains(use_zdot=zdot.pop(), **values)
+
+
+def rollout(plant: Plant, law: str, gains: Sequence[Gains], x0: Sequence[float],
+            duration: float, control_rate: float = 1000.0, physics_dt: float = 1e-3,
+            disturbance: Disturbance | None = None, band: float = SETTLE_BAND) -> BatchResult:
+    """Run every gain set from x0; metrics as ``core.metrics`` computes them, online."""
+    n = len(gains)
+    g = stack_gains(gains)
+    core = make_core(NUMPY_OPS, plant, law, g)
+    period = 1.0 / control_rate
+    substeps = max(1, round(period / physics_dt))
+    h = period / substeps
+    steps = int(round(duration * control_rate)) + 1
+    d_of_t = (disturbance or Disturbance()).sampler()
+    u_max = g.u_max
+    x = [np.full(n, float(v)) for v in x0]
+    z = np.zeros(n)
+    last_out = np.full(n, -1, dtype=np.int64)
+    peak = np.zeros(n)
+    tv = np.zeros(n)
+    tail = np.zeros(n)
+    tail_from = int(0.9 * steps)
+    u_prev = None
+    rates = plant.rates
+    sin, cos = np.sin, np.cos
+    with np.errstate(all='ignore'):
+        for k in range(steps):
+            t = k * period
+            u, _, _, z = core(x[0], x[1], x[2], x[3], z, period)
+            u = np.clip(np.nan_to_num(u, nan=0.0), -u_max, u_max)
+            out = (np.abs(x[0]) > band) | (np.abs(x[2]) > band)
+            last_out[out] = k
+            peak = np.maximum(peak, np.abs(u))
+            if u_prev is not None:
+                tv += np.abs(u - u_prev)
+            u_prev = u
+            if k >= tail_from:
+                tail = np.maximum(tail, np.maximum(np.abs(x[0]), np.abs(x[2])))
+            if k == steps - 1:
+                break
+            for j in range(substeps):
+                d1, d2 = d_of_t(t + j * h)
+                x = _rk4(rates, x, u, d1, d2, h, sin, cos)
+    finite = np.all(np.isfinite(np.stack(x)), axis=0)
+    settled = (last_out < steps - 1) & finite
+    settle = np.where(settled, (last_out + 1) * period, np.nan)
+    tail = np.where(finite, tail, np.inf)
+    return BatchResult(settle, peak, tv / max(duration, period), tail, np.stack(x, axis=1))
+
+
+def _rk4(rates, x, u, d1, d2, h, sin, cos):
+    a1, a2, a3, a4 = x
+    k1 = rates(a1, a2, a3, a4, u, d1, d2, sin, cos)
+    hh = 0.5 * h
+    k2 = rates(a1 + hh * k1[0], a2 + hh * k1[1], a3 + hh * k1[2], a4 + hh * k1[3], u, d1, d2,
+               sin, cos)
+    k3 = rates(a1 + hh * k2[0], a2 + hh * k2[1], a3 + hh * k2[2], a4 + hh * k2[3], u, d1, d2,
+               sin, cos)
+    k4 = rates(a1 + h * k3[0], a2 + h * k3[1], a3 + h * k3[2], a4 + h * k3[3], u, d1, d2,
+               sin, cos)
+    s = h / 6.0
+    return [a + s * (p + 2.0 * (q + r) + w) for a, p, q, r, w in zip(x, k1, k2, k3, k4)]

@@ -1,0 +1,170 @@
+"""Differential evolution over a law's gains: how the TUNED sets in core/presets.py were found.
+
+``python -m fdtsmc_ros.paper.tune tora FDTSMC12`` reruns a search. The exponents (gamma_i,
+rho) stay as printed and z_max = 1, use_zdot = False (the paper's structure); the search
+moves the positive gains the law reads, in log space, inside wide boxes. Every candidate
+passes ``core.gains.validate`` by construction (positive gains only). The cost is the
+settling time, with runs that do not settle ranked by how far out they end, plus small
+effort terms; the printed set seeds the population, so the search can only improve on it.
+Runs are batched (``paper.batch``) at a coarse control rate; the winner is re-checked at
+1 kHz with the scalar ``core.simulate`` path (``verify``) before anything is quoted.
+
+Plain rand/1/bin DE (Storn and Price 1997) in numpy rather than scipy: the search is only
+needed to regenerate presets, and a 30-line loop keeps the package's dependencies as they are.
+"""
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass
+import math
+import sys
+import time
+
+import numpy as np
+
+from fdtsmc_ros.core.disturbance import Disturbance
+from fdtsmc_ros.core.gains import Gains, rules_for, validate
+from fdtsmc_ros.core.laws import make_law
+from fdtsmc_ros.core.metrics import metrics
+from fdtsmc_ros.core.plants import PAPER_DISTURBANCE_BOUND, CartPole, Tora
+from fdtsmc_ros.core.presets import CARTPOLE_X0, TORA_X0, recommended
+from fdtsmc_ros.core.simulate import simulate
+from fdtsmc_ros.paper.batch import rollout
+
+# Log-space search boxes: wide enough to hold the printed values with room either side.
+BOXES = {
+    'tora': {'lambda1': (0.05, 100), 'lambda2': (0.05, 100), 'lambda3': (0.05, 50),
+             'lambda4': (0.01, 50), 'k1': (0.01, 10), 'k2': (0.01, 10), 'K': (0.01, 5),
+             'phi1': (0.05, 10), 'phi_z': (0.02, 10)},
+    'cartpole': {'lambda1': (0.1, 30), 'lambda2': (0.1, 30), 'lambda3': (0.05, 30),
+                 'lambda4': (0.05, 30), 'k1': (0.05, 30), 'k2': (0.05, 30), 'K': (0.05, 20),
+                 'phi1': (0.1, 20), 'phi_z': (0.1, 50)},
+}
+
+
+@dataclass(frozen=True)
+class Problem:
+    """Where and how a law is scored while tuning."""
+
+    system: str
+    law: str
+    duration: float
+    control_rate: float
+    peak_cap: float  # effort above this costs extra (TORA: printed sets peak at 2-2.5)
+    tv_weight: float
+
+    @property
+    def plant(self):
+        return CartPole() if self.system == 'cartpole' else Tora()
+
+    @property
+    def x0(self):
+        return CARTPOLE_X0 if self.system == 'cartpole' else TORA_X0
+
+    @property
+    def disturbance(self) -> Disturbance:
+        if self.system == 'cartpole':
+            return Disturbance(PAPER_DISTURBANCE_BOUND, 0)
+        return Disturbance()
+
+
+PROBLEMS = {
+    'tora': dict(duration=45.0, control_rate=100.0, peak_cap=3.0, tv_weight=0.0),
+    'cartpole': dict(duration=15.0, control_rate=500.0, peak_cap=40.0, tv_weight=0.02),
+}
+
+
+def problem(system: str, law: str) -> Problem:
+    return Problem(system, law, **PROBLEMS[system])
+
+
+def tunable(system: str, law: str) -> list[str]:
+    """The positive gains this law reads (exponents, z_max, u_max excluded)."""
+    rules = rules_for(system, law)
+    return [name for name in BOXES[system] if name in rules]
+
+
+def cost(p: Problem, gains: list[Gains]) -> np.ndarray:
+    """Settling time (s); unsettled runs cost duration + 10 x their tail excursion."""
+    r = rollout(p.plant, p.law, gains, p.x0, p.duration, p.control_rate, 1.0 / p.control_rate,
+                p.disturbance)
+    c = np.where(np.isnan(r.settle_time_s), p.duration + 10.0 * np.minimum(r.tail_max, 10.0),
+                 r.settle_time_s)
+    c = c + 5.0 * np.maximum(0.0, r.peak_effort - p.peak_cap) + p.tv_weight * r.effort_tv_per_s
+    return np.where(np.isfinite(c), c, 1e6)
+
+
+def differential_evolution(p: Problem, start: Gains, pop: int = 48, gens: int = 40,
+                           seed: int = 0, f: float = 0.7, cr: float = 0.9,
+                           log=None) -> tuple[Gains, float, list[float]]:
+    """rand/1/bin DE in log-gain space, whole population evaluated as one batch."""
+    names = tunable(p.system, p.law)
+    lo = np.log([BOXES[p.system][n][0] for n in names])
+    hi = np.log([BOXES[p.system][n][1] for n in names])
+    rng = np.random.default_rng(seed)
+    dim = len(names)
+
+    def to_gains(v):
+        return [start.with_values(**{n: float(math.exp(c)) for n, c in zip(names, row)})
+                for row in v]
+
+    x = lo + (hi - lo) * rng.random((pop, dim))
+    x[0] = np.clip(np.log([getattr(start, n) for n in names]), lo, hi)
+    fx = cost(p, to_gains(x))
+    history = [float(fx.min())]
+    for gen in range(gens):
+        idx = np.array([rng.choice([j for j in range(pop) if j != i], 3, replace=False)
+                        for i in range(pop)])
+        mutant = x[idx[:, 0]] + f * (x[idx[:, 1]] - x[idx[:, 2]])
+        cross = rng.random((pop, dim)) < cr
+        cross[np.arange(pop), rng.integers(0, dim, pop)] = True
+        trial = np.clip(np.where(cross, mutant, x), lo, hi)
+        ft = cost(p, to_gains(trial))
+        better = ft <= fx
+        x[better], fx[better] = trial[better], ft[better]
+        history.append(float(fx.min()))
+        if log:
+            log(f'gen {gen + 1}/{gens}: best {fx.min():.3f}')
+    best = to_gains(x[[int(np.argmin(fx))]])[0]
+    return validate(p.system, p.law, _rounded(best, names)), float(fx.min()), history
+
+
+def _rounded(g: Gains, names: list[str]) -> Gains:
+    """Three significant figures: presets a person can type, re-verified after rounding."""
+    return g.with_values(**{n: float(f'{getattr(g, n):.3g}') for n in names})
+
+
+def verify(system: str, law: str, g: Gains, duration: float, seed: int = 0) -> dict:
+    """The 1 kHz scalar-path metrics that presets and FINDINGS quote."""
+    plant = CartPole() if system == 'cartpole' else Tora()
+    x0 = CARTPOLE_X0 if system == 'cartpole' else TORA_X0
+    dist = Disturbance(PAPER_DISTURBANCE_BOUND, seed) if system == 'cartpole' else None
+    m = metrics(simulate(plant, make_law(plant, law, g), x0, duration, disturbance=dist))
+    return {'settle_time_s': m.settle_time_s, 'peak_effort': m.peak_effort,
+            'effort_tv_per_s': m.effort_tv_per_s}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('system', choices=('cartpole', 'tora'))
+    ap.add_argument('law', choices=('FDTSMC12', 'FDTSMC13', 'NDTSMC'))
+    ap.add_argument('--pop', type=int, default=48)
+    ap.add_argument('--gens', type=int, default=40)
+    ap.add_argument('--seed', type=int, default=0)
+    ap.add_argument('--start', choices=('printed', 'recommended'), default='recommended')
+    args = ap.parse_args(argv)
+    p = problem(args.system, args.law)
+    start = recommended(args.system, args.law)[1]
+    t0 = time.time()
+    best, c, _ = differential_evolution(p, start, args.pop, args.gens, args.seed,
+                                        log=lambda s: print(s, file=sys.stderr))
+    names = tunable(args.system, args.law)
+    print(f'# {args.system} {args.law}: cost {c:.3f} in {time.time() - t0:.0f} s')
+    print('Gains(' + ', '.join(f'{n}={getattr(best, n)!r}' for n in names) + ')')
+    dur = 80.0 if args.system == 'tora' else 20.0
+    print('# 1 kHz verify:', verify(args.system, args.law, best, dur))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
