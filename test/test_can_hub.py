@@ -11,6 +11,7 @@ import pytest
 from fdtsmc_ros.can import protocol as p
 from fdtsmc_ros.can.arming import ArmingConfig, ArmingSequence, ArmPhase
 from fdtsmc_ros.can.axis_monitor import AxisMonitor
+from fdtsmc_ros.can.buses import FastSlcanBus
 from fdtsmc_ros.can.pty_hub import PtyHub, bench, open_bus, valid_frame_line
 
 
@@ -171,3 +172,32 @@ def test_hub_cli_prints_paths(tmp_path) -> None:
         _, err = proc.communicate(timeout=5)
     assert proc.returncode == 0 and 'forwarded 1' in err
     assert not (tmp_path / 'vcan0').exists()
+
+
+def test_slcan_fast_interoperates_with_stock_slcan() -> None:
+    with PtyHub(2) as hub:
+        fast = open_bus('slcan-fast', hub.paths[0], bitrate=1_000_000)
+        stock = open_bus('slcan', hub.paths[1])
+        try:
+            assert isinstance(fast, FastSlcanBus) and hub.wait_open()
+            frames = [p.encoder_count(1, -2, 499), p.poll(p.Cmd.GET_IQ, 0), p.heartbeat(0, 0, 8)]
+            for msg in frames:
+                stock.send(msg)
+            got = recv_all(fast, 3)
+            assert [(m.arbitration_id, m.is_remote_frame, bytes(m.data)) for m in got] == [
+                (0x02A, False, bytes.fromhex('FEFFFFFFF3010000')), (0x014, True, b''),
+                (0x001, False, bytes.fromhex('0000000008000000'))]
+            fast.send(p.set_input_torque(0, -1.0))
+            assert p.decode(recv_all(stock, 1)[0]) == p.SetInputTorque(0, -1.0)
+            t0 = time.monotonic()
+            assert fast.recv(0.1) is None                    # timeout honoured, no busy return
+            assert 0.09 < time.monotonic() - t0 < 0.5
+        finally:
+            fast.shutdown()
+            stock.shutdown()
+
+
+def test_two_processes_with_slcan_fast() -> None:
+    result = bench(pings=100, burst=2000, interface='slcan-fast')
+    assert result['burst_received'] == 2000 and result['dropped'] == 0
+    assert 0.0 < result['rtt_median_ms'] < 50.0

@@ -48,6 +48,7 @@ import numpy as np
 
 from fdtsmc_ros.can import protocol as p
 from fdtsmc_ros.can.axis_monitor import wrap_int32
+from fdtsmc_ros.can.buses import open_bus
 from fdtsmc_ros.core.integrate import rk4_step
 from fdtsmc_ros.core.plants import CartPole
 
@@ -423,22 +424,13 @@ def parse_fault(text: str) -> tuple[str, float]:
     return name, float(at)
 
 
-def open_bus(interface: str, channel: str, bitrate: int | None = None) -> can.BusABC:
-    """A python-can bus; slcan gets no 2 s settling sleep (a pty needs none)."""
-    kwargs: dict = {}
-    if interface == 'slcan':
-        kwargs['sleep_after_open'] = 0.0
-    if bitrate:
-        kwargs['bitrate'] = bitrate
-    return can.Bus(interface=interface, channel=channel, **kwargs)
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         prog='python -m fdtsmc_ros.can.emulator',
         description='Emulated two-axis ODrive (fw 0.5.x CANSimple) with the cart-pole rig '
                     'behind it, in real time on a python-can bus.')
-    ap.add_argument('--interface', default='slcan', help='python-can interface (default slcan)')
+    ap.add_argument('--interface', default='slcan',
+                    help='python-can interface, or slcan-fast (default slcan)')
     ap.add_argument('--channel', required=True, help='e.g. a pty path from pty_hub')
     ap.add_argument('--bitrate', type=int, default=1000000)
     ap.add_argument('--node-ids', type=int, nargs=2, default=(0, 1), metavar=('CART', 'POLE'))

@@ -27,9 +27,22 @@ Details that matter:
   it and then drops whole frames for that port only (counted in `stats.dropped`).
 - No bit timing is modelled: frames move as fast as the processes can exchange them.
 
-Measured on this machine (python-can 4.6.1 slcan, hub thread in the test process, peer in
-a second process, `python -m fdtsmc_ros.can.pty_hub --bench`): see `bench()` below and
-the numbers it prints; typical values are recorded in the module's `BENCH_NOTE`.
+Measured (2026-12-13, this 2-core container with other jobs running, load ~3.5; python-can
+4.6.1) with `python -m fdtsmc_ros.can.pty_hub --bench [--bench-interface slcan-fast]`:
+hub thread plus one client in the bench process, the peer in a second process; round trip
+= one 8-byte frame out and its echo back, 1000 pings; rate = a 20000-frame burst from the
+peer, first to last frame received, none dropped.
+
+    stock slcan:  round trip median 0.63 ms (p99 0.8-3.2 ms), receive ~3200 frames/s
+    slcan-fast:   round trip median 0.26 ms (p99 ~3.6 ms),   receive ~29900 frames/s
+
+A bridge-shaped loop (`python -m fdtsmc_ros.can.loop_bench --rate R --interface I`: hub,
+emulator and host in three processes; per period one torque command and two count polls):
+at 1 kHz, stock slcan cannot hold the period (3 s of periods
+took 3.7 s at load 2.6, reply latency median 1.8 ms; at load 4 the backlog grew to ~0.5 s)
+while slcan-fast holds it (5998/6000 replies, the rest in flight at the end; median
+0.6-1.5 ms, p99 8-34 ms depending on load). At 500 Hz both keep up (median 1.6 / 0.4 ms).
+Use `slcan-fast` (see `buses`) for loops above a few hundred Hz.
 """
 from __future__ import annotations
 
@@ -47,6 +60,10 @@ from typing import Sequence
 
 import can
 
+from fdtsmc_ros.can.buses import open_bus
+
+__all__ = ['PtyHub', 'open_bus', 'valid_frame_line', 'bench']
+
 OK = b'\r'
 BEL = b'\a'
 _HEX = frozenset(b'0123456789abcdefABCDEF')
@@ -54,16 +71,6 @@ _FRAME_FORMS = {ord('t'): (3, True, 0x7FF), ord('T'): (8, True, 0x1FFFFFFF),
                 ord('r'): (3, False, 0x7FF), ord('R'): (8, False, 0x1FFFFFFF)}
 _REPLIES = {ord('V'): b'V1013\r', ord('v'): b'v1013\r', ord('N'): b'NPTYH\r',
             ord('F'): b'F00\r'}
-
-
-def open_bus(interface: str, channel: str, bitrate: int | None = None,
-             **kwargs) -> can.BusABC:
-    """A python-can bus; for slcan without the 2 s post-open sleep a pty does not need."""
-    if interface == 'slcan':
-        kwargs.setdefault('sleep_after_open', 0.0)
-    if bitrate:
-        kwargs['bitrate'] = bitrate
-    return can.Bus(interface=interface, channel=channel, **kwargs)
 
 
 def valid_frame_line(line: bytes) -> bool:
@@ -240,9 +247,9 @@ class PtyHub:
         self.stop()
 
 
-def _bench_peer(path: str, ready: object, pings: int, burst: int) -> None:
+def _bench_peer(path: str, ready: object, pings: int, burst: int, interface: str) -> None:
     """Bench peer (own process): answer `pings` frames with id + 1, then send `burst` frames."""
-    bus = open_bus('slcan', path)
+    bus = open_bus(interface, path)
     ready.set()  # type: ignore[attr-defined]
     for _ in range(pings):
         msg = bus.recv(2.0)
@@ -257,7 +264,8 @@ def _bench_peer(path: str, ready: object, pings: int, burst: int) -> None:
     bus.shutdown()
 
 
-def bench(pings: int = 1000, burst: int = 20000) -> dict[str, float]:
+def bench(pings: int = 1000, burst: int = 20000,
+          interface: str = 'slcan') -> dict[str, float]:
     """Round trip (ping-pong) and one-way receive rate between two processes through a hub.
 
     The receive rate is python-can slcan's reader at full load (the hub buffers the burst,
@@ -269,10 +277,11 @@ def bench(pings: int = 1000, burst: int = 20000) -> dict[str, float]:
     ctx = mp.get_context('spawn')
     with PtyHub(2, max_backlog=64 * burst) as hub:
         ready = ctx.Event()
-        peer = ctx.Process(target=_bench_peer, args=(hub.paths[1], ready, pings, burst))
+        peer = ctx.Process(target=_bench_peer, args=(hub.paths[1], ready, pings, burst,
+                                                            interface))
         peer.start()
         ready.wait(10.0)
-        bus = open_bus('slcan', hub.paths[0])
+        bus = open_bus(interface, hub.paths[0])
         hub.wait_open()
         rtts = []
         ping = can.Message(arbitration_id=0x100, is_extended_id=False, data=bytes(range(8)))
@@ -307,9 +316,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help='also create symlinks PREFIX0, PREFIX1, ... to the pty paths')
     ap.add_argument('--bench', action='store_true',
                     help='instead, measure round trip and throughput between two processes')
+    ap.add_argument('--bench-interface', default='slcan', choices=('slcan', 'slcan-fast'))
     args = ap.parse_args(argv)
     if args.bench:
-        for key, value in bench().items():
+        for key, value in bench(interface=args.bench_interface).items():
             print(f'{key}: {value:.3f}' if isinstance(value, float) else f'{key}: {value}')
         return 0
     hub = PtyHub(args.ports)

@@ -1,0 +1,64 @@
+"""Opening python-can buses by name, plus `slcan-fast`: python-can's slcan without its costs.
+
+python-can 4.6's `slcan` reads one byte per `read()` call (two syscalls a byte, ~22 bytes a
+frame) and follows every write with pyserial's `flush()`, which is `tcdrain()`: on a pty
+that blocks until the other end has read the line. Through `pty_hub` that tops out near
+3000 received frames/s on this 2-core machine, too little for a 1 kHz loop polling two
+axes. `FastSlcanBus` keeps the stock class (same wire format, same constructor arguments)
+and replaces only `_read` (read whatever is waiting, split lines in the buffer) and
+`_write` (no drain). Use it with `open_bus('slcan-fast', path)`; `open_bus('slcan', ...)`
+is the stock interface.
+"""
+from __future__ import annotations
+
+import os
+import re
+import select
+import time
+from typing import Any
+
+import can
+from can.exceptions import error_check
+from can.interfaces.slcan import slcanBus
+
+_LINE_END = re.compile(rb'[\r\a]')
+
+
+class FastSlcanBus(slcanBus):
+    """slcan with buffered reads and undrained writes; otherwise python-can's slcanBus."""
+
+    def _write(self, string: str) -> None:
+        with error_check('Could not write to serial device'):
+            self.serialPortOrig.write(string.encode() + self.LINE_TERMINATOR)
+
+    def _read(self, timeout: float | None) -> str | None:
+        buf = self._buffer
+        fd = self.serialPortOrig.fileno()
+        deadline = None if timeout is None else time.monotonic() + timeout
+        with error_check('Could not read from serial device'):
+            while True:
+                end = _LINE_END.search(buf)
+                if end is not None:
+                    line = buf[:end.end()].decode()
+                    del buf[:end.end()]
+                    return line
+                left = None if deadline is None else max(0.0, deadline - time.monotonic())
+                ready, _, _ = select.select([fd], [], [], left)
+                if not ready:
+                    return None
+                chunk = os.read(fd, 65536)
+                if not chunk:
+                    return None
+                buf += chunk
+
+
+def open_bus(interface: str, channel: str, bitrate: int | None = None,
+             **kwargs: Any) -> can.BusABC:
+    """A python-can bus; slcan variants skip the 2 s post-open sleep a pty does not need."""
+    if interface in ('slcan', 'slcan-fast'):
+        kwargs.setdefault('sleep_after_open', 0.0)
+    if bitrate:
+        kwargs['bitrate'] = bitrate
+    if interface == 'slcan-fast':
+        return FastSlcanBus(channel, **kwargs)
+    return can.Bus(interface=interface, channel=channel, **kwargs)
