@@ -3,6 +3,7 @@ import argparse
 from dataclasses import replace
 import itertools
 import math
+import threading
 
 import can
 import pytest
@@ -11,6 +12,7 @@ from fdtsmc_ros.can import protocol as p
 from fdtsmc_ros.can.arming import ArmingSequence, ArmPhase
 from fdtsmc_ros.can.axis_monitor import AxisMonitor
 from fdtsmc_ros.can.emulator import EmulatorConfig, OdriveEmulator, main, parse_fault
+from fdtsmc_ros.can.rig_units import RigGeometry, clamp_torque
 
 CL, IDLE = p.AxisState.CLOSED_LOOP_CONTROL, p.AxisState.IDLE
 _channels = itertools.count()
@@ -305,3 +307,43 @@ def test_cli_help_and_fault_parsing(capsys) -> None:
     assert parse_fault('encoder-stall@2.5') == ('encoder-stall', 2.5)
     with pytest.raises(argparse.ArgumentTypeError):
         parse_fault('meteor@1')
+
+
+def test_rig_units_invert_the_emulator(rig_factory) -> None:
+    geo = RigGeometry(cpr=2000, r_pulley_m=0.02, gear_ratio=3.0, cart_sign=-1, pole_sign=-1)
+    rig = rig_factory(initial_state=(0.3, 0.0, 0.05, 0.0), cpr=2000, r_pulley_m=0.02,
+                      gear_ratio=3.0, cart_sign=-1, pole_sign=-1)
+    assert geo.cart_position(rig.emu.linear_count(0)) == pytest.approx(0.05, abs=2.1e-5)
+    assert geo.pole_angle(rig.emu.linear_count(1)) == pytest.approx(0.3, abs=3.2e-3)
+    rig.arm()
+    tau = geo.torque_for_force(2.0)
+    assert tau == pytest.approx(-2.0 * 0.02 / 3.0)
+    rig.send(p.set_input_torque(0, tau))
+    rig.run(rig.emu.t + 0.002)
+    assert rig.emu.cart_force() == pytest.approx(2.0, rel=1e-6)
+    assert geo.force_for_torque(tau) == pytest.approx(2.0)
+    assert clamp_torque(5.0, 1.0, 0.03, 10.0) == pytest.approx(0.3)
+    assert clamp_torque(-0.5, 0.2, 0.03, 10.0) == -0.2
+    assert clamp_torque(math.nan, 1.0, 0.03, 10.0) == 0.0
+
+
+def test_cli_runs_with_injected_fault_on_virtual_bus() -> None:
+    host = can.Bus(interface='virtual', channel='emu-cli')
+    worker = threading.Thread(target=main, args=(
+        ['--interface', 'virtual', '--channel', 'emu-cli', '--duration', '0.8',
+         '--inject', 'drive-error@0.35'],))
+    worker.start()
+    beats = []
+    while True:
+        alive = worker.is_alive()
+        msg = host.recv(0.05)
+        if msg is None and not alive:
+            break
+        if msg is not None and msg.arbitration_id == 0x001:
+            beats.append(p.decode(msg))
+    worker.join()
+    host.shutdown()
+    errors = [b.axis_error for b in beats]
+    assert 5 <= len(beats) <= 9
+    assert errors[0] == 0 and errors[-1] == p.AxisError.MOTOR_FAILED
+    assert errors.index(p.AxisError.MOTOR_FAILED) in (3, 4)       # after 0.35 s, 100 ms apart

@@ -454,8 +454,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                   track_half_length_m=args.track_half_length, kt_nm_per_a=args.kt,
                   gear_ratio=args.gear_ratio, r_pulley_m=args.r_pulley)
     stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: stop.set())
     if args.duration > 0:
         timer = threading.Timer(args.duration, stop.set)
         timer.daemon = True
