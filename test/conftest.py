@@ -20,3 +20,16 @@ def ros_env() -> dict[str, str]:
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     env['PYTHONUNBUFFERED'] = '1'
     return env
+
+
+@pytest.fixture
+def ros_node():
+    """A plain rclpy node in this test process (the test runs inside the private namespace)."""
+    rclpy = pytest.importorskip('rclpy')
+    rclpy.init()
+    node = rclpy.create_node(f'test_probe_{os.getpid()}')
+    try:
+        yield node
+    finally:
+        node.destroy_node()
+        rclpy.shutdown()

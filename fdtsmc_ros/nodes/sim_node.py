@@ -145,6 +145,7 @@ class SimNode(Node):
             self._truth.header.stamp = stamp
             self._truth.position = [x[i] for _, i in self._order]
             self._truth.velocity = [x[i + 1] for _, i in self._order]
+            self._truth.effort = effort  # non-empty: some readers reject a trailing empty array
             self.truth_pub.publish(self._truth)
 
     def close(self) -> None:

@@ -1,0 +1,143 @@
+"""``recorder_node`` (node ``mcap_recorder``): record topics to a rosbag2 MCAP bag directory.
+
+Subscriptions are raw (``raw=True``): the CDR bytes rclpy receives go straight into the bag
+(fdtsmc_ros.bag.writer), never deserialised. Topics are matched as they appear on the
+graph; each is subscribed with a QoS compatible with its publishers (reliable only if all
+of them are) and a deep queue, and their offered QoS profiles go into the metadata, as
+``ros2 bag record`` does. SIGINT/SIGTERM finalise the bag; a crash leaves every complete
+chunk readable (``fdtsmc bag recover``).
+"""
+from __future__ import annotations
+
+from datetime import datetime
+import importlib
+import sys
+import time
+
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from fdtsmc_ros.bag.errors import BagError
+from fdtsmc_ros.bag.writer import BagWriter, qos_profile, qos_profiles_yaml
+from fdtsmc_ros.nodes.common import StartupError, declare, print_help, run, wants_help
+
+NODE_NAME = 'mcap_recorder'
+DEFAULT_TOPICS = ['/joint_states', '/effort_controller/commands', '/fdtsmc_controller/status',
+                  '/diagnostics']
+PARAMS = {
+    'topics': (DEFAULT_TOPICS, 'topics to record'),
+    'output': ('', 'bag directory to create (default rosbag2_YYYY_MM_DD-HH_MM_SS)'),
+    'compression': ('zstd', 'chunk compression: zstd, lz4 or none'),
+    'max_bag_size': (0, 'split files at this many bytes (0: never)'),
+    'max_bag_duration': (0.0, 'split files after this many seconds (0: never)'),
+    'queue_depth': (1000, 'subscription queue depth per topic'),
+    'discovery_period': (0.2, 'how often to look for the topics on the graph, s'),
+}
+
+
+def message_class(type_name: str):
+    """The Python class of 'pkg/msg/Name'."""
+    pkg, _, name = type_name.split('/')
+    return getattr(importlib.import_module(f'{pkg}.msg'), name)
+
+
+def _policy_name(value) -> str:
+    return value.name.lower() if hasattr(value, 'name') else str(value)
+
+
+class RecorderNode(Node):
+    def __init__(self) -> None:
+        super().__init__(NODE_NAME)
+        v = {k: declare(self, k, d, text, read_only=True) for k, (d, text) in PARAMS.items()}
+        output = v['output'] or datetime.now().strftime('rosbag2_%Y_%m_%d-%H_%M_%S')
+        try:
+            self.writer = BagWriter(output, compression=v['compression'],
+                                    max_file_size=int(v['max_bag_size']),
+                                    max_file_duration_ns=int(v['max_bag_duration'] * 1e9))
+        except BagError as exc:
+            raise StartupError(f'{NODE_NAME}: {exc}') from exc
+        self.wanted = list(v['topics'])
+        self.depth = int(v['queue_depth'])
+        self.subs: dict[str, object] = {}
+        self.received = 0
+        self.failed: str | None = None
+        self._now_ns = time.time_ns
+        self.create_timer(float(v['discovery_period']), self._discover)
+        # A chunk closes only when a message arrives after its duration; flushing once a
+        # second bounds what a crash of an idle recorder can lose.
+        self.create_timer(1.0, self._flush)
+        self._discover()
+        self.get_logger().info(f'recording {self.wanted} to {self.writer.path}')
+
+    def _discover(self) -> None:
+        graph = dict(self.get_topic_names_and_types())
+        for topic in self.wanted:
+            if topic in self.subs or topic not in graph:
+                continue
+            type_name = graph[topic][0]
+            infos = self.get_publishers_info_by_topic(topic)
+            if not infos:
+                continue
+            offered = [qos_profile(reliability=_policy_name(i.qos_profile.reliability),
+                                   durability=_policy_name(i.qos_profile.durability),
+                                   depth=i.qos_profile.depth) for i in infos]
+            reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE
+                           for i in infos)
+            qos = QoSProfile(depth=self.depth, history=HistoryPolicy.KEEP_LAST,
+                             reliability=ReliabilityPolicy.RELIABLE if reliable
+                             else ReliabilityPolicy.BEST_EFFORT,
+                             durability=DurabilityPolicy.VOLATILE)
+            try:
+                cls = message_class(type_name)
+                self.writer.add_topic(topic, type_name, qos_profiles_yaml(offered))
+            except (BagError, ImportError, AttributeError, ValueError) as exc:
+                self.get_logger().error(f'cannot record {topic} ({type_name}): {exc}')
+                self.subs[topic] = None
+                continue
+            self.subs[topic] = self.create_subscription(
+                cls, topic, self._writer_for(topic), qos, raw=True)
+            self.get_logger().info(f'recording {topic} [{type_name}], '
+                                   f"{'reliable' if reliable else 'best effort'}")
+
+    def _writer_for(self, topic: str):
+        write = self.writer.write
+        clock = self._now_ns
+
+        def on_message(data: bytes) -> None:
+            try:
+                write(topic, data, clock())
+                self.received += 1
+            except BagError as exc:
+                if self.failed is None:
+                    self.failed = f'recording stopped: {exc}'
+        return on_message
+
+    def _flush(self) -> None:
+        try:
+            self.writer.flush()
+        except BagError as exc:
+            if self.failed is None:
+                self.failed = f'recording stopped: {exc}'
+
+    def close(self) -> None:
+        try:
+            self.writer.close()
+        except BagError as exc:
+            self.get_logger().error(f'could not finalise {self.writer.path}: {exc}')
+            return
+        counts = {t: e.message_count for t, e in self.writer.topics.items()}
+        self.get_logger().info(f'bag {self.writer.path} closed: {self.received} messages '
+                               f'{counts}')
+
+
+def main(args: list[str] | None = None) -> int:
+    argv = sys.argv if args is None else args
+    if wants_help(argv):
+        print_help('recorder_node', NODE_NAME, __doc__,
+                   {k: f'{text} [default {d!r}]' for k, (d, text) in PARAMS.items()})
+        return 0
+    return run(RecorderNode, argv)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

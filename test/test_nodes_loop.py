@@ -1,0 +1,47 @@
+"""Sim and controller as separate processes over real DDS: the pole is balanced."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from rosproc import CONFIG, CONTROLLER, SIM, nodes, spin_until
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from fdtsmc_ros.core.joints import STATUS_FIELDS
+from fdtsmc_ros.nodes.common import sensor_qos
+
+PARAMS = ['--params-file', str(CONFIG / 'cartpole_sim.yaml')]
+F = {name: i for i, name in enumerate(STATUS_FIELDS)}
+
+
+def test_closed_loop_balances_from_paper_x0(ros_node):
+    truth: list[list[float]] = []
+    status: list[list[float]] = []
+    sensed: list[list[float]] = []
+    ros_node.create_subscription(JointState, '/cartpole_sim/ground_truth',
+                                 lambda m: truth.append(list(m.position)), sensor_qos(100))
+    ros_node.create_subscription(JointState, '/joint_states',
+                                 lambda m: sensed.append(list(m.position)), sensor_qos(100))
+    ros_node.create_subscription(Float64MultiArray, '/fdtsmc_controller/status',
+                                 lambda m: status.append(list(m.data)), sensor_qos(100))
+    with nodes((SIM, PARAMS), (CONTROLLER, PARAMS)) as procs:
+        engaged = spin_until(ros_node, lambda: any(s[F['engaged']] == 1.0 for s in status), 20)
+        assert engaged, procs[1].output()
+        n0 = len(truth)
+        assert spin_until(ros_node, lambda: len(truth) > n0 + 12000, 30), procs[0].output()
+    x = np.array(truth)          # [cart, pole] as published
+    tail = x[-2000:]             # the last ~2 s of 12 s
+    assert np.max(np.abs(tail[:, 1])) < 0.05, tail[:, 1]
+    assert np.max(np.abs(tail[:, 0])) < 1.0
+    # Started at the paper's x0, not somewhere convenient; engaged there.
+    assert 'from x0 = [-0.5235987755982988, 0.0, 0.0, 0.0]' in procs[0].output()
+    assert 'waiting -> engaged: pole at -0.52' in procs[1].output(), procs[1].output()
+    u = np.array([s[F['u']] for s in status])
+    assert np.all(np.isfinite(u)) and np.max(np.abs(u)) <= 40.0 + 1e-9
+    assert np.max(np.abs(u)) > 1.0
+    # Published pole angles are whole encoder counts.
+    q = 2 * math.pi / 500
+    pole = np.array([s[1] for s in sensed])
+    np.testing.assert_allclose(pole / q, np.round(pole / q), atol=1e-9)
+    assert procs[0].returncode == 0 and procs[1].returncode == 0

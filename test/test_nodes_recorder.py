@@ -1,0 +1,70 @@
+"""The recorder node writes bags an independent reader (rosbags, mcap_ros2) reads back whole."""
+from __future__ import annotations
+
+from pathlib import Path
+import signal
+
+from mcap_ros2.reader import read_ros2_messages
+import pytest
+from rosbags.highlevel import AnyReader
+from rosproc import RECORDER, NodeProcess, spin_for, spin_until
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+import yaml
+
+from fdtsmc_ros.nodes.common import reliable_qos, sensor_qos
+
+
+@pytest.mark.parametrize('sig,n', [(signal.SIGINT, 2000), (signal.SIGTERM, 500)])
+def test_recorder_is_lossless_and_finalised_on_signal(ros_node, tmp_path: Path, sig, n):
+    bag = tmp_path / 'run'
+    rec = NodeProcess(RECORDER, ['-p', f'output:={bag}', '-p',
+                                 'topics:=[/joint_states,/effort_controller/commands]'])
+    js = ros_node.create_publisher(JointState, '/joint_states', sensor_qos(1000))
+    eff = ros_node.create_publisher(Float64MultiArray, '/effort_controller/commands',
+                                    reliable_qos(1000))
+    # Wait until the recorder is subscribed to both topics.
+    assert spin_until(ros_node, lambda: js.get_subscription_count() > 0
+                      and eff.get_subscription_count() > 0, 20), rec.output()
+    spin_for(ros_node, 0.5)
+    msg = JointState()
+    msg.name = ['slider_to_cart', 'cart_to_pole']
+    for k in range(n):
+        msg.header.stamp.sec, msg.header.stamp.nanosec = 100 + k // 1000, (k % 1000) * 1000000
+        msg.position = [k * 1e-3, -k * 1e-4]
+        js.publish(msg)
+        if k % 10 == 0:
+            eff.publish(Float64MultiArray(data=[float(k)]))
+        spin_for(ros_node, 0.001)
+    spin_for(ros_node, 1.0)
+    assert rec.stop(sig) == 0, rec.output()
+    assert 'closed' in rec.output()
+
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert meta['version'] == 9 and meta['storage_identifier'] == 'mcap'
+    counts = {t['topic_metadata']['name']: t['message_count']
+              for t in meta['topics_with_message_count']}
+    assert counts == {'/joint_states': n, '/effort_controller/commands': n // 10}
+    qos = {t['topic_metadata']['name']: t['topic_metadata']['offered_qos_profiles']
+           for t in meta['topics_with_message_count']}
+    assert qos['/joint_states'][0]['reliability'] == 'best_effort'
+    assert qos['/effort_controller/commands'][0]['reliability'] == 'reliable'
+
+    # Independent reader 1: rosbags, deserialising with the schemas stored in the bag.
+    positions, efforts = [], []
+    with AnyReader([bag]) as reader:
+        for conn, _, raw in reader.messages():
+            m = reader.deserialize(raw, conn.msgtype)
+            if conn.topic == '/joint_states':
+                positions.append((m.header.stamp.sec, m.header.stamp.nanosec, list(m.position)))
+            else:
+                efforts.append(m.data[0])
+    assert len(positions) == n
+    assert positions[456] == (100, 456000000, [0.456, pytest.approx(-0.0456)])
+    assert efforts == [float(k) for k in range(0, n, 10)]
+
+    # Independent reader 2: mcap_ros2 on the bare .mcap file (profile ros2, ros2msg schemas).
+    files = sorted(bag.glob('*.mcap'))
+    assert len(files) == 1
+    seen = [(m.channel.topic, m.schema.name) for m in read_ros2_messages(str(files[0]))]
+    assert seen.count(('/joint_states', 'sensor_msgs/msg/JointState')) == n

@@ -1,0 +1,75 @@
+"""Engage window, disengage window, track limits and stale sensing, driven by a real publisher."""
+from __future__ import annotations
+
+import time
+
+from rosproc import CONFIG, CONTROLLER, nodes, spin_for, spin_until
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from fdtsmc_ros.core.joints import STATUS_FIELDS
+from fdtsmc_ros.nodes.common import reliable_qos, sensor_qos
+
+F = {name: i for i, name in enumerate(STATUS_FIELDS)}
+RIG = ['--params-file', str(CONFIG / 'rig.yaml')]   # engage 0.1 rad, disengage 0.5, track 0.35
+
+
+class FakeRig:
+    """Publishes joint states the way the sim or the CAN bridge would, from the test."""
+
+    def __init__(self, node):
+        self.node = node
+        self.pub = node.create_publisher(JointState, '/joint_states', sensor_qos())
+        self.efforts: list[float] = []
+        self.status: list[list[float]] = []
+        node.create_subscription(Float64MultiArray, '/effort_controller/commands',
+                                 lambda m: self.efforts.append(m.data[0]), reliable_qos(100))
+        node.create_subscription(Float64MultiArray, '/fdtsmc_controller/status',
+                                 lambda m: self.status.append(list(m.data)), sensor_qos(100))
+
+    def hold(self, pole: float, cart: float, seconds: float, rate: float = 500.0) -> None:
+        msg = JointState()
+        msg.name = ['slider_to_cart', 'cart_to_pole']
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            msg.header.stamp = self.node.get_clock().now().to_msg()
+            msg.position = [cart, pole]
+            self.pub.publish(msg)
+            spin_for(self.node, 1.0 / rate)
+
+    def recent(self, n: int = 50) -> list[list[float]]:
+        return self.status[-n:]
+
+
+def test_engage_disengage_track_and_stale(ros_node):
+    rig = FakeRig(ros_node)
+    with nodes((CONTROLLER, RIG)) as procs:
+        assert spin_until(ros_node, lambda: len(rig.status) > 10, 20), procs[0].output()
+        assert all(s[F['u']] == 0.0 for s in rig.status)    # waiting: no joint state yet
+        rig.hold(pole=0.3, cart=0.0, seconds=1.0)          # outside the 0.1 rad engage window
+        assert all(s[F['engaged']] == 0.0 and s[F['u']] == 0.0 for s in rig.recent())
+        rig.hold(pole=0.05, cart=0.0, seconds=1.0)         # raised by hand into the window
+        recent = rig.recent()
+        assert all(s[F['engaged']] == 1.0 for s in recent)
+        assert all(abs(s[F['u']]) > 0.1 for s in recent)
+        rig.hold(pole=0.3, cart=0.0, seconds=0.5)          # inside the wider disengage window
+        assert all(s[F['engaged']] == 1.0 for s in rig.recent(20))
+        rig.hold(pole=0.6, cart=0.0, seconds=0.5)          # past it: let go
+        assert all(s[F['engaged']] == 0.0 and s[F['u']] == 0.0 for s in rig.recent())
+        rig.hold(pole=0.05, cart=0.0, seconds=0.5)
+        assert rig.recent(1)[0][F['engaged']] == 1.0
+        rig.hold(pole=0.05, cart=0.4, seconds=0.5)         # past the 0.35 m track limit
+        assert all(s[F['engaged']] == 0.0 and s[F['u']] == 0.0 for s in rig.recent())
+        rig.hold(pole=0.05, cart=0.0, seconds=0.5)
+        assert rig.recent(1)[0][F['engaged']] == 1.0
+        n = len(rig.efforts)
+        spin_for(ros_node, 0.5)                            # sensor goes silent
+        after = rig.efforts[n:]
+        # stale after 5 periods at 500 Hz (10 ms); allow the few already in flight
+        assert len(after) > 100 and all(u == 0.0 for u in after[10:])
+        assert rig.recent(1)[0][F['engaged']] == 0.0
+    log = procs[0].output()
+    for text in ('idle -> engaged: pole at +0.050 rad inside the engage window',
+                 'left the disengage window +-0.500 rad', 'past the track limit +-0.350 m',
+                 'engaged -> stale: joint states stale'):
+        assert text in log, log
