@@ -220,3 +220,15 @@ def test_bus_load() -> None:
     # 1 kHz: 3000 data frames + 2 x (10 + 100) cyclic at 135 bits, 2000 RTR polls at 55 bits.
     assert p.bridge_bus_load(1000, 1_000_000) == pytest.approx((3220 * 135 + 2000 * 55) / 1e6)
     assert p.bridge_bus_load(1000, 1_000_000, rtr_polls=False) == pytest.approx(0.4347)
+
+
+def test_can_layer_imports_without_ros() -> None:
+    import subprocess
+    import sys
+    code = ('import sys, importlib\n'
+            'for m in ("protocol", "axis_monitor", "arming", "rig_units", "emulator", '
+            '"pty_hub", "buses", "loop_bench"):\n'
+            '    importlib.import_module("fdtsmc_ros.can." + m)\n'
+            'print(sorted(k for k in sys.modules if k.split(".")[0] == "rclpy"))')
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == '[]'
