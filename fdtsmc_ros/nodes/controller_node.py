@@ -8,7 +8,6 @@ refused value changes nothing and an accepted one takes effect at the next step.
 """
 from __future__ import annotations
 
-import math
 import sys
 import threading
 import time
@@ -21,7 +20,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from fdtsmc_ros.core.config import CONTROLLER_PARAMS, PARAM_NAMES, controller_config
-from fdtsmc_ros.core.integrate import saturate
+from fdtsmc_ros.core.control_core import ControlCore
 from fdtsmc_ros.core.joints import STATE_JOINTS, STATUS_FIELDS
 from fdtsmc_ros.core.params import ParameterError
 from fdtsmc_ros.core.supervisor import ENGAGED, Supervisor
@@ -57,12 +56,10 @@ class ControllerNode(Node):
         except ParameterError as exc:
             raise StartupError(f'{NODE_NAME}: bad parameter: {exc}') from exc
         self._lock = threading.Lock()
-        self._build(self.config, keep_state=False)
+        self.core = ControlCore(self.config)
         self.supervisor = Supervisor(self.config.safety)
         self._sample = None       # (receive perf time, stamp s, x1 position, x3 position)
         self._index = None        # cached (names tuple, i1, i3)
-        self._last_used = None    # stamp of the last sample fed to the estimators
-        self._state = (0.0, 0.0, 0.0, 0.0)
         self._last_tick = None
         self._compute = 0.0
         self.effort_pub = self.create_publisher(Float64MultiArray, EFFORT_TOPIC, reliable_qos())
@@ -112,27 +109,13 @@ class ControllerNode(Node):
         old = self.config
         new = controller_config(self._values())
         with self._lock:
-            self._build(new, keep_state=True)
+            self.core.reconfigure(new)
+            self.config = new
             self.supervisor.config = new.safety
         if new.rate_hz != old.rate_hz:
             self.loop.set_rate(new.rate_hz)
         for p in params:
             self.get_logger().info(f'parameter {p.name} set to {p.value!r}')
-
-    def _build(self, config, keep_state: bool) -> None:
-        """Swap in a new law; z history and velocity estimates carry over, so no glitch."""
-        law = config.make_law()
-        if keep_state and hasattr(self.law, '_z') and hasattr(law, '_z'):
-            law._z = self.law._z
-        if not keep_state or config.estimator != self.config.estimator \
-                or config.velocity_tau != self.config.velocity_tau:
-            est = config.make_estimators()
-            if keep_state:
-                for new_e, old_e in zip(est, self.estimators):
-                    new_e._prev, new_e._v = old_e._prev, old_e._v
-            self.estimators = est
-        self.law = law
-        self.config = config
 
     # --- sensing ------------------------------------------------------------------------
     def _on_joint_state(self, msg: JointState) -> None:
@@ -153,48 +136,23 @@ class ControllerNode(Node):
         stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
         self._sample = (time.perf_counter(), stamp, pos[idx[1]], pos[idx[2]])
 
-    def _measure(self, sample) -> tuple[float, float, float, float]:
-        """Positions as whole encoder counts, rates by the estimator over the stamp interval."""
-        _, stamp, p1, p3 = sample
-        if stamp == self._last_used:
-            return self._state
-        c = self.config
-        if c.system == 'cartpole':
-            p1 = round(p1 / c.pole_encoder.step) * c.pole_encoder.step
-            p3 = round(p3 / c.cart_encoder.step) * c.cart_encoder.step
-        dt = stamp - self._last_used if self._last_used is not None else 0.0
-        if dt <= 0.0 and self._last_used is not None:
-            dt = 1.0 / c.rate_hz
-        e1, e3 = self.estimators
-        v1 = e1.update(p1, dt)
-        v3 = e3.update(p3, dt)
-        self._last_used = stamp
-        self._state = (p1, v1, p3, v3)
-        return self._state
-
     # --- the loop -----------------------------------------------------------------------
     def _tick(self, now: float) -> None:
         t0 = time.perf_counter()
         period = now - self._last_tick if self._last_tick is not None else 0.0
         self._last_tick = now
         sample = self._sample
-        u = 0.0
-        diag = None
         with self._lock:
-            law, config = self.law, self.config
+            core = self.core
             if sample is None:
                 state = self.supervisor.update(now, None, 0.0, 0.0)
-                x = self._state
+                x = core.state
+                sample_stamp = float('nan')
             else:
-                x = self._measure(sample)
+                _, sample_stamp, p1, p3 = sample
+                x = core.measure(sample_stamp, p1, p3)
                 state = self.supervisor.update(now, sample[0], x[0], x[2])
-            if state == ENGAGED:
-                u, diag = law.step(x, 1.0 / config.rate_hz)
-                u = saturate(u, config.gains.u_max)
-                if not math.isfinite(u):
-                    u = 0.0
-            elif self._last_state == ENGAGED:
-                law.reset()
+            u, d = core.act(x, state == ENGAGED)
         if state != self._last_state:
             self.get_logger().info(f'state {self._last_state} -> {state}: '
                                    f'{self.supervisor.reason}')
@@ -205,9 +163,9 @@ class ControllerNode(Node):
         self._compute = compute
         stamp = self.get_clock().now().nanoseconds * 1e-9
         age = (now - sample[0]) if sample is not None else float('nan')
-        d = diag or {'sigma1': 0.0, 'sigma2': 0.0, 'z': 0.0}
-        self._status.data = [stamp, x[0], x[1], x[2], x[3], u, d['sigma1'], d['sigma2'],
-                             d['z'], 1.0 if state == ENGAGED else 0.0, period, compute, age]
+        self._status.data = [stamp, sample_stamp, x[0], x[1], x[2], x[3], u, d['sigma1'],
+                             d['sigma2'], d['z'], 1.0 if state == ENGAGED else 0.0, period,
+                             compute, age]
         self.status_pub.publish(self._status)
 
     def _publish_diagnostics(self) -> None:

@@ -1,0 +1,76 @@
+"""The controller's per-tick computation, without ROS: measure, then act.
+
+The node calls it every period; ``fdtsmc bag replay-controller`` calls the same code over a
+recorded sensor stream, which is why a replay with the same parameters reproduces the
+recorded effort bit for bit.
+"""
+from __future__ import annotations
+
+import math
+
+from fdtsmc_ros.core.config import ControllerConfig
+from fdtsmc_ros.core.integrate import saturate
+
+ZERO_DIAG = {'sigma1': 0.0, 'sigma2': 0.0, 'z': 0.0}
+
+
+class ControlCore:
+    def __init__(self, config: ControllerConfig) -> None:
+        self.config = config
+        self.law = config.make_law()
+        self.estimators = config.make_estimators()
+        self._stamp: float | None = None
+        self.state = (0.0, 0.0, 0.0, 0.0)
+        self._engaged = False
+
+    def reconfigure(self, config: ControllerConfig) -> None:
+        """Swap in a new law; z history and velocity estimates carry over, so no glitch."""
+        law = config.make_law()
+        if hasattr(self.law, '_z') and hasattr(law, '_z'):
+            law._z = self.law._z
+        if (config.estimator, config.velocity_tau) != (self.config.estimator,
+                                                       self.config.velocity_tau):
+            est = config.make_estimators()
+            for new_e, old_e in zip(est, self.estimators):
+                new_e._prev, new_e._v = old_e._prev, old_e._v
+            self.estimators = est
+        self.law = law
+        self.config = config
+
+    def measure(self, stamp: float, p1: float, p3: float) -> tuple[float, float, float, float]:
+        """Positions as whole encoder counts, rates by the estimator over the stamp interval.
+
+        A sample already seen (same stamp) changes nothing: the rate is a first difference
+        over the sample period, not over the control period.
+        """
+        if stamp == self._stamp:
+            return self.state
+        c = self.config
+        if c.system == 'cartpole':
+            p1 = round(p1 / c.pole_encoder.step) * c.pole_encoder.step
+            p3 = round(p3 / c.cart_encoder.step) * c.cart_encoder.step
+        if self._stamp is None:
+            dt = 0.0
+        else:
+            dt = stamp - self._stamp
+            if dt <= 0.0:
+                dt = 1.0 / c.rate_hz
+        e1, e3 = self.estimators
+        self.state = (p1, e1.update(p1, dt), p3, e3.update(p3, dt))
+        self._stamp = stamp
+        return self.state
+
+    def act(self, x: tuple[float, float, float, float], engaged: bool
+            ) -> tuple[float, dict[str, float]]:
+        """Effort for this period: the law when engaged, else 0 (and a fresh z next time)."""
+        if not engaged:
+            if self._engaged:
+                self.law.reset()
+            self._engaged = False
+            return 0.0, ZERO_DIAG
+        self._engaged = True
+        u, diag = self.law.step(x, 1.0 / self.config.rate_hz)
+        u = saturate(u, self.config.gains.u_max)
+        if not math.isfinite(u):
+            u = 0.0
+        return u, diag
