@@ -52,6 +52,8 @@ setup(
             'sim_node = fdtsmc_ros.nodes.sim_node:main',
             'controller_node = fdtsmc_ros.nodes.controller_node:main',
             'recorder_node = fdtsmc_ros.nodes.recorder_node:main',
+            'player_node = fdtsmc_ros.nodes.player_node:main',
+            'can_bridge_node = fdtsmc_ros.nodes.can_bridge_node:main',
         ],
     },
 )
