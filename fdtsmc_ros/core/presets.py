@@ -54,8 +54,8 @@ TUNED: dict[str, dict[str, Gains]] = {
             lambda1=20.0, lambda2=5.28, lambda3=3.59, lambda4=0.173, k1=0.409, k2=0.0856,
             K=2.19, phi1=1.09, phi_z=1.88),
         'FDTSMC13': PRINTED['tora']['FDTSMC13'].with_values(
-            lambda1=5.64, lambda3=2.34, lambda4=0.302, k1=0.423, k2=0.0129, K=1.01, phi1=1.04,
-            phi_z=0.506),
+            lambda1=100.0, lambda3=2.33, lambda4=0.17, k1=0.108, k2=0.0571, K=1.63, phi1=0.868,
+            phi_z=10.0),
     },
 }
 
@@ -81,3 +81,9 @@ def recommended(system: str, law: str) -> tuple[str, Gains]:
     if law in PRINTED[system]:
         return 'printed', PRINTED[system][law]
     return 'tuned', BASELINES[system][law]
+
+# Rig defaults (README "Realistic sensing"): Table 1 plant, 500 count/rev encoders.
+# Found by fdtsmc_ros.paper.study.optimise; the study reports what they reach.
+RIG: dict[str, Gains] = {'FDTSMC13': PRINTED['cartpole']['FDTSMC13']}
+RIG_SENSING: dict[str, object] = {'centred': True, 'estimator': 'lowpass', 'tau': 0.02}
+RIG_RATE_HZ = 200

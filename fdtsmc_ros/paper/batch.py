@@ -44,8 +44,12 @@ def stack_gains(gains: Sequence[Gains]) -> Gains:
 
 def rollout(plant: Plant, law: str, gains: Sequence[Gains], x0: Sequence[float],
             duration: float, control_rate: float = 1000.0, physics_dt: float = 1e-3,
-            disturbance: Disturbance | None = None, band: float = SETTLE_BAND) -> BatchResult:
-    """Run every gain set from x0; metrics as ``core.metrics`` computes them, online."""
+            disturbance: Disturbance | Sequence[Disturbance] | None = None,
+            band: float = SETTLE_BAND) -> BatchResult:
+    """Run every gain set from x0; metrics as ``core.metrics`` computes them, online.
+
+    ``disturbance`` is one for all runs or one per run (to score a set over several seeds).
+    """
     n = len(gains)
     g = stack_gains(gains)
     core = make_core(NUMPY_OPS, plant, law, g)
@@ -53,7 +57,7 @@ def rollout(plant: Plant, law: str, gains: Sequence[Gains], x0: Sequence[float],
     substeps = max(1, round(period / physics_dt))
     h = period / substeps
     steps = int(round(duration * control_rate)) + 1
-    d_of_t = (disturbance or Disturbance()).sampler()
+    d_of_t = batch_sampler(disturbance, n)
     u_max = g.u_max
     x = [np.full(n, float(v)) for v in x0]
     z = np.zeros(n)
@@ -88,6 +92,23 @@ def rollout(plant: Plant, law: str, gains: Sequence[Gains], x0: Sequence[float],
     settle = np.where(settled, (last_out + 1) * period, np.nan)
     tail = np.where(finite, tail, np.inf)
     return BatchResult(settle, peak, tv / max(duration, period), tail, np.stack(x, axis=1))
+
+
+def batch_sampler(disturbance, n: int):
+    """A function of t giving (d1, d2): scalars for one Disturbance, arrays (N,) for a list."""
+    if disturbance is None or isinstance(disturbance, Disturbance):
+        return (disturbance or Disturbance()).sampler()
+    if len(disturbance) != n:
+        raise ValueError('one disturbance per run')
+    tones = [d.tones() if d.bound else [[(0.0, 0.0, 0.0)] * 3] * 2 for d in disturbance]
+    arr = np.array(tones)  # (N, channel, tone, (a, w, phi))
+    bound = np.array([d.bound for d in disturbance])[:, None]
+    amp, w, phi = arr[..., 0], arr[..., 1], arr[..., 2]
+
+    def d(t: float):
+        v = bound * np.sum(amp * np.sin(w * t + phi), axis=-1)
+        return v[:, 0], v[:, 1]
+    return d
 
 
 def _rk4(rates, x, u, d1, d2, h, sin, cos):

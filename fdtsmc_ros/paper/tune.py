@@ -33,13 +33,17 @@ from fdtsmc_ros.paper.batch import rollout
 
 # Log-space search boxes: wide enough to hold the printed values with room either side.
 BOXES = {
-    'tora': {'lambda1': (0.05, 100), 'lambda2': (0.05, 100), 'lambda3': (0.05, 50),
+    'tora': {'lambda1': (0.05, 1000), 'lambda2': (0.05, 100), 'lambda3': (0.05, 50),
              'lambda4': (0.01, 50), 'k1': (0.01, 10), 'k2': (0.01, 10), 'K': (0.01, 5),
-             'phi1': (0.05, 10), 'phi_z': (0.02, 10)},
+             'phi1': (0.05, 10), 'phi_z': (0.02, 100)},
     'cartpole': {'lambda1': (0.1, 30), 'lambda2': (0.1, 30), 'lambda3': (0.05, 30),
                  'lambda4': (0.05, 30), 'k1': (0.05, 30), 'k2': (0.05, 30), 'K': (0.05, 20),
                  'phi1': (0.1, 20), 'phi_z': (0.1, 50)},
 }
+
+# Exponents move in linear space, inside (1, 2] so that every law's rule holds; rho in (0, 1).
+EXPONENTS = {'gamma1': (1.01, 2.0), 'gamma2': (1.01, 2.0), 'gamma3': (1.01, 2.0),
+             'gamma4': (1.01, 2.0), 'rho': (0.1, 0.95)}
 
 
 @dataclass(frozen=True)
@@ -61,16 +65,14 @@ class Problem:
     def x0(self):
         return CARTPOLE_X0 if self.system == 'cartpole' else TORA_X0
 
-    @property
-    def disturbance(self) -> Disturbance:
-        if self.system == 'cartpole':
-            return Disturbance(PAPER_DISTURBANCE_BOUND, 0)
-        return Disturbance()
+    seeds: tuple[int, ...] = (0,)
 
 
 PROBLEMS = {
     'tora': dict(duration=45.0, control_rate=100.0, peak_cap=3.0, tv_weight=0.0),
-    'cartpole': dict(duration=15.0, control_rate=500.0, peak_cap=40.0, tv_weight=0.02),
+    # Disturbance-driven cart wander decides cart-pole settling: score the mean over 4 seeds.
+    'cartpole': dict(duration=15.0, control_rate=500.0, peak_cap=40.0, tv_weight=0.02,
+                     seeds=(0, 1, 2, 3)),
 }
 
 
@@ -78,39 +80,45 @@ def problem(system: str, law: str) -> Problem:
     return Problem(system, law, **PROBLEMS[system])
 
 
-def tunable(system: str, law: str) -> list[str]:
-    """The positive gains this law reads (exponents, z_max, u_max excluded)."""
+def tunable(system: str, law: str, exponents: bool = True) -> list[str]:
+    """The gains this law reads that the search moves (z_max, u_max excluded)."""
     rules = rules_for(system, law)
-    return [name for name in BOXES[system] if name in rules]
+    names = [name for name in BOXES[system] if name in rules]
+    if exponents:
+        names += [name for name in EXPONENTS if name in rules]
+    return names
+
+
+def _box(system: str, name: str) -> tuple[float, float, bool]:
+    """(lo, hi, log-scaled) search interval of one gain."""
+    if name in EXPONENTS:
+        return (*EXPONENTS[name], False)
+    return (*BOXES[system][name], True)
 
 
 def cost(p: Problem, gains: list[Gains]) -> np.ndarray:
-    """Settling time (s); unsettled runs cost duration + 10 x their tail excursion."""
-    r = rollout(p.plant, p.law, gains, p.x0, p.duration, p.control_rate, 1.0 / p.control_rate,
-                p.disturbance)
+    """Settling time (s), mean over seeds; unsettled runs cost duration + 10 x tail excursion."""
+    bound = PAPER_DISTURBANCE_BOUND if p.system == 'cartpole' else 0.0
+    dists = [Disturbance(bound, s) for s in p.seeds for _ in gains]
+    r = rollout(p.plant, p.law, list(gains) * len(p.seeds), p.x0, p.duration, p.control_rate,
+                1.0 / p.control_rate, dists)
     c = np.where(np.isnan(r.settle_time_s), p.duration + 10.0 * np.minimum(r.tail_max, 10.0),
                  r.settle_time_s)
     c = c + 5.0 * np.maximum(0.0, r.peak_effort - p.peak_cap) + p.tv_weight * r.effort_tv_per_s
-    return np.where(np.isfinite(c), c, 1e6)
+    c = np.where(np.isfinite(c), c, 1e6)
+    return c.reshape(len(p.seeds), len(gains)).mean(axis=0)
 
 
-def differential_evolution(p: Problem, start: Gains, pop: int = 48, gens: int = 40,
-                           seed: int = 0, f: float = 0.7, cr: float = 0.9,
-                           log=None) -> tuple[Gains, float, list[float]]:
-    """rand/1/bin DE in log-gain space, whole population evaluated as one batch."""
-    names = tunable(p.system, p.law)
-    lo = np.log([BOXES[p.system][n][0] for n in names])
-    hi = np.log([BOXES[p.system][n][1] for n in names])
+def de_minimise(fun, lo: np.ndarray, hi: np.ndarray, x0: np.ndarray | None = None,
+                pop: int = 48, gens: int = 40, seed: int = 0, f: float = 0.7, cr: float = 0.9,
+                log=None) -> tuple[np.ndarray, float, list[float]]:
+    """rand/1/bin DE on a box; ``fun(X)`` scores a whole (pop, dim) population at once."""
     rng = np.random.default_rng(seed)
-    dim = len(names)
-
-    def to_gains(v):
-        return [start.with_values(**{n: float(math.exp(c)) for n, c in zip(names, row)})
-                for row in v]
-
+    dim = len(lo)
     x = lo + (hi - lo) * rng.random((pop, dim))
-    x[0] = np.clip(np.log([getattr(start, n) for n in names]), lo, hi)
-    fx = cost(p, to_gains(x))
+    if x0 is not None:
+        x[0] = np.clip(x0, lo, hi)
+    fx = fun(x)
     history = [float(fx.min())]
     for gen in range(gens):
         idx = np.array([rng.choice([j for j in range(pop) if j != i], 3, replace=False)
@@ -119,14 +127,50 @@ def differential_evolution(p: Problem, start: Gains, pop: int = 48, gens: int = 
         cross = rng.random((pop, dim)) < cr
         cross[np.arange(pop), rng.integers(0, dim, pop)] = True
         trial = np.clip(np.where(cross, mutant, x), lo, hi)
-        ft = cost(p, to_gains(trial))
+        ft = fun(trial)
         better = ft <= fx
         x[better], fx[better] = trial[better], ft[better]
         history.append(float(fx.min()))
         if log:
             log(f'gen {gen + 1}/{gens}: best {fx.min():.3f}')
-    best = to_gains(x[[int(np.argmin(fx))]])[0]
-    return validate(p.system, p.law, _rounded(best, names)), float(fx.min()), history
+    i = int(np.argmin(fx))
+    return x[i].copy(), float(fx[i]), history
+
+
+class GainSpace:
+    """Maps DE vectors to Gains: log space for gains, linear for exponents."""
+
+    def __init__(self, system: str, names: list[str], start: Gains,
+                 extra: dict[str, tuple[float, float, bool]] | None = None) -> None:
+        self.names = names
+        self.start = start
+        self.boxes = [(extra or {}).get(n) or _box(system, n) for n in names]
+        self.logs = [b[2] for b in self.boxes]
+        self.lo = np.array([math.log(b[0]) if b[2] else b[0] for b in self.boxes])
+        self.hi = np.array([math.log(b[1]) if b[2] else b[1] for b in self.boxes])
+
+    def encode(self, values: dict[str, float]) -> np.ndarray:
+        return np.array([math.log(values[n]) if lg else values[n]
+                         for n, lg in zip(self.names, self.logs)])
+
+    def decode(self, row: np.ndarray) -> dict[str, float]:
+        return {n: float(math.exp(c) if lg else c) for n, c, lg in zip(self.names, row, self.logs)}
+
+    def gains(self, rows: np.ndarray) -> list[Gains]:
+        return [self.start.with_values(**{k: v for k, v in self.decode(r).items()
+                                          if hasattr(self.start, k)}) for r in rows]
+
+
+def differential_evolution(p: Problem, start: Gains, pop: int = 48, gens: int = 40,
+                           seed: int = 0, log=None) -> tuple[Gains, float, list[float]]:
+    """DE over the law's tunable gains, the printed/recommended set seeding the population."""
+    names = tunable(p.system, p.law)
+    space = GainSpace(p.system, names, start)
+    x0 = space.encode({n: getattr(start, n) for n in names})
+    best, c, history = de_minimise(lambda x: cost(p, space.gains(x)), space.lo, space.hi, x0,
+                                   pop, gens, seed, log=log)
+    g = space.gains(best[None, :])[0]
+    return validate(p.system, p.law, _rounded(g, names)), c, history
 
 
 def _rounded(g: Gains, names: list[str]) -> Gains:
