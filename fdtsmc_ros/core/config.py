@@ -162,6 +162,8 @@ SIM_PARAMS: tuple[Param, ...] = (
     Param('publish_ground_truth', True, 'also publish the true state on ~/ground_truth'),
     Param('track_limit', 10.0, 'hard stops of the cart, m (velocity zeroed there)'),
     Param('hold_until_command', True, 'hold x0 until the first effort command arrives'),
+    Param('wait_for_subscribers', 0, 'also hold x0 until /joint_states has this many '
+          'subscribers (the demo: controller and recorder)', 0, 100),
 )
 SIM_DEFAULTS = {p.name: p.default for p in SIM_PARAMS}
 
@@ -181,6 +183,7 @@ class SimConfig:
     publish_ground_truth: bool
     track_limit: float
     hold_until_command: bool
+    wait_for_subscribers: int
 
 
 def sim_config(values: dict[str, Any]) -> SimConfig:
@@ -209,7 +212,7 @@ def sim_config(values: dict[str, Any]) -> SimConfig:
                      POSITIVE.check('command_timeout', v['command_timeout']),
                      bool(v['publish_ground_truth']),
                      POSITIVE.check('track_limit', v['track_limit']),
-                     bool(v['hold_until_command']))
+                     bool(v['hold_until_command']), int(v['wait_for_subscribers']))
 
 
 def _finite(a: float) -> bool:

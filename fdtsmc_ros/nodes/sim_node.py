@@ -84,6 +84,7 @@ class SimNode(Node):
             self.k = 0
             self._ticks = 0
             self._command = None
+            self._holding = True
 
     def _on_reset(self, request, response):
         self._reset_state()
@@ -115,8 +116,12 @@ class SimNode(Node):
             self._ticks += 1
             if self._ticks % c.publish_every == 1 or c.publish_every == 1:
                 self._publish(self._force(now))
-            if c.hold_until_command and self._command is None:
-                return  # x0 held, still published, until a controller speaks
+            if self._holding:
+                if (c.hold_until_command and self._command is None) or \
+                        self.pub.get_subscription_count() < c.wait_for_subscribers:
+                    return  # x0 held, still published, until a controller (and all) listen
+                self._holding = False
+                self.get_logger().info('released from x0')
             u = self._force(now)
             d1, d2 = self._disturb(self.t)
             x = rk4_scalar(c.plant.rates, self.x, u, d1, d2, self._h)

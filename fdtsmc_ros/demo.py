@@ -1,0 +1,201 @@
+"""``fdtsmc demo``: the paper's cart-pole case as three ROS 2 processes, with live progress.
+
+sim_node, controller_node and recorder_node start as separate processes with one params
+file (default config/cartpole_sim.yaml: the paper's x0 = [-pi/6, 0, 0, 0], seeded
+disturbances, 500 count/rev encoders, printed FDTSMC12 gains at 500 Hz). This process
+watches the controller's status and the sim's ground truth, prints a progress line, then a
+summary, and leaves the bag and a PNG plot behind.
+"""
+from __future__ import annotations
+
+import argparse
+from datetime import datetime
+import math
+from pathlib import Path
+import sys
+import time
+
+import numpy as np
+
+from fdtsmc_ros.core.joints import STATUS_FIELDS
+from fdtsmc_ros.core.metrics import settle_time
+from fdtsmc_ros.procs import start_node
+from fdtsmc_ros.resources import config_file
+
+F = {name: i for i, name in enumerate(STATUS_FIELDS)}
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument('--duration', type=float, default=20.0, help='seconds of closed loop (20)')
+    p.add_argument('--params', default=None,
+                   help='params file for all three nodes (default config/cartpole_sim.yaml)')
+    p.add_argument('--bag', default=None,
+                   help='bag directory to record (default out/demo_<time>/bag)')
+    p.add_argument('--out', default=None, help='directory for the plot and logs '
+                   "(default: the bag directory's parent)")
+    p.add_argument('--no-record', action='store_true', help='do not start the recorder')
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.duration <= 0:
+        print('error: --duration must be > 0', file=sys.stderr)
+        return 2
+    params = Path(args.params) if args.params else config_file('cartpole_sim')
+    if not params.is_file():
+        print(f'error: params file {params} not found', file=sys.stderr)
+        return 2
+    stamp = datetime.now().strftime('%Y%m%d-%H%M%S')
+    bag = Path(args.bag) if args.bag else Path('out') / f'demo_{stamp}' / 'bag'
+    out = Path(args.out) if args.out else bag.parent
+    if not args.no_record and bag.exists() and any(bag.iterdir()):
+        print(f'error: {bag} exists and is not empty; choose another --bag', file=sys.stderr)
+        return 2
+    out.mkdir(parents=True, exist_ok=True)
+    import rclpy  # here, so that `fdtsmc paper` and --help never load ROS
+
+    from fdtsmc_ros.nodes.demo_monitor import Monitor
+    rclpy.init()
+    monitor = Monitor()
+    children = []
+    code = 0
+    try:
+        base = ['--params-file', str(params)]
+        if not args.no_record:
+            children.append(start_node('recorder_node', base + ['-p', f'output:={bag}'], out))
+        children.append(start_node('controller_node', base, out))
+        wait = 1 if args.no_record else 2  # controller (and recorder) on /joint_states
+        children.append(start_node('sim_node', base + ['-p', f'wait_for_subscribers:={wait}'],
+                                   out))
+        print(f'demo: sim, controller{"" if args.no_record else ", recorder"} started '
+              f'({params.name}); logs in {out}', flush=True)
+        code = _watch(monitor, children, args.duration)
+    except KeyboardInterrupt:
+        print('\ninterrupted: stopping the nodes', file=sys.stderr)
+        code = 130
+    finally:
+        # Controller first (it leaves a zero command), the recorder last (it records that).
+        for child in sorted(children, key=lambda c: ['controller_node', 'sim_node',
+                                                     'recorder_node'].index(c.name)):
+            rc = child.stop()
+            if rc not in (0, None) and code == 0:
+                print(f'error: {child.name} exited with {rc}:\n{child.tail()}', file=sys.stderr)
+                code = 1
+        monitor.destroy_node()
+        rclpy.shutdown()
+    if monitor.status:
+        summary = summarise(monitor)
+        print(summary_text(summary))
+        plot = out / 'demo.png'
+        plot_run(monitor, plot)
+        print(f'plot: {plot}')
+    if not args.no_record and (bag / 'metadata.yaml').exists():
+        print(f'bag: {bag}  (fdtsmc bag info {bag})')
+    return code
+
+
+def _watch(monitor, children, duration: float) -> int:
+    import rclpy
+    start = None
+    deadline_boot = time.monotonic() + 30.0
+    last_print = 0.0
+    while True:
+        rclpy.spin_once(monitor, timeout_sec=0.05)
+        for child in children:
+            if not child.alive():
+                print(f'\nerror: {child.name} stopped early:\n{child.tail()}', file=sys.stderr)
+                return 1
+        now = time.monotonic()
+        if start is None:
+            if monitor.truth:
+                start = now
+            elif now > deadline_boot:
+                print('error: no joint states after 30 s; see the logs', file=sys.stderr)
+                return 1
+            continue
+        t = now - start
+        if now - last_print >= 0.5 and monitor.status:
+            last_print = now
+            s = monitor.status[-1]
+            x = monitor.truth[-1]
+            state = 'engaged' if s[F['engaged']] else 'idle'
+            print(f'\r t {t:5.1f}/{duration:g} s  pole {x[1]:+.3f} rad  cart {x[0]:+.3f} m  '
+                  f'u {s[F["u"]]:+7.2f} N  [{state}]   ', end='', flush=True)
+        if t >= duration:
+            print()
+            return 0
+
+
+def summarise(monitor) -> dict:
+    status = np.array(monitor.status)
+    truth = np.array(monitor.truth_t_x)
+    out = {'samples': len(status)}
+    if truth.size:
+        t = truth[:, 0] - truth[0, 0]
+        x = np.column_stack([truth[:, 2], np.zeros(len(t)), truth[:, 1], np.zeros(len(t))])
+        out['settle_time_s'] = settle_time(t, x)
+        out['final_pole_rad'] = float(truth[-1, 2])
+        out['final_cart_m'] = float(truth[-1, 1])
+        tail = truth[t >= t[-1] - 5.0]
+        out['last5s_pole_max_rad'] = float(np.max(np.abs(tail[:, 2])))
+        out['last5s_cart_max_m'] = float(np.max(np.abs(tail[:, 1])))
+    u = status[:, F['u']]
+    out['peak_effort_N'] = float(np.max(np.abs(u)))
+    dur = status[-1, F['stamp']] - status[0, F['stamp']]
+    out['effort_tv_per_s'] = float(np.sum(np.abs(np.diff(u))) / dur) if dur > 0 else math.nan
+    period = status[1:, F['period_s']]
+    period = period[period > 0]
+    if period.size:
+        nominal = float(np.median(period))
+        err = np.abs(period - nominal) * 1e6
+        out['loop_rate_hz'] = 1.0 / nominal
+        out['period_err_p50_us'] = float(np.percentile(err, 50))
+        out['period_err_p99_us'] = float(np.percentile(err, 99))
+        out['period_err_max_us'] = float(err.max())
+    out['compute_p50_us'] = float(np.median(status[:, F['compute_s']]) * 1e6)
+    return out
+
+
+def summary_text(s: dict) -> str:
+    def f(key, fmt):
+        v = s.get(key)
+        return 'n/a' if v is None or (isinstance(v, float) and math.isnan(v)) else fmt.format(v)
+    lines = ['summary (status messages as received here; timing from the controller):',
+             f"  settling time (|x1|, |x3| <= 0.02 to the end): {f('settle_time_s', '{:.2f} s')}",
+             f"  last 5 s: |pole| <= {f('last5s_pole_max_rad', '{:.4f} rad')}, "
+             f"|cart| <= {f('last5s_cart_max_m', '{:.3f} m')}",
+             f"  peak |u|: {f('peak_effort_N', '{:.2f} N')}, "
+             f"sum |du|/s: {f('effort_tv_per_s', '{:.1f} N/s')}",
+             f"  loop: {f('loop_rate_hz', '{:.1f} Hz')}, period error p50 "
+             f"{f('period_err_p50_us', '{:.0f} us')}, p99 {f('period_err_p99_us', '{:.0f} us')},"
+             f" max {f('period_err_max_us', '{:.0f} us')}; compute p50 "
+             f"{f('compute_p50_us', '{:.1f} us')}"]
+    return '\n'.join(lines)
+
+
+def plot_run(monitor, path: Path) -> None:
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    status = np.array(monitor.status)
+    truth = np.array(monitor.truth_t_x)
+    t0 = truth[0, 0] if truth.size else status[0, F['stamp']]
+    fig, ax = plt.subplots(4, 1, figsize=(9, 9), sharex=True)
+    if truth.size:
+        ax[0].plot(truth[:, 0] - t0, truth[:, 2], label='true')
+        ax[1].plot(truth[:, 0] - t0, truth[:, 1], label='true')
+    ts = status[:, F['stamp']] - t0
+    ax[0].plot(ts, status[:, F['x1']], lw=0.7, label='measured (counts)')
+    ax[1].plot(ts, status[:, F['x3']], lw=0.7, label='measured (counts)')
+    ax[2].plot(ts, status[:, F['u']], lw=0.7)
+    ax[3].plot(ts, status[:, F['sigma1']], lw=0.7, label='sigma1')
+    ax[3].plot(ts, status[:, F['sigma2']], lw=0.7, label='sigma2')
+    for a, label in zip(ax, ['pole x1 (rad)', 'cart x3 (m)', 'effort u (N)', 'surfaces']):
+        a.set_ylabel(label)
+        a.grid(alpha=0.3)
+    ax[0].legend()
+    ax[3].legend()
+    ax[3].set_xlabel('t (s)')
+    fig.suptitle('fdtsmc demo: closed loop over ROS 2')
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

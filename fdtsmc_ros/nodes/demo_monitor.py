@@ -1,0 +1,25 @@
+"""The demo's watcher node: collects the controller's status and the sim's ground truth."""
+from __future__ import annotations
+
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from fdtsmc_ros.nodes.common import STATUS_TOPIC, sensor_qos
+
+
+class Monitor(Node):
+    def __init__(self) -> None:
+        super().__init__('fdtsmc_demo_monitor')
+        self.status: list[list[float]] = []
+        self.truth: list[list[float]] = []
+        self.truth_t_x: list[tuple[float, float, float]] = []
+        self.create_subscription(Float64MultiArray, STATUS_TOPIC,
+                                 lambda m: self.status.append(list(m.data)), sensor_qos(1000))
+        self.create_subscription(JointState, '/cartpole_sim/ground_truth', self._truth,
+                                 sensor_qos(1000))
+
+    def _truth(self, m: JointState) -> None:
+        self.truth.append(list(m.position))
+        t = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+        self.truth_t_x.append((t, m.position[0], m.position[1]))
