@@ -1,0 +1,34 @@
+# Quick start: `make demo` (set up, then the closed-loop demo) and `make test` (set up, then
+# the full test suite). Both run inside a private network namespace (scripts/netns).
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.fdtsmc-installed
+
+.PHONY: demo test paper study bench setup clean
+
+setup: $(STAMP)
+
+$(STAMP): setup.py setup.cfg package.xml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[ros,test]'
+	touch $(STAMP)
+
+demo: $(STAMP)
+	scripts/netns $(VENV)/bin/fdtsmc demo
+
+test: $(STAMP)
+	scripts/netns $(PY) -m pytest -q test
+
+paper: $(STAMP)
+	$(VENV)/bin/fdtsmc paper --out out/paper
+
+study: $(STAMP)
+	$(VENV)/bin/fdtsmc study --out out/study
+
+bench: $(STAMP)
+	scripts/netns $(VENV)/bin/fdtsmc bench --json out/bench.json
+
+clean:
+	rm -rf $(VENV) out build install log
