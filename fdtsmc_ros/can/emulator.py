@@ -29,14 +29,23 @@ Behaviour emulated (and the simplifications, marked *):
 Time: `advance(t)` first handles every frame waiting on the bus at the current simulated
 time, then integrates (fixed RK4 step `plant_dt_s`, torque held per step) up to `t`,
 sending each cyclic frame at its due step. `run(bus, stop_event)` does the same against
-the wall clock. Fault hooks: `stall_encoders()`, `raise_axis_error()`, `set_silent()`.
+the wall clock. Fault hooks: `stall_encoders()`, `raise_axis_error()`, `set_silent()`,
+`undervoltage()` (an error that Clear_Errors cannot clear while it lasts), `recover()`.
+
+For measuring reaction times across processes, `run` reports events through `on_event`
+(the CLI's `--events` prints them as JSON lines): every change of an axis's state or error,
+and every injected fault, stamped with the run clock (CLOCK_MONOTONIC, which all processes
+on the machine share). `request(fault)` injects from another thread (the CLI's `--control`
+reads fault names from stdin), applied by the run loop within a plant step.
 """
 from __future__ import annotations
 
 import argparse
 from collections import Counter
 from dataclasses import dataclass, field, replace
+import json
 import math
+import queue
 import signal
 import sys
 import threading
@@ -53,6 +62,8 @@ from fdtsmc_ros.core.integrate import rk4_step
 from fdtsmc_ros.core.plants import CartPole
 
 FAULTS = ('encoder-stall', 'drive-error', 'bus-off')
+#: Further requests `request()` and `--control` accept: a persistent error, and recovery.
+CONTROLS = (*FAULTS, 'undervoltage', 'recover')
 
 
 @dataclass(frozen=True)
@@ -103,6 +114,7 @@ class AxisSim:
     count_offset: float = 0.0
     last_feed: float = 0.0
     stalled: bool = False
+    sticky_error: int = 0
 
     def fail(self, error: int) -> None:
         self.error |= int(error)
@@ -137,7 +149,10 @@ class OdriveEmulator:
         self.stats = EmulatorStats()
         self.sent: list[tuple[float, can.Message]] | None = [] if log_sent else None
         self._nodes = frozenset(cfg.node_ids)
+        self.on_event: Callable[[dict], None] | None = None
+        self._requests: queue.SimpleQueue[str] = queue.SimpleQueue()
         self._power_on()
+        self._seen = {n: (a.state, a.error) for n, a in self.axes.items()}
 
     def _every(self, period_s: float) -> int:
         """Plant steps per cyclic frame; 0 disables it (as rate_ms = 0 on the drive)."""
@@ -210,15 +225,56 @@ class OdriveEmulator:
         """Bus-off: neither send nor receive (its own watchdog keeps running)."""
         self.silent = on
 
-    def inject(self, fault: str) -> None:
+    def undervoltage(self, on: bool = True) -> None:
+        """DC_BUS_UNDER_VOLTAGE on the motor axis that re-asserts after Clear_Errors."""
+        axis = self.cart
+        axis.sticky_error = int(p.AxisError.DC_BUS_UNDER_VOLTAGE) if on else 0
+        if on:
+            axis.fail(axis.sticky_error)
+
+    def recover(self) -> None:
+        """End every injected fault (errors stay set until Clear_Errors, as on a drive)."""
+        self.stall_encoders(False)
+        self.set_silent(False)
+        self.undervoltage(False)
+
+    def inject(self, fault: str, now: float | None = None) -> None:
         if fault == 'encoder-stall':
             self.stall_encoders()
         elif fault == 'drive-error':
             self.raise_axis_error()
         elif fault == 'bus-off':
             self.set_silent()
+        elif fault == 'undervoltage':
+            self.undervoltage()
+        elif fault == 'recover':
+            self.recover()
         else:
-            raise ValueError(f'unknown fault {fault!r}; known: {", ".join(FAULTS)}')
+            raise ValueError(f'unknown fault {fault!r}; known: {", ".join(CONTROLS)}')
+        self._event({'event': 'fault', 't': self.t if now is None else now, 'fault': fault})
+
+    def request(self, fault: str) -> None:
+        """Inject `fault` from another thread; `run` applies it within a plant step."""
+        if fault not in CONTROLS:
+            raise ValueError(f'unknown fault {fault!r}; known: {", ".join(CONTROLS)}')
+        self._requests.put(fault)
+
+    def _event(self, event: dict) -> None:
+        if self.on_event is not None:
+            self.on_event(event)
+
+    def _watch_states(self, now: float) -> None:
+        """Report every state or error change of an axis since the last call."""
+        for n, axis in self.axes.items():
+            seen = (axis.state, axis.error)
+            old = self._seen.get(n)
+            if seen != old:
+                self._seen[n] = seen
+                self._event({'event': 'state', 't': now, 'node': n,
+                             'from': p.state_name(old[0]) if old else None,
+                             'to': p.state_name(axis.state),
+                             'error': p.describe_axis_error(axis.error),
+                             'input_torque': axis.input_torque, 'torque': axis.torque})
 
     # ------------------------------------------------------------ frames in
 
@@ -337,6 +393,8 @@ class OdriveEmulator:
         for axis in self.axes.values():
             if cfg.watchdog_enabled and now - axis.last_feed > cfg.watchdog_timeout_s:
                 axis.fail(p.AxisError.WATCHDOG_TIMER_EXPIRED)
+            if axis.sticky_error:
+                axis.fail(axis.sticky_error)
         ax = self.cart
         if (ax.state == p.AxisState.CLOSED_LOOP_CONTROL
                 and abs(self._vel_rev_s(ax)) > ax.vel_limit * cfg.overspeed_tolerance):
@@ -400,20 +458,50 @@ class OdriveEmulator:
             except can.CanError:
                 msg = None
                 self.stats.rejected['bus receive error'] += 1
-            now = clock() - start
+            wall = clock()
+            now = wall - start
             self.run_to(now)
             if msg is not None:
                 self.handle(msg)
             while pending and pending[0][1] <= now:
-                self.inject(pending.pop(0)[0])
+                self.inject(pending.pop(0)[0], wall)
+            while not self._requests.empty():
+                self.inject(self._requests.get_nowait(), wall)
+            if self.on_event is not None:
+                self._watch_states(wall)
 
 
 def run(bus: can.BusABC, stop_event: threading.Event, config: EmulatorConfig | None = None,
-        faults: Sequence[tuple[str, float]] = ()) -> OdriveEmulator:
-    """Run an emulator in real time on `bus` until `stop_event` is set; returns it."""
+        faults: Sequence[tuple[str, float]] = (),
+        on_event: Callable[[dict], None] | None = None,
+        control: Callable[[OdriveEmulator], None] | None = None) -> OdriveEmulator:
+    """Run an emulator in real time on `bus` until `stop_event` is set; returns it.
+
+    `control(emu)`, if given, is started in a daemon thread (for example a stdin reader
+    calling `emu.request`).
+    """
     emu = OdriveEmulator(bus, config)
+    emu.on_event = on_event
+    if control is not None:
+        threading.Thread(target=control, args=(emu,), daemon=True).start()
     emu.run(stop_event, faults)
     return emu
+
+
+def _print_event(event: dict) -> None:
+    print(json.dumps(event), flush=True)
+
+
+def _stdin_control(emu: OdriveEmulator) -> None:
+    """One fault name (or 'recover', 'undervoltage') a line; unknown ones are reported."""
+    for line in sys.stdin:
+        name = line.strip()
+        if not name:
+            continue
+        try:
+            emu.request(name)
+        except ValueError as exc:
+            print(json.dumps({'event': 'error', 'message': str(exc)}), flush=True)
 
 
 def parse_fault(text: str) -> tuple[str, float]:
@@ -446,6 +534,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument('--duration', type=float, default=0.0, help='stop after S seconds (0: never)')
     ap.add_argument('--inject', type=parse_fault, action='append', default=[],
                     metavar='FAULT@T', help=f'inject a fault at T s; FAULT in {FAULTS}')
+    ap.add_argument('--events', action='store_true',
+                    help='print state changes and faults as JSON lines (CLOCK_MONOTONIC t)')
+    ap.add_argument('--control', action='store_true',
+                    help=f'read faults to inject from stdin, one a line: {", ".join(CONTROLS)}')
     args = ap.parse_args(argv)
     cfg = replace(EmulatorConfig(), node_ids=tuple(args.node_ids), cpr=args.cpr,
                   watchdog_enabled=args.watchdog_timeout > 0,
@@ -465,7 +557,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f'emulated ODrive on {args.interface}:{args.channel}, nodes {cfg.node_ids}',
           flush=True)
     try:
-        emu = run(bus, stop, cfg, args.inject)
+        emu = run(bus, stop, cfg, args.inject, _print_event if args.events else None,
+                  _stdin_control if args.control else None)
     finally:
         bus.shutdown()
     print(f'stopped at t={emu.t:.3f} s: received {emu.stats.received}, sent {emu.stats.sent}, '

@@ -1,0 +1,534 @@
+"""The CAN bridge without ROS: effort in, torque and polls out, counts in, joint samples out.
+
+`BridgeCore` is pure logic with explicit time (frames in, frames out), so its watchdogs are
+tested without sleeping. `BridgeRunner` owns the bus in one thread: it ticks the core at
+the bridge rate on absolute deadlines, receives between ticks, logs frames, reopens the bus
+after errors and serves arm/disarm/e-stop requests queued from other threads. The ROS node
+(nodes/can_bridge_node.py) only moves messages between ROS and the runner.
+
+Safety rules, all in `BridgeCore`:
+
+- Nothing energises on start; torque is sent only while `ArmingSequence.armed`.
+- Every period both axes are polled (RTR Get_Encoder_Count), which also feeds each axis's
+  own watchdog (any frame addressed to the axis feeds it in 0.5.x).
+- While armed, each of these faults at once: effort commands stale, count replies stale (or
+  the drive silent altogether), heartbeat lost, axis error or the motor axis leaving closed
+  loop (from the heartbeat), a send failure or bus-off error frame, the cart past the track
+  limit. A fault sends zero torque, then IDLE, and latches its decoded reason until the
+  next successful arm.
+- While disarmed, a heartbeat showing the motor axis in closed loop gets zero torque and
+  IDLE again (a lost IDLE frame, or another host arming it).
+"""
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass
+import math
+import queue
+import threading
+import time
+from typing import Callable
+
+import can
+
+from fdtsmc_ros.can import protocol as p
+from fdtsmc_ros.can.arming import ArmingSequence, ArmPhase, ArmStep, Refusal, disarm_frames
+from fdtsmc_ros.can.axis_monitor import AxisMonitor
+from fdtsmc_ros.can.bridge_config import BUS_LOAD_WARNING, BridgeConfig
+from fdtsmc_ros.can.buses import open_bus
+from fdtsmc_ros.can.rig_units import clamp_torque
+
+_CAN_ERR_BUSOFF = 0x40
+_TWO_PI = 2.0 * math.pi
+
+
+def wrap_angle(a: float) -> float:
+    """Angle in [-pi, pi): the pole reads ~0 upright whichever way it was raised by hand."""
+    return (a + math.pi) % _TWO_PI - math.pi
+
+
+@dataclass(frozen=True)
+class JointSample:
+    """One period's joint state, taken when the second count reply of the period arrived."""
+
+    received_at: float      # monotonic reception time of the later reply
+    cart_m: float
+    pole_rad: float
+    cart_vel: float         # from the drive's encoder estimates (NaN before the first)
+    pole_vel: float
+    force_n: float          # cart force the drive is being commanded (0 when not armed)
+
+
+class BridgeCore:
+    """Watchdogs, arming and unit conversion; every method takes `now` and returns frames."""
+
+    def __init__(self, config: BridgeConfig) -> None:
+        self.config = c = config
+        self.monitors = {n: AxisMonitor(n) for n in c.nodes}
+        self.arming = ArmingSequence(c.arming())
+        self._nodes = frozenset(c.nodes)
+        self._from_drive = p.FROM_DRIVE
+        self.effort: tuple[float, float] | None = None    # (time, force N)
+        self.rejected_efforts = 0
+        self.torque = 0.0
+        self.fault: str | None = None
+        self.fault_at: float | None = None
+        self.faults = 0
+        self.refusal: str | None = None
+        self.malformed: Counter = Counter()
+        self.error_frames = 0
+        self.rx = 0
+        self.last_rx_at: float | None = None
+        self.bus_up = True
+        self._pending: set[int] = set()
+        self._resent_at: float | None = None
+        self.notices: list[tuple[str, str]] = []          # (level, text) for the log
+
+    # ------------------------------------------------------------ inputs
+
+    def set_effort(self, force: float, now: float) -> bool:
+        """Store the latest effort command; non-finite ones are counted and ignored."""
+        if not math.isfinite(force):
+            self.rejected_efforts += 1
+            return False
+        self.effort = (now, float(force))
+        return True
+
+    def on_frame(self, msg: can.Message, now: float) -> tuple[list[can.Message],
+                                                                JointSample | None]:
+        """Decode one received frame; malformed or unexpected ones are counted, never raised."""
+        try:
+            rec = p.decode(msg, nodes=self._nodes, cmds=self._from_drive)
+        except p.FrameError as exc:
+            if exc.reason is p.FrameReason.ERROR_FRAME:
+                return self._on_error_frame(msg, now), None
+            self.malformed[exc.reason.value] += 1
+            return [], None
+        self.rx += 1
+        self.last_rx_at = now
+        mon = self.monitors[rec.node_id]
+        mon.on_record(rec, now)
+        if isinstance(rec, p.Heartbeat):
+            return self._on_heartbeat(now), None
+        if isinstance(rec, p.EncoderCount):
+            self._pending.discard(rec.node_id)
+            if not self._pending and all(m.count is not None for m in self.monitors.values()):
+                self._pending = set(self._nodes)   # one sample per period
+                sample = self.sample(now)
+                if self.arming.armed and abs(sample.cart_m) > self.config.track_limit:
+                    c = self.config
+                    return self._fault(now, f'cart at {sample.cart_m:+.3f} m, past the track '
+                                            f'limit +-{c.track_limit:.3f} m'), sample
+                return [], sample
+        return [], None
+
+    def _on_error_frame(self, msg: can.Message, now: float) -> list[can.Message]:
+        self.error_frames += 1
+        if msg.arbitration_id & _CAN_ERR_BUSOFF:
+            return self._fault(now, 'bus error: CAN controller bus-off (error frame)')
+        return []
+
+    def _on_heartbeat(self, now: float) -> list[can.Message]:
+        phase = self.arming.phase
+        step = self.arming.update(now, self.monitors)
+        if phase is ArmPhase.ARMED and step.phase is ArmPhase.DISARMED:
+            reason = ('drive error: ' if step.refusal is Refusal.AXIS_ERROR
+                      else 'drive left closed loop: ')
+            return self._fault(now, reason + step.detail, step.frames)
+        frames = self._after_step(step, now)
+        motor = self.monitors[self.config.motor_node]
+        if (not self.arming.armed and self.arming.phase is not ArmPhase.ARMING
+                and motor.state == p.AxisState.CLOSED_LOOP_CONTROL):
+            self.notices.append(('warn', 'motor axis in closed loop while disarmed: '
+                                         'sending zero torque and IDLE again'))
+            frames = [*frames, *disarm_frames(self.config.motor_node)]
+        return frames
+
+    def _after_step(self, step: ArmStep, now: float) -> list[can.Message]:
+        if step.phase is ArmPhase.REFUSED and step.refusal is not None:
+            self.refusal = f'arming refused: {step.refusal.value}: {step.detail}'
+            self.notices.append(('error', self.refusal))
+        return list(step.frames)
+
+    # ------------------------------------------------------------ the period
+
+    def tick(self, now: float) -> list[can.Message]:
+        """Watchdogs, then this period's torque (armed only) and the two count polls."""
+        c = self.config
+        frames: list[can.Message] = []
+        if self.arming.phase is ArmPhase.ARMING:
+            frames += self._after_step(self.arming.update(now, self.monitors), now)
+        if self.arming.armed:
+            reason = self.watchdog(now)
+            if reason is not None:
+                frames += self._fault(now, reason)
+            else:
+                _, force = self.effort  # watchdog guarantees a fresh one
+                self.torque = clamp_torque(c.cart.torque_for_force(force), c.torque_limit,
+                                           c.kt, c.current_limit)
+                frames.append(p.set_input_torque(c.motor_node, self.torque))
+        self._pending = set(self._nodes)
+        frames += [p.poll(p.Cmd.GET_ENCODER_COUNT, n) for n in c.nodes]
+        return frames
+
+    def watchdog(self, now: float) -> str | None:
+        """The first failed check, as a reason for /diagnostics, or None."""
+        c = self.config
+        if not self.bus_up:
+            return 'bus error: bus down'
+        rx_age = math.inf if self.last_rx_at is None else now - self.last_rx_at
+        if rx_age > c.encoder_timeout:
+            return (f'drive silent: no frame from nodes {c.motor_node},{c.pole_node} for '
+                    f'{rx_age * 1e3:.1f} ms (bus off, cable or drive power?)')
+        for n, mon in self.monitors.items():
+            age = mon.count_age(now)
+            if age > c.encoder_timeout:
+                return (f'encoder replies stale: node {n} last count {age * 1e3:.1f} ms ago '
+                        f'(limit {c.encoder_timeout * 1e3:.0f} ms)')
+        for n, mon in self.monitors.items():
+            age = mon.heartbeat_age(now)
+            if age > c.heartbeat_timeout:
+                return (f'heartbeat lost: node {n} last heartbeat {age * 1e3:.0f} ms ago '
+                        f'(limit {c.heartbeat_timeout * 1e3:.0f} ms)')
+        age = math.inf if self.effort is None else now - self.effort[0]
+        if age > c.effort_timeout:
+            when = 'never received' if self.effort is None else f'last {age * 1e3:.1f} ms ago'
+            return (f'effort commands stale: {when} (limit {c.effort_timeout * 1e3:.0f} ms); '
+                    f'controller down?')
+        return None
+
+    def sample(self, now: float) -> JointSample:
+        c = self.config
+        cart, pole = self.monitors[c.motor_node], self.monitors[c.pole_node]
+        cart_vel = (c.cart.cart_sign * cart.vel_rev_s * _TWO_PI * c.cart.r_pulley_m
+                    / c.cart.gear_ratio)
+        force = c.cart.force_for_torque(self.torque) if self.arming.armed else 0.0
+        return JointSample(now, c.cart.cart_position(cart.count),
+                           wrap_angle(c.pole.pole_angle(pole.count)), cart_vel,
+                           c.pole.pole_sign * pole.vel_rev_s * _TWO_PI, force)
+
+    # ------------------------------------------------------------ requests
+
+    def request_arm(self, now: float) -> tuple[list[can.Message], str | None]:
+        """Frames that start arming, or a refusal reason (then nothing was sent)."""
+        c = self.config
+        if self.arming.phase in (ArmPhase.ARMING, ArmPhase.ARMED):
+            return [], None
+        reason = None
+        if not self.bus_up:
+            reason = 'bus down'
+        else:
+            for n, mon in self.monitors.items():
+                if mon.count_age(now) > c.encoder_timeout:
+                    reason = (f'no fresh encoder counts from node {n} '
+                              f'({mon.count_age(now) * 1e3:.0f} ms)')
+                    break
+        if reason is None:
+            age = math.inf if self.effort is None else now - self.effort[0]
+            if age > c.effort_timeout:
+                reason = ('no effort commands (is the controller running?)' if self.effort
+                          is None else f'effort commands stale ({age * 1e3:.0f} ms)')
+        if reason is None:
+            x = c.cart.cart_position(self.monitors[c.motor_node].count)
+            if abs(x) > c.track_limit:
+                reason = f'cart at {x:+.3f} m is outside the track limit +-{c.track_limit} m'
+        if reason is None:
+            step = self.arming.request(now, self.monitors)
+            if step.phase is ArmPhase.REFUSED:
+                reason = f'{step.refusal.value}: {step.detail}'
+            else:
+                self.torque = 0.0
+                self.refusal = None
+                self.notices.append(('info', 'arming: Clear_Errors, Set_Limits, '
+                                             'Set_Controller_Mode(TORQUE, PASSTHROUGH), '
+                                             'Set_Axis_State(CLOSED_LOOP_CONTROL)'))
+                return list(step.frames), None
+        self.arming.phase = ArmPhase.REFUSED
+        self.refusal = f'arming refused: {reason}'
+        self.notices.append(('error', self.refusal))
+        return [], self.refusal
+
+    def arm_result(self) -> tuple[bool, str] | None:
+        """(armed, message) once an arm request has finished, None while it is pending."""
+        phase = self.arming.phase
+        if phase is ArmPhase.ARMING:
+            return None
+        if phase is ArmPhase.ARMED:
+            self.fault = None
+            return True, 'armed: CLOSED_LOOP_CONTROL confirmed in the heartbeat'
+        return False, self.refusal or self.fault or f'not armed ({phase.value})'
+
+    def disarm(self, now: float, reason: str = 'disarm requested') -> list[can.Message]:
+        """Zero torque then IDLE, whatever the phase."""
+        was = self.arming.phase
+        self.torque = 0.0
+        step = self.arming.disarm()
+        self.notices.append(('info', f'{reason}: zero torque, IDLE (was {was.value})'))
+        return list(step.frames)
+
+    def estop(self, now: float) -> list[can.Message]:
+        c = self.config
+        frames = self._fault(now, 'e-stop requested')
+        return [*frames, *(p.estop(n) for n in c.nodes)]
+
+    def on_bus_error(self, now: float, detail: str) -> list[can.Message]:
+        """A send or receive failure: latch the fault; the frames are best effort."""
+        self.bus_up = False
+        return self._fault(now, f'bus error: {detail}')
+
+    def _fault(self, now: float, reason: str,
+               frames: tuple[can.Message, ...] | None = None) -> list[can.Message]:
+        was_armed = self.arming.phase in (ArmPhase.ARMED, ArmPhase.ARMING)
+        self.torque = 0.0
+        self.arming.disarm()
+        if was_armed or self.fault is None:
+            self.fault = reason
+            self.fault_at = now
+            self.faults += 1
+            self.notices.append(('error', f'FAULT: {reason}: zero torque, IDLE'))
+        return list(frames) if frames else list(disarm_frames(self.config.motor_node))
+
+
+class Request:
+    """An arm/disarm/estop request from another thread; `done` is set with the result."""
+
+    def __init__(self, kind: str) -> None:
+        self.kind = kind
+        self.done = threading.Event()
+        self.ok = False
+        self.message = ''
+
+    def finish(self, ok: bool, message: str) -> None:
+        self.ok, self.message = ok, message
+        self.done.set()
+
+
+class BridgeRunner:
+    """The bus thread: ticks `BridgeCore` at the bridge rate and moves frames."""
+
+    def __init__(self, config: BridgeConfig,
+                 on_sample: Callable[[JointSample], None] = lambda s: None,
+                 on_notice: Callable[[str, str], None] = lambda level, text: None,
+                 on_fault: Callable[[str], None] = lambda reason: None,
+                 bus_factory: Callable[[BridgeConfig], can.BusABC] | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.config = config
+        self.core = BridgeCore(config)
+        self.on_sample, self.on_notice, self.on_fault = on_sample, on_notice, on_fault
+        self._factory = bus_factory or (lambda c: open_bus(c.interface, c.channel, c.bitrate))
+        self.clock = clock
+        self.bus: can.BusABC | None = None
+        self.tx = 0
+        self.send_errors = 0
+        self.reconnects = 0
+        self.open_failures = 0
+        self.ticks = 0
+        self.late_ticks = 0
+        self._requests: queue.SimpleQueue[Request] = queue.SimpleQueue()
+        self._arm_request: Request | None = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._log_writer: can.CanutilsLogWriter | None = None
+        self._faults_seen = 0
+        self.error: BaseException | None = None
+        if config.can_log:
+            self._log_writer = can.CanutilsLogWriter(config.can_log, channel=config.channel)
+        load = config.bus_load()
+        level = 'warn' if load > BUS_LOAD_WARNING else 'info'
+        self.core.notices.append((level, f'bus load at {config.rate_hz:g} Hz on '
+                                         f'{config.bitrate / 1e3:g} kbit/s: {load * 100:.1f} % '
+                                         f'worst case' + (' (above 70 %!)' if level == 'warn'
+                                                          else '')))
+
+    # ------------------------------------------------------------ control
+
+    def open(self) -> None:
+        """Open the bus now (raises if it cannot: a node should not start without it)."""
+        self.bus = self._factory(self.config)
+        self.core.bus_up = True
+
+    def start(self) -> BridgeRunner:
+        if self.bus is None:
+            self.open()
+        self._thread = threading.Thread(target=self._run, name='can-bridge', daemon=True)
+        self._thread.start()
+        return self
+
+    def submit(self, kind: str) -> Request:
+        req = Request(kind)
+        if self._thread is None or not self._thread.is_alive():
+            req.finish(False, 'bridge not running')
+        else:
+            self._requests.put(req)
+        return req
+
+    def set_effort(self, force: float) -> bool:
+        return self.core.set_effort(force, self.clock())
+
+    def stop(self, timeout: float = 2.0) -> None:
+        """Zero torque and IDLE (from the bus thread, after its last tick), then close."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout)
+        if self._thread is None or not self._thread.is_alive():
+            self._send(self.core.disarm(self.clock(), 'shutdown'))
+            self._flush_notices()
+            self._close_bus()
+        if self._log_writer is not None:
+            self._log_writer.stop()
+            self._log_writer = None
+
+    # ------------------------------------------------------------ the thread
+
+    def _run(self) -> None:
+        try:
+            self._loop()
+        except BaseException as exc:  # a bug here must still leave the drive IDLE
+            self.error = exc
+            self.on_notice('error', f'bridge thread died: {exc!r}')
+            self._send(self.core.on_bus_error(self.clock(), f'bridge thread died: {exc!r}'))
+
+    def _loop(self) -> None:
+        period = self.config.period
+        next_tick = self.clock()
+        next_reopen = 0.0
+        while not self._stop.is_set():
+            now = self.clock()
+            if self.bus is None:
+                if now >= next_reopen:
+                    next_reopen = now + self.config.reconnect_period
+                    self._reopen()
+                if self.bus is None:
+                    self._serve_requests(now)
+                    self._stop.wait(min(period, max(0.0, next_reopen - now)))
+                    continue
+                next_tick = now
+            self._serve_requests(now)
+            if now >= next_tick:
+                self.ticks += 1
+                self._send(self.core.tick(now))
+                next_tick += period
+                if next_tick < now:       # fell more than a period behind: resync
+                    self.late_ticks += 1
+                    next_tick = now + period
+            self._finish_arm()
+            self._flush_notices()
+            wait = max(0.0, next_tick - self.clock())
+            bus = self.bus
+            if bus is None:
+                continue
+            try:
+                msg = bus.recv(timeout=wait)
+            except (can.CanError, OSError, ValueError) as exc:
+                self._bus_failed(f'receive failed: {exc}')
+                continue
+            if msg is None:
+                continue
+            now = self.clock()
+            if self._log_writer is not None:
+                self._log_writer.on_message_received(msg)
+            frames, sample = self.core.on_frame(msg, now)
+            if frames:
+                self._send(frames)
+            if sample is not None:
+                self.on_sample(sample)
+
+    def _serve_requests(self, now: float) -> None:
+        while True:
+            try:
+                req = self._requests.get_nowait()
+            except queue.Empty:
+                return
+            if req.kind == 'arm':
+                frames, refusal = self.core.request_arm(now)
+                self._send(frames)
+                if refusal is not None:
+                    req.finish(False, refusal)
+                elif self._arm_request is not None:
+                    self._arm_request.finish(False, 'superseded by a newer arm request')
+                    self._arm_request = req
+                else:
+                    self._arm_request = req
+            elif req.kind == 'disarm':
+                self._send(self.core.disarm(now))
+                req.finish(True, 'disarmed: zero torque, then IDLE sent')
+            elif req.kind == 'estop':
+                self._send(self.core.estop(now))
+                req.finish(True, 'e-stop sent: zero torque, IDLE, Estop on both axes')
+            else:
+                req.finish(False, f'unknown request {req.kind!r}')
+            self._finish_arm()
+
+    def _finish_arm(self) -> None:
+        req = self._arm_request
+        if req is None:
+            return
+        result = self.core.arm_result()
+        if result is not None:
+            self._arm_request = None
+            req.finish(*result)
+
+    def _send(self, frames: list[can.Message]) -> None:
+        bus = self.bus
+        for msg in frames:
+            if bus is None:
+                return
+            try:
+                bus.send(msg)
+            except (can.CanError, OSError, ValueError) as exc:
+                self.send_errors += 1
+                self._bus_failed(f'send failed: {exc}')
+                return
+            self.tx += 1
+            if self._log_writer is not None:
+                msg.timestamp = time.time()
+                msg.is_rx = False
+                self._log_writer.on_message_received(msg)
+
+    def _bus_failed(self, detail: str) -> None:
+        """Fault, try the zero torque and IDLE once, then close; the loop reopens."""
+        frames = self.core.on_bus_error(self.clock(), detail)
+        bus = self.bus
+        self.bus = None
+        if bus is not None:
+            for msg in frames:
+                try:
+                    bus.send(msg)
+                except (can.CanError, OSError, ValueError):
+                    break
+            try:
+                bus.shutdown()
+            except (can.CanError, OSError, ValueError):
+                pass
+        self._flush_notices()
+
+    def _reopen(self) -> None:
+        try:
+            self.bus = self._factory(self.config)
+        except (can.CanError, OSError, ValueError) as exc:
+            self.open_failures += 1
+            if self.open_failures == 1 or self.open_failures % 20 == 0:
+                self.on_notice('warn', f'reopening the bus failed ({self.open_failures}x): '
+                                       f'{exc}')
+            return
+        self.reconnects += 1
+        self.core.bus_up = True
+        self.on_notice('info', f'bus reopened ({self.config.interface}:{self.config.channel}); '
+                               'still disarmed')
+
+    def _close_bus(self) -> None:
+        bus, self.bus = self.bus, None
+        if bus is not None:
+            try:
+                bus.shutdown()
+            except (can.CanError, OSError, ValueError):
+                pass
+
+    def _flush_notices(self) -> None:
+        core = self.core
+        while core.notices:
+            level, text = core.notices.pop(0)
+            self.on_notice(level, text)
+        if core.faults != self._faults_seen:
+            self._faults_seen = core.faults
+            self.on_fault(core.fault or '')

@@ -1,0 +1,158 @@
+"""The CAN bridge's flat parameter table and its validated configuration (no ROS imports).
+
+Same pattern as core.config: one table that the node declares from and ``--help`` prints,
+and ``bridge_config(values)`` that turns a flat dict into checked objects, raising
+ParameterError on the first broken rule, so a bad params file stops the node at start.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+from typing import Any
+
+from fdtsmc_ros.can.arming import ArmingConfig
+from fdtsmc_ros.can.protocol import MAX_NODE_ID, bridge_bus_load
+from fdtsmc_ros.can.rig_units import RigGeometry
+from fdtsmc_ros.core.config import Param
+from fdtsmc_ros.core.params import FINITE, POSITIVE, ParameterError
+
+BRIDGE_PARAMS: tuple[Param, ...] = (
+    Param('interface', 'socketcan', 'python-can interface (socketcan on the rig; slcan, '
+          'slcan-fast, virtual, ... elsewhere)'),
+    Param('channel', 'can0', 'python-can channel (can0, or a pty path from pty_hub)'),
+    Param('bitrate', 1000000, 'CAN bitrate, bit/s (for the bus load and adapters that set it)',
+          10000, 1000000),
+    Param('motor_node', 0, 'CANSimple node id of the cart motor axis', 0, MAX_NODE_ID),
+    Param('pole_node', 1, 'CANSimple node id of the axis whose encoder reads the pole',
+          0, MAX_NODE_ID),
+    Param('rate_hz', 500.0, 'bridge rate: count polls and torque commands per second',
+          1.0, 2000.0),
+    Param('cart_cpr', 500, 'motor encoder counts per motor revolution (ODrive cpr = 4 x PPR)',
+          1, 1 << 24),
+    Param('pole_cpr', 500, 'pole encoder counts per revolution (ODrive cpr = 4 x PPR)',
+          1, 1 << 24),
+    Param('pulley_radius', 0.0125, 'cart pulley radius, m'),
+    Param('gear_ratio', 1.0, 'motor turns per pulley turn'),
+    Param('torque_sign', 1, 'direction of the cart: +1 or -1 (motor turn vs +x)'),
+    Param('pole_sign', 1, 'direction of the pole encoder: +1 or -1'),
+    Param('pole_zero_angle', math.pi, 'pole angle from upright at count 0, rad (hangs: pi)'),
+    Param('torque_limit', 0.3, 'bridge clamp on the motor torque, Nm'),
+    Param('kt', 8.27 / 270.0, 'motor torque constant, Nm/A (8.27 / KV)'),
+    Param('current_limit', 10.0, 'current limit sent with Set_Limits and used in the clamp, A'),
+    Param('vel_limit', 50.0, 'velocity limit sent with Set_Limits, motor rev/s'),
+    Param('effort_stale_periods', 15, 'fault when no effort command for this many periods',
+          1, 10000),
+    Param('encoder_timeout', 0.03, 'fault when an axis sends no count reply for this long, s'),
+    Param('heartbeat_timeout', 0.25, 'fault when an axis sends no heartbeat for this long, s '
+          '(the drive sends one every 100 ms)'),
+    Param('confirm_timeout', 0.5, 'refuse arming if CLOSED_LOOP_CONTROL is not confirmed '
+          'within this, s'),
+    Param('track_limit', 0.38, 'fault when |cart position| exceeds this while armed, m'),
+    Param('reconnect_period', 0.5, 'retry opening the bus this often after a bus error, s'),
+    Param('can_log', '', 'log every frame sent and received to this candump -L file'),
+    Param('diagnostics_period', 0.5, '/diagnostics period, s (faults publish at once)'),
+)
+BRIDGE_PARAM_NAMES = tuple(p.name for p in BRIDGE_PARAMS)
+BRIDGE_DEFAULTS = {p.name: p.default for p in BRIDGE_PARAMS}
+BUS_LOAD_WARNING = 0.70
+
+
+@dataclass(frozen=True)
+class BridgeConfig:
+    interface: str
+    channel: str
+    bitrate: int
+    motor_node: int
+    pole_node: int
+    rate_hz: float
+    cart: RigGeometry      # cpr, pulley, gear, sign of the motor axis
+    pole: RigGeometry      # cpr, sign and zero angle of the pole axis
+    torque_limit: float
+    kt: float
+    current_limit: float
+    vel_limit: float
+    effort_timeout: float
+    encoder_timeout: float
+    heartbeat_timeout: float
+    confirm_timeout: float
+    track_limit: float
+    reconnect_period: float
+    can_log: str
+    diagnostics_period: float
+
+    @property
+    def period(self) -> float:
+        return 1.0 / self.rate_hz
+
+    @property
+    def nodes(self) -> tuple[int, int]:
+        return (self.motor_node, self.pole_node)
+
+    def arming(self) -> ArmingConfig:
+        return ArmingConfig(motor_node=self.motor_node, watched_nodes=self.nodes,
+                            vel_limit_rev_s=self.vel_limit, current_limit_a=self.current_limit,
+                            confirm_timeout_s=self.confirm_timeout,
+                            heartbeat_timeout_s=self.heartbeat_timeout)
+
+    def bus_load(self) -> float:
+        """Worst-case fraction of the bus: per period a torque and two RTR polls + replies."""
+        return bridge_bus_load(self.rate_hz, self.bitrate)
+
+
+def _int(name: str, value: object, low: int, high: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+        raise ParameterError(name, f'an integer in [{low}, {high}]', value)
+    return value
+
+
+def _sign(name: str, value: object) -> int:
+    if isinstance(value, bool) or value not in (1, -1):
+        raise ParameterError(name, '+1 or -1', value)
+    return int(value)
+
+
+def bridge_config(values: dict[str, Any]) -> BridgeConfig:
+    """Validate a flat parameter dict; ParameterError names the first broken rule."""
+    unknown = sorted(set(values) - set(BRIDGE_PARAM_NAMES))
+    if unknown:
+        raise ParameterError(unknown[0], 'a known parameter', values[unknown[0]])
+    v = dict(BRIDGE_DEFAULTS)
+    v.update(values)
+    for name in ('interface', 'channel', 'can_log'):
+        if not isinstance(v[name], str):
+            raise ParameterError(name, 'a string', v[name])
+    if not v['interface']:
+        raise ParameterError('interface', 'a python-can interface name', v['interface'])
+    bitrate = _int('bitrate', v['bitrate'], 10000, 1000000)
+    motor = _int('motor_node', v['motor_node'], 0, MAX_NODE_ID)
+    pole = _int('pole_node', v['pole_node'], 0, MAX_NODE_ID)
+    if motor == pole:
+        raise ParameterError('pole_node', f'different from motor_node ({motor})', pole)
+    rate = POSITIVE.check('rate_hz', v['rate_hz'])
+    if rate > 2000.0:
+        raise ParameterError('rate_hz', '<= 2000 (two count replies a period)', rate)
+    cart = RigGeometry(cpr=_int('cart_cpr', v['cart_cpr'], 1, 1 << 24),
+                       r_pulley_m=POSITIVE.check('pulley_radius', v['pulley_radius']),
+                       gear_ratio=POSITIVE.check('gear_ratio', v['gear_ratio']),
+                       cart_sign=_sign('torque_sign', v['torque_sign']))
+    pole_geo = RigGeometry(cpr=_int('pole_cpr', v['pole_cpr'], 1, 1 << 24),
+                           pole_sign=_sign('pole_sign', v['pole_sign']),
+                           pole_zero_angle=FINITE.check('pole_zero_angle', v['pole_zero_angle']))
+    effort_periods = _int('effort_stale_periods', v['effort_stale_periods'], 1, 10000)
+    timeouts = {n: POSITIVE.check(n, v[n]) for n in (
+        'encoder_timeout', 'heartbeat_timeout', 'confirm_timeout', 'reconnect_period',
+        'diagnostics_period', 'torque_limit', 'kt', 'current_limit', 'vel_limit',
+        'track_limit')}
+    if timeouts['heartbeat_timeout'] <= 0.1:
+        raise ParameterError('heartbeat_timeout', '> 0.1 (the drive beats every 100 ms)',
+                             v['heartbeat_timeout'])
+    return BridgeConfig(
+        interface=v['interface'], channel=v['channel'], bitrate=bitrate, motor_node=motor,
+        pole_node=pole, rate_hz=rate, cart=cart, pole=pole_geo,
+        torque_limit=timeouts['torque_limit'], kt=timeouts['kt'],
+        current_limit=timeouts['current_limit'], vel_limit=timeouts['vel_limit'],
+        effort_timeout=effort_periods / rate, encoder_timeout=timeouts['encoder_timeout'],
+        heartbeat_timeout=timeouts['heartbeat_timeout'],
+        confirm_timeout=timeouts['confirm_timeout'], track_limit=timeouts['track_limit'],
+        reconnect_period=timeouts['reconnect_period'], can_log=v['can_log'],
+        diagnostics_period=timeouts['diagnostics_period'])
