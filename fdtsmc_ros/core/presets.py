@@ -75,7 +75,13 @@ def as_printed(system: str, law: str) -> Gains | None:
 
 
 def recommended(system: str, law: str) -> tuple[str, Gains]:
-    """(param_set label, gains) this package recommends for a law on a system."""
+    """(param_set label, gains) this package recommends for a law on a system.
+
+    NDTSMC follows FDTSMC13 (module docstring): labelled as that set is, printed or tuned.
+    """
+    if law == 'NDTSMC' and law not in TUNED[system]:
+        label, g = recommended(system, 'FDTSMC13')
+        return label, ndtsmc_from(g)
     if law in TUNED[system]:
         return 'tuned', TUNED[system][law]
     if law in PRINTED[system]:

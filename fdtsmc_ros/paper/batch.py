@@ -59,7 +59,8 @@ def rollout(plant: Plant, law: str, gains: Sequence[Gains], x0: Sequence[float],
     steps = int(round(duration * control_rate)) + 1
     d_of_t = batch_sampler(disturbance, n)
     u_max = g.u_max
-    x = [np.full(n, float(v)) for v in x0]
+    x0 = np.broadcast_to(np.asarray(x0, dtype=float), (n, 4))  # one x0, or one per run
+    x = [x0[:, i].copy() for i in range(4)]
     z = np.zeros(n)
     last_out = np.full(n, -1, dtype=np.int64)
     peak = np.zeros(n)

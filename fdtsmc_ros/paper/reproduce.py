@@ -69,7 +69,7 @@ def compute(quick: bool = False, seed: int = 0, show_progress: bool = True):
             label, g = recommended(system, law)
             jobs.append((system, law, label, g, False))
             printed = as_printed(system, law)
-            if label == 'tuned' and printed is not None:
+            if label == 'tuned' and printed is not None and printed != g:
                 jobs.append((system, law, 'printed', printed, True))
     bar = Progress(sum(durations[j[0]] for j in jobs)) if show_progress else None
     results: dict = {s: {} for s in LAWS}

@@ -130,9 +130,9 @@ def _f(v, scale=1.0, d=2):
 
 def markdown(table: dict, quick: bool) -> str:
     lines = ['# Realistic sensing study', '',
-             f"Rig plant (Table 1), 500 count/rev on both axes, pulley radius "
-             f"{RIG_PULLEY_RADIUS * 1000:g} mm, from x1 = 0.1 rad for "
-             f"{10 if quick else 30} s. Rig sensing: {json.dumps(RIG_SENSING)}; paper "
+             f'Rig plant (Table 1), 500 count/rev on both axes, pulley radius '
+             f'{RIG_PULLEY_RADIUS * 1000:g} mm, from x1 = 0.1 rad for '
+             f'{10 if quick else 30} s. Rig sensing: {json.dumps(RIG_SENSING)}; paper '
              'sensing: floor quantiser, first differences. Goal: pole within 2 counts and cart '
              'within 3 cm after 20 s, sum abs(du) <= 300 N/s, abs(u) <= 40 N.', '',
              '| configuration | rate (Hz) | pole (counts) | cart (cm) | cart limit cycle (cm) '
@@ -314,7 +314,7 @@ def optimise(law: str = 'FDTSMC13', rate: float = 200.0, pop: int = 40, gens: in
     x_init = space.encode({**{n: getattr(start, n) for n in names if n != 'tau'},
                            'tau': RIG_SENSING['tau']})
     best, c, _ = de_minimise(fun, space.lo, space.hi, x_init, pop, gens, seed, log=log)
-    g = validate('cartpole', law, _rounded(space.gains(best[None, :])[0], names[:-1]))
+    g = validate('cartpole', law, _rounded(space.gains(best[None, :])[0], names[:-1], start))
     return g, float(f"{space.decode(best)['tau']:.3g}"), c
 
 

@@ -42,8 +42,11 @@ BOXES = {
 }
 
 # Exponents move in linear space, inside (1, 2] so that every law's rule holds; rho in (0, 1).
+# rho below 0.3 makes k2 sig^rho nearly a relay: it chatters at 1 kHz (TV 1144 seen).
 EXPONENTS = {'gamma1': (1.01, 2.0), 'gamma2': (1.01, 2.0), 'gamma3': (1.01, 2.0),
-             'gamma4': (1.01, 2.0), 'rho': (0.1, 0.95)}
+             'gamma4': (1.01, 2.0), 'rho': (0.3, 0.95)}
+# z_max = 1 is the paper's structure; searched only with --z-max (pi/2 caps sin x3).
+Z_MAX_BOX = (1.0, 1.5)
 
 
 @dataclass(frozen=True)
@@ -66,10 +69,13 @@ class Problem:
         return CARTPOLE_X0 if self.system == 'cartpole' else TORA_X0
 
     seeds: tuple[int, ...] = (0,)
+    x1_scales: tuple[float, ...] = (1.0,)  # x0[0] multipliers: score near, not only at, x0
 
 
 PROBLEMS = {
-    'tora': dict(duration=45.0, control_rate=100.0, peak_cap=3.0, tv_weight=0.0),
+    # Settling of a bang-bang cart is sensitive to the exact switching: score x1(0) = 1 +- 5 %.
+    'tora': dict(duration=45.0, control_rate=200.0, peak_cap=3.0, tv_weight=0.05,
+                 x1_scales=(1.0, 0.95, 1.05)),
     # Disturbance-driven cart wander decides cart-pole settling: score the mean over 4 seeds.
     'cartpole': dict(duration=15.0, control_rate=500.0, peak_cap=40.0, tv_weight=0.02,
                      seeds=(0, 1, 2, 3)),
@@ -80,12 +86,14 @@ def problem(system: str, law: str) -> Problem:
     return Problem(system, law, **PROBLEMS[system])
 
 
-def tunable(system: str, law: str, exponents: bool = True) -> list[str]:
-    """The gains this law reads that the search moves (z_max, u_max excluded)."""
+def tunable(system: str, law: str, exponents: bool = True, z_max: bool = False) -> list[str]:
+    """The gains this law reads that the search moves (u_max never; z_max on request)."""
     rules = rules_for(system, law)
     names = [name for name in BOXES[system] if name in rules]
     if exponents:
         names += [name for name in EXPONENTS if name in rules]
+    if z_max:
+        names.append('z_max')
     return names
 
 
@@ -93,20 +101,24 @@ def _box(system: str, name: str) -> tuple[float, float, bool]:
     """(lo, hi, log-scaled) search interval of one gain."""
     if name in EXPONENTS:
         return (*EXPONENTS[name], False)
+    if name == 'z_max':
+        return (*Z_MAX_BOX, False)
     return (*BOXES[system][name], True)
 
 
 def cost(p: Problem, gains: list[Gains]) -> np.ndarray:
     """Settling time (s), mean over seeds; unsettled runs cost duration + 10 x tail excursion."""
     bound = PAPER_DISTURBANCE_BOUND if p.system == 'cartpole' else 0.0
-    dists = [Disturbance(bound, s) for s in p.seeds for _ in gains]
-    r = rollout(p.plant, p.law, list(gains) * len(p.seeds), p.x0, p.duration, p.control_rate,
+    cases = [(s, a) for s in p.seeds for a in p.x1_scales]
+    dists = [Disturbance(bound, s) for s, _ in cases for _ in gains]
+    x0s = np.array([(p.x0[0] * a, *p.x0[1:]) for _, a in cases for _ in gains])
+    r = rollout(p.plant, p.law, list(gains) * len(cases), x0s, p.duration, p.control_rate,
                 1.0 / p.control_rate, dists)
     c = np.where(np.isnan(r.settle_time_s), p.duration + 10.0 * np.minimum(r.tail_max, 10.0),
                  r.settle_time_s)
     c = c + 5.0 * np.maximum(0.0, r.peak_effort - p.peak_cap) + p.tv_weight * r.effort_tv_per_s
     c = np.where(np.isfinite(c), c, 1e6)
-    return c.reshape(len(p.seeds), len(gains)).mean(axis=0)
+    return c.reshape(len(cases), len(gains)).mean(axis=0)
 
 
 def de_minimise(fun, lo: np.ndarray, hi: np.ndarray, x0: np.ndarray | None = None,
@@ -116,7 +128,7 @@ def de_minimise(fun, lo: np.ndarray, hi: np.ndarray, x0: np.ndarray | None = Non
     rng = np.random.default_rng(seed)
     dim = len(lo)
     x = lo + (hi - lo) * rng.random((pop, dim))
-    if x0 is not None:
+    if x0 is not None:  # the starting set competes too: the search cannot end worse
         x[0] = np.clip(x0, lo, hi)
     fx = fun(x)
     history = [float(fx.min())]
@@ -162,20 +174,31 @@ class GainSpace:
 
 
 def differential_evolution(p: Problem, start: Gains, pop: int = 48, gens: int = 40,
-                           seed: int = 0, log=None) -> tuple[Gains, float, list[float]]:
+                           seed: int = 0, log=None,
+                           z_max: bool = False) -> tuple[Gains, float, list[float]]:
     """DE over the law's tunable gains, the printed/recommended set seeding the population."""
-    names = tunable(p.system, p.law)
+    names = tunable(p.system, p.law, z_max=z_max)
     space = GainSpace(p.system, names, start)
     x0 = space.encode({n: getattr(start, n) for n in names})
     best, c, history = de_minimise(lambda x: cost(p, space.gains(x)), space.lo, space.hi, x0,
                                    pop, gens, seed, log=log)
     g = space.gains(best[None, :])[0]
-    return validate(p.system, p.law, _rounded(g, names)), c, history
+    return validate(p.system, p.law, _rounded(g, names, start)), c, history
 
 
-def _rounded(g: Gains, names: list[str]) -> Gains:
-    """Three significant figures: presets a person can type, re-verified after rounding."""
-    return g.with_values(**{n: float(f'{getattr(g, n):.3g}') for n in names})
+def _rounded(g: Gains, names: list[str], start: Gains | None = None) -> Gains:
+    """Three significant figures for typed gains; untouched exponents keep exact fractions.
+
+    (TORA FDTSMC12 settling moved 2.4 s when 21/19 was rounded to 1.11.)
+    """
+    out = {}
+    for n in names:
+        v = getattr(g, n)
+        if n in EXPONENTS and start is not None and abs(v - getattr(start, n)) < 1e-9:
+            out[n] = getattr(start, n)
+        else:
+            out[n] = float(f'{v:.4g}' if n in EXPONENTS else f'{v:.3g}')
+    return g.with_values(**out)
 
 
 def verify(system: str, law: str, g: Gains, duration: float, seed: int = 0) -> dict:
@@ -195,14 +218,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--pop', type=int, default=48)
     ap.add_argument('--gens', type=int, default=40)
     ap.add_argument('--seed', type=int, default=0)
-    ap.add_argument('--start', choices=('printed', 'recommended'), default='recommended')
+    ap.add_argument('--z-max', action='store_true', help='search z_max in [1, 1.5] too')
     args = ap.parse_args(argv)
     p = problem(args.system, args.law)
     start = recommended(args.system, args.law)[1]
     t0 = time.time()
     best, c, _ = differential_evolution(p, start, args.pop, args.gens, args.seed,
-                                        log=lambda s: print(s, file=sys.stderr))
-    names = tunable(args.system, args.law)
+                                        log=lambda s: print(s, file=sys.stderr),
+                                        z_max=args.z_max)
+    names = tunable(args.system, args.law, z_max=args.z_max)
     print(f'# {args.system} {args.law}: cost {c:.3f} in {time.time() - t0:.0f} s')
     print('Gains(' + ', '.join(f'{n}={getattr(best, n)!r}' for n in names) + ')')
     dur = 80.0 if args.system == 'tora' else 20.0

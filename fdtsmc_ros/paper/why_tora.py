@@ -46,15 +46,24 @@ def lag_s(t: np.ndarray, z: np.ndarray, x3: np.ndarray, max_lag: float = 3.0) ->
     return arg * dt
 
 
+def _first(t: np.ndarray, mask: np.ndarray) -> float | None:
+    idx = np.nonzero(mask)[0]
+    return float(t[idx[0]]) if idx.size else None
+
+
 def measure(law: str, g, duration: float = 80.0) -> dict:
     plant = Tora()
     r = simulate(plant, make_law(plant, law, g), TORA_X0, duration)
     rz = simulate(plant, make_law(plant, law, g.with_values(use_zdot=True)), TORA_X0, duration)
     x = r.x
     power = EPS * x[:, 1] * np.sin(x[:, 2])
+    amp = np.hypot(x[:, 0], x[:, 1])
+    early = r.t < 20.0
     return {'settle_s': metrics(r).settle_time_s,
-            'z_at_bound': float(np.mean(np.abs(r.z) >= 0.999 * g.z_max)),
-            'rotor_lag_s': lag_s(r.t, r.z, x[:, 2]),
+            't_cart_amp_below_0.3': _first(r.t, amp < 0.3),
+            't_cart_amp_below_0.02': _first(r.t, amp < 0.02),
+            'z_at_bound_0_20s': float(np.mean(np.abs(r.z[early]) >= 0.999 * g.z_max)),
+            'rotor_lag_s': float(lag_s(r.t, r.z, x[:, 2])),
             'mean_cart_power_0_20s': float(power[r.t < 20].mean()),
             'max_abs_x3': float(np.abs(x[:, 2]).max()),
             'settle_s_with_zdot': metrics(rz).settle_time_s,
