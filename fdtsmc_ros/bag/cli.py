@@ -23,6 +23,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest='bag_command', metavar='BAG_COMMAND', required=True)
     p = sub.add_parser('info', help='topics, types, counts, duration, rates, damage')
     p.add_argument('path', help='bag directory or .mcap file')
+    p.add_argument('--no-verify', action='store_true',
+                   help='trust the summary: do not read every chunk to check it')
 
     p = sub.add_parser('play', help='republish the recorded messages with their timing')
     p.add_argument('path', help='bag directory or .mcap file')
@@ -100,13 +102,14 @@ def _guarded(fn: Callable[[argparse.Namespace], int]) -> Callable[[argparse.Name
 @_guarded
 def cmd_info(args: argparse.Namespace) -> int:
     from fdtsmc_ros.bag.reader import BagReader, info_text
-    text = info_text(args.path)
-    print(text, end='')
+    # Unlike `ros2 bag info`, read every chunk: a damaged chunk is invisible in the summary.
+    print(info_text(args.path, verify=not args.no_verify), end='')
     with BagReader(args.path) as bag:
-        bag.fill_topic_times()
-        problems = bag.problems
-        return _damaged(args.path, problems, f'the figures above cover the readable part '
-                        f'({bag.message_count} messages)')
+        if not args.no_verify:
+            for _message in bag.messages(skip_unreadable=True):
+                pass
+        return _damaged(args.path, bag.problems, f'the figures above cover the readable '
+                        f'part ({bag.message_count} messages)')
 
 
 @_guarded
@@ -172,7 +175,9 @@ def cmd_replay(args: argparse.Namespace) -> int:
             handle.write('t_s,engaged,u_recorded,u_recomputed,du\n')
             for row in zip(result.time_s, result.engaged, result.recorded, result.recomputed,
                            result.diff):
-                handle.write(f'{row[0]:.6f},{int(row[1])},{row[2]!r},{row[3]!r},{row[4]!r}\n')
+                # repr of a Python float round-trips exactly: the CSV keeps every bit.
+                handle.write(f'{row[0]:.6f},{int(row[1])},{float(row[2])!r},'
+                             f'{float(row[3])!r},{float(row[4])!r}\n')
         print(f'plot: {png}\ncsv:  {csv}')
     return _damaged(args.path, result.problems, 'the replay covers the readable part')
 

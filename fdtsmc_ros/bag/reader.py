@@ -762,13 +762,18 @@ def _format_stamp(ns: int) -> str:
             f'({seconds}.{rest // 1_000_000:03d})')
 
 
-def info_text(path: str | os.PathLike[str]) -> str:
+def info_text(path: str | os.PathLike[str], *, verify: bool = False) -> str:
     """``ros2 bag info``-style report, with a rate per topic and any damage found.
 
-    Raises BagError (with a message for the user) if nothing in ``path`` is readable.
+    ``verify`` reads every chunk first (CRC, decompression), so damage inside a chunk that
+    the summary cannot show is reported too. Raises BagError (with a message for the user)
+    if nothing in ``path`` is readable.
     """
     indent = ' ' * 19
     with BagReader(path) as bag:
+        if verify:
+            for _message in bag.messages(skip_unreadable=True):
+                pass
         bag.fill_topic_times()
         lines = ['']
         names = [str(f.relative_to(bag.path)) if bag.path.is_dir() else f.name
