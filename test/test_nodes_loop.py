@@ -32,7 +32,9 @@ def test_closed_loop_balances_from_paper_x0(ros_node):
         assert spin_until(ros_node, lambda: len(truth) > n0 + 12000, 30), procs[0].output()
     x = np.array(truth)          # [cart, pole] as published
     tail = x[-2000:]             # the last ~2 s of 12 s
-    assert np.max(np.abs(tail[:, 1])) < 0.05, tail[:, 1]
+    # Balanced: within 8 counts of upright with 500 count/rev sensing and the printed gains
+    # (README "Realistic sensing" for how close each law and estimator gets).
+    assert np.max(np.abs(tail[:, 1])) < 0.1, (tail[:, 1], procs[1].output()[-2000:])
     assert np.max(np.abs(tail[:, 0])) < 1.0
     # Started at the paper's x0, not somewhere convenient; engaged there.
     assert 'from x0 = [-0.5235987755982988, 0.0, 0.0, 0.0]' in procs[0].output()

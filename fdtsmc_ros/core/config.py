@@ -73,6 +73,8 @@ CONTROLLER_PARAMS: tuple[Param, ...] = (
     Param('track_limit', 5.0, 'zero effort when |cart position| > this, m'),
     Param('stale_periods', 10, 'zero effort when no joint state for this many periods', 1, 10000),
     Param('spin_us', 200, 'busy-wait before each deadline, us (timing vs CPU)', 0, 5000),
+    Param('sync_offset_us', 150, 'phase-lock ticks to this long after each joint state '
+          'arrives, us (0: free-running)', 0, 100000),
 )
 PARAM_NAMES = tuple(p.name for p in CONTROLLER_PARAMS)
 DEFAULTS = {p.name: p.default for p in CONTROLLER_PARAMS}
@@ -91,6 +93,7 @@ class ControllerConfig:
     cart_encoder: Encoder
     safety: SafetyConfig
     spin_s: float
+    sync_offset_s: float
 
     def make_law(self) -> Law:
         return make_law(self.plant, self.law_name, self.gains)
@@ -136,8 +139,12 @@ def controller_config(values: dict[str, Any]) -> ControllerConfig:
     spin = v['spin_us']
     if isinstance(spin, bool) or not isinstance(spin, int) or spin < 0:
         raise ParameterError('spin_us', 'an integer >= 0', spin)
+    sync = v['sync_offset_us']
+    if isinstance(sync, bool) or not isinstance(sync, int) or sync < 0:
+        raise ParameterError('sync_offset_us', 'an integer >= 0', sync)
     return ControllerConfig(system, law, plant, gains, rate, estimator,
-                            float(v['velocity_tau']), pole, cart, safety, spin * 1e-6)
+                            float(v['velocity_tau']), pole, cart, safety, spin * 1e-6,
+                            sync * 1e-6)
 
 
 SIM_PARAMS: tuple[Param, ...] = (

@@ -23,7 +23,7 @@ from fdtsmc_ros.core.config import CONTROLLER_PARAMS, PARAM_NAMES, controller_co
 from fdtsmc_ros.core.control_core import ControlCore
 from fdtsmc_ros.core.joints import STATE_JOINTS, STATUS_FIELDS
 from fdtsmc_ros.core.params import ParameterError
-from fdtsmc_ros.core.supervisor import ENGAGED, Supervisor
+from fdtsmc_ros.core.supervisor import ENGAGED, Supervisor, phase_error
 from fdtsmc_ros.core.timing import FixedRateLoop
 from fdtsmc_ros.nodes.common import (
     DIAGNOSTICS_TOPIC,
@@ -75,6 +75,8 @@ class ControllerNode(Node):
                                                        size=len(STATUS_FIELDS),
                                                        stride=len(STATUS_FIELDS))]
         self._last_state = None
+        self._last_stamp: float | None = None
+        self._sample_period = 0.0
         self.failed: str | None = None
         self.create_timer(1.0, self._publish_diagnostics)
         self.loop = FixedRateLoop(self.config.rate_hz, self._tick, self.config.spin_s,
@@ -143,7 +145,7 @@ class ControllerNode(Node):
         self._last_tick = now
         sample = self._sample
         with self._lock:
-            core = self.core
+            core, config = self.core, self.config
             if sample is None:
                 state = self.supervisor.update(now, None, 0.0, 0.0)
                 x = core.state
@@ -159,6 +161,8 @@ class ControllerNode(Node):
             self._last_state = state
         self._effort.data = [u]
         self.effort_pub.publish(self._effort)
+        if sample is not None and config.sync_offset_s > 0.0:
+            self._lock_phase(now - sample[0], sample[1])
         compute = time.perf_counter() - t0
         self._compute = compute
         stamp = self.get_clock().now().nanoseconds * 1e-9
@@ -167,6 +171,17 @@ class ControllerNode(Node):
                              d['sigma2'], d['z'], 1.0 if state == ENGAGED else 0.0, period,
                              compute, age]
         self.status_pub.publish(self._status)
+
+    def _lock_phase(self, age: float, stamp: float) -> None:
+        """Nudge the next deadline towards ``sync_offset`` after each sample's arrival."""
+        last = self._last_stamp
+        self._last_stamp = stamp
+        if last is None or stamp <= last:
+            return
+        self._sample_period += 0.05 * ((stamp - last) - self._sample_period) \
+            if self._sample_period else (stamp - last)
+        err = phase_error(age, self._sample_period, self.config.sync_offset_s)
+        self.loop.shift(-0.1 * err)
 
     def _publish_diagnostics(self) -> None:
         if self.loop.error is not None:
