@@ -64,7 +64,8 @@ def test_shipped_sets_obey_the_parameter_rules():
     for system, laws in TUNED.items():
         for law, g in laws.items():
             validate(system, law, g)
-            assert g.z_max == 1.0 and g.use_zdot is False  # the paper's structure
+            # The paper's structure: no z' term; z_max 1 (TORA FDTSMC13: 1.03, FINDINGS.md).
+            assert g.use_zdot is False and 1.0 <= g.z_max <= 1.03
 
 
 def _settle(system, law, g, duration, seed=0):

@@ -48,14 +48,21 @@ BASELINES: dict[str, dict[str, Gains]] = {
 
 # Tuned sets (README "The paper, reproduced"): filled in where the printed set misses a claim.
 TUNED: dict[str, dict[str, Gains]] = {
-    'cartpole': {},
+    # Printed FDTSMC12 settles after NDTSMC (10.8 s vs 9.2 s, seed 1): its cart surface
+    # (lambda3 = lambda4 = 0.5) is slow. DE over 4 disturbance seeds (paper/tune.py).
+    'cartpole': {
+        'FDTSMC12': PRINTED['cartpole']['FDTSMC12'].with_values(
+            lambda1=0.241, lambda2=30.0, lambda3=0.05, lambda4=1.31, k1=2.93, k2=0.671, K=5.92,
+            phi1=20.0, phi_z=3.91, gamma1=1.389, gamma2=1.077, gamma3=1.86, rho=0.3),
+    },
     'tora': {
         'FDTSMC12': PRINTED['tora']['FDTSMC12'].with_values(
             lambda1=20.0, lambda2=5.28, lambda3=3.59, lambda4=0.173, k1=0.409, k2=0.0856,
             K=2.19, phi1=1.09, phi_z=1.88),
+        # z_max = 1 reaches 29.99 s at best (DE then ES); 3 % more rotor travel gives margin.
         'FDTSMC13': PRINTED['tora']['FDTSMC13'].with_values(
-            lambda1=100.0, lambda3=2.33, lambda4=0.17, k1=0.108, k2=0.0571, K=1.63, phi1=0.868,
-            phi_z=10.0),
+            lambda1=189.0, lambda3=2.3, lambda4=0.113, k1=0.109, k2=0.0611, K=1.98, phi1=0.904,
+            phi_z=17.5, gamma1=1.135, gamma3=1.105, gamma4=1.324, rho=0.7094, z_max=1.03),
     },
 }
 

@@ -30,6 +30,7 @@ class BatchResult:
     effort_tv_per_s: np.ndarray
     tail_max: np.ndarray  # max(|x1|, |x3|) over the last 10 % of the run
     final_state: np.ndarray  # (N, 4)
+    iae: np.ndarray  # integral of |x1| + |x3| (s): a smooth tie-breaker between equal settles
 
 
 def stack_gains(gains: Sequence[Gains]) -> Gains:
@@ -66,6 +67,7 @@ def rollout(plant: Plant, law: str, gains: Sequence[Gains], x0: Sequence[float],
     peak = np.zeros(n)
     tv = np.zeros(n)
     tail = np.zeros(n)
+    iae = np.zeros(n)
     tail_from = int(0.9 * steps)
     u_prev = None
     rates = plant.rates
@@ -77,6 +79,7 @@ def rollout(plant: Plant, law: str, gains: Sequence[Gains], x0: Sequence[float],
             u = np.clip(np.nan_to_num(u, nan=0.0), -u_max, u_max)
             out = (np.abs(x[0]) > band) | (np.abs(x[2]) > band)
             last_out[out] = k
+            iae += (np.abs(x[0]) + np.abs(x[2])) * period
             peak = np.maximum(peak, np.abs(u))
             if u_prev is not None:
                 tv += np.abs(u - u_prev)
@@ -92,7 +95,8 @@ def rollout(plant: Plant, law: str, gains: Sequence[Gains], x0: Sequence[float],
     settled = (last_out < steps - 1) & finite
     settle = np.where(settled, (last_out + 1) * period, np.nan)
     tail = np.where(finite, tail, np.inf)
-    return BatchResult(settle, peak, tv / max(duration, period), tail, np.stack(x, axis=1))
+    return BatchResult(settle, peak, tv / max(duration, period), tail, np.stack(x, axis=1),
+                       np.where(finite, iae, np.inf))
 
 
 def batch_sampler(disturbance, n: int):

@@ -84,6 +84,7 @@ def compute(quick: bool = False, seed: int = 0, show_progress: bool = True):
                 bar.advance(t - state['t'], name)
             state['t'] = t
         run = run_case(system, law, g, durations[system], seed, tick)
+        run.meta['param_set'] = 'printed' if is_printed else label
         if bar:
             bar.advance(durations[system] - state['t'], name)
         if is_printed:

@@ -117,6 +117,8 @@ def cost(p: Problem, gains: list[Gains]) -> np.ndarray:
     c = np.where(np.isnan(r.settle_time_s), p.duration + 10.0 * np.minimum(r.tail_max, 10.0),
                  r.settle_time_s)
     c = c + 5.0 * np.maximum(0.0, r.peak_effort - p.peak_cap) + p.tv_weight * r.effort_tv_per_s
+    # Settling moves in steps of a half oscillation; the IAE term orders sets within a step.
+    c = c + 0.02 * r.iae
     c = np.where(np.isfinite(c), c, 1e6)
     return c.reshape(len(cases), len(gains)).mean(axis=0)
 
@@ -147,6 +149,30 @@ def de_minimise(fun, lo: np.ndarray, hi: np.ndarray, x0: np.ndarray | None = Non
             log(f'gen {gen + 1}/{gens}: best {fx.min():.3f}')
     i = int(np.argmin(fx))
     return x[i].copy(), float(fx[i]), history
+
+
+def es_refine(fun, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray, lam: int = 32,
+              rounds: int = 10, sigma: float = 0.15, seed: int = 0,
+              log=None) -> tuple[np.ndarray, float]:
+    """Elitist (1+lambda) evolution strategy around x0, step halved after a failed round.
+
+    DE explores; this polishes a set the DE found, where its rugged cost has plateaus.
+    """
+    rng = np.random.default_rng(seed)
+    best = np.clip(x0, lo, hi)
+    fbest = float(fun(best[None, :])[0])
+    for r in range(rounds):
+        trial = np.clip(best + sigma * (hi - lo) / 4.0 * rng.standard_normal((lam, len(x0))),
+                        lo, hi)
+        ft = fun(trial)
+        i = int(np.argmin(ft))
+        if ft[i] < fbest:
+            best, fbest = trial[i].copy(), float(ft[i])
+        else:
+            sigma *= 0.5
+        if log:
+            log(f'es round {r + 1}/{rounds}: best {fbest:.3f} (sigma {sigma:.3f})')
+    return best, fbest
 
 
 class GainSpace:
@@ -180,8 +206,13 @@ def differential_evolution(p: Problem, start: Gains, pop: int = 48, gens: int = 
     names = tunable(p.system, p.law, z_max=z_max)
     space = GainSpace(p.system, names, start)
     x0 = space.encode({n: getattr(start, n) for n in names})
-    best, c, history = de_minimise(lambda x: cost(p, space.gains(x)), space.lo, space.hi, x0,
-                                   pop, gens, seed, log=log)
+    def fun(x):
+        return cost(p, space.gains(x))
+    if gens > 0:
+        best, c, history = de_minimise(fun, space.lo, space.hi, x0, pop, gens, seed, log=log)
+    else:  # polish only
+        best, c = es_refine(fun, x0, space.lo, space.hi, pop, 12, seed=seed, log=log)
+        history = [c]
     g = space.gains(best[None, :])[0]
     return validate(p.system, p.law, _rounded(g, names, start)), c, history
 
@@ -216,7 +247,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('system', choices=('cartpole', 'tora'))
     ap.add_argument('law', choices=('FDTSMC12', 'FDTSMC13', 'NDTSMC'))
     ap.add_argument('--pop', type=int, default=48)
-    ap.add_argument('--gens', type=int, default=40)
+    ap.add_argument('--gens', type=int, default=40, help='0: (1+pop)-ES polish instead of DE')
     ap.add_argument('--seed', type=int, default=0)
     ap.add_argument('--z-max', action='store_true', help='search z_max in [1, 1.5] too')
     args = ap.parse_args(argv)

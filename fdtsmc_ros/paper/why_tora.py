@@ -70,6 +70,16 @@ def measure(law: str, g, duration: float = 80.0) -> dict:
             'cart_amplitude_at_40s_with_zdot': float(np.hypot(*rz.x[int(40 * 1000), :2]))}
 
 
+def sensitivity(law: str, g, scales=(0.9, 0.95, 1.0, 1.05, 1.1), duration: float = 60.0):
+    """Settling from x1(0) = scale (1 kHz): a bang-bang cart settles in half-cycle steps."""
+    plant = Tora()
+    out = {}
+    for a in scales:
+        r = simulate(plant, make_law(plant, law, g), (a, *TORA_X0[1:]), duration)
+        out[a] = metrics(r).settle_time_s
+    return out
+
+
 def main() -> int:
     print(f'bang-bang bound, |z| <= 1: {bang_bang_bound():.1f} s; '
           f'|z| <= pi/2: {bang_bang_bound(z_max=math.pi / 2):.1f} s')
@@ -82,6 +92,8 @@ def main() -> int:
         m = measure(law, g)
         print(law, label, {k: (round(v, 4) if isinstance(v, float) else v)
                            for k, v in m.items()})
+    for law, g in TUNED['tora'].items():
+        print(law, 'tuned, settle (s) by x1(0):', sensitivity(law, g))
     return 0
 
 
