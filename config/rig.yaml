@@ -35,3 +35,33 @@ fdtsmc_controller:
 mcap_recorder:
   ros__parameters:
     topics: [/joint_states, /effort_controller/commands, /fdtsmc_controller/status, /diagnostics]
+
+# The CAN bridge to the rig's two-axis ODrive v3.6 (firmware 0.5.x CANSimple); see
+# fdtsmc_ros/can/README.md. `fdtsmc hil` overrides interface and channel (slcan-fast on a pty).
+can_bridge:
+  ros__parameters:
+    interface: socketcan
+    channel: can0
+    bitrate: 1000000
+    motor_node: 0
+    pole_node: 1
+    rate_hz: 500.0
+    cart_cpr: 500
+    pole_cpr: 500
+    pulley_radius: 0.0125
+    gear_ratio: 1.0
+    torque_sign: 1
+    pole_sign: 1
+    pole_zero_angle: 3.141592653589793
+    torque_limit: 0.3
+    kt: 0.03062962962962963
+    current_limit: 10.0
+    vel_limit: 50.0
+    effort_stale_periods: 25
+    encoder_timeout: 0.05
+    heartbeat_timeout: 0.25
+    confirm_timeout: 0.5
+    track_limit: 0.38
+    reconnect_period: 0.5
+    can_log: ''
+    diagnostics_period: 0.5

@@ -75,6 +75,7 @@ class BridgeCore:
         self.fault_at: float | None = None
         self.faults = 0
         self.refusal: str | None = None
+        self.armed_at: float | None = None
         self.malformed: Counter = Counter()
         self.error_frames = 0
         self.rx = 0
@@ -128,9 +129,20 @@ class BridgeCore:
             return self._fault(now, 'bus error: CAN controller bus-off (error frame)')
         return []
 
+    def _update_arming(self, now: float) -> ArmStep:
+        """ArmingSequence.update; a confirmed arm clears the latched fault and refusal."""
+        before = self.arming.phase
+        step = self.arming.update(now, self.monitors)
+        if before is ArmPhase.ARMING and step.phase is ArmPhase.ARMED:
+            self.fault = self.refusal = None
+            self.armed_at = now
+            self.notices.append(('info', 'armed: CLOSED_LOOP_CONTROL confirmed in the '
+                                         'heartbeat; forwarding torque'))
+        return step
+
     def _on_heartbeat(self, now: float) -> list[can.Message]:
         phase = self.arming.phase
-        step = self.arming.update(now, self.monitors)
+        step = self._update_arming(now)
         if phase is ArmPhase.ARMED and step.phase is ArmPhase.DISARMED:
             reason = ('drive error: ' if step.refusal is Refusal.AXIS_ERROR
                       else 'drive left closed loop: ')
@@ -157,7 +169,7 @@ class BridgeCore:
         c = self.config
         frames: list[can.Message] = []
         if self.arming.phase is ArmPhase.ARMING:
-            frames += self._after_step(self.arming.update(now, self.monitors), now)
+            frames += self._after_step(self._update_arming(now), now)
         if self.arming.armed:
             reason = self.watchdog(now)
             if reason is not None:
@@ -254,7 +266,6 @@ class BridgeCore:
         if phase is ArmPhase.ARMING:
             return None
         if phase is ArmPhase.ARMED:
-            self.fault = None
             return True, 'armed: CLOSED_LOOP_CONTROL confirmed in the heartbeat'
         return False, self.refusal or self.fault or f'not armed ({phase.value})'
 
@@ -324,6 +335,10 @@ class BridgeRunner:
         self.open_failures = 0
         self.ticks = 0
         self.late_ticks = 0
+        self.samples = 0
+        self.sample_gap_max = 0.0
+        self.sample_gaps_over_5_periods = 0
+        self._last_sample_at: float | None = None
         self._requests: queue.SimpleQueue[Request] = queue.SimpleQueue()
         self._arm_request: Request | None = None
         self._stop = threading.Event()
@@ -431,7 +446,18 @@ class BridgeRunner:
             if frames:
                 self._send(frames)
             if sample is not None:
+                self._count_sample(sample.received_at)
                 self.on_sample(sample)
+
+    def _count_sample(self, at: float) -> None:
+        """Gaps between joint samples: what a controller's stale check will see, or worse."""
+        self.samples += 1
+        if self._last_sample_at is not None:
+            gap = at - self._last_sample_at
+            self.sample_gap_max = max(self.sample_gap_max, gap)
+            if gap > 5.0 * self.config.period:
+                self.sample_gaps_over_5_periods += 1
+        self._last_sample_at = at
 
     def _serve_requests(self, now: float) -> None:
         while True:

@@ -40,9 +40,9 @@ BRIDGE_PARAMS: tuple[Param, ...] = (
     Param('kt', 8.27 / 270.0, 'motor torque constant, Nm/A (8.27 / KV)'),
     Param('current_limit', 10.0, 'current limit sent with Set_Limits and used in the clamp, A'),
     Param('vel_limit', 50.0, 'velocity limit sent with Set_Limits, motor rev/s'),
-    Param('effort_stale_periods', 15, 'fault when no effort command for this many periods',
+    Param('effort_stale_periods', 25, 'fault when no effort command for this many periods',
           1, 10000),
-    Param('encoder_timeout', 0.03, 'fault when an axis sends no count reply for this long, s'),
+    Param('encoder_timeout', 0.05, 'fault when an axis sends no count reply for this long, s'),
     Param('heartbeat_timeout', 0.25, 'fault when an axis sends no heartbeat for this long, s '
           '(the drive sends one every 100 ms)'),
     Param('confirm_timeout', 0.5, 'refuse arming if CLOSED_LOOP_CONTROL is not confirmed '

@@ -23,6 +23,10 @@ Behaviour emulated (and the simplifications, marked *):
   the axis, checked in every state; on expiry WATCHDOG_TIMER_EXPIRED and IDLE.
 - shadow_count is an int32 that wraps; Set_Linear_Count shifts it; Reboot re-zeroes both
   encoders at the current positions and resets every setting.
+- `hold_until_armed`: a hand holds cart and pole still at `initial_state` until the motor
+  axis first enters CLOSED_LOOP_CONTROL, then lets go (the rig's pole raised by hand into
+  the engage window while the host arms; without it the pole falls before a slow-starting
+  host is ready).
 - Hard stops at +-track_half_length: an inelastic impact that also kicks the pole
   (impulse through the cart-pole mass matrix).
 
@@ -95,6 +99,7 @@ class EmulatorConfig:
     torque_mode_vel_limit: bool = True
     overspeed_tolerance: float = 1.2
     vbus_v: float = 24.0
+    hold_until_armed: bool = False
 
 
 @dataclass
@@ -146,6 +151,7 @@ class OdriveEmulator:
         self._hb_every = self._every(cfg.heartbeat_period_s)
         self._est_every = self._every(cfg.estimates_period_s)
         self.silent = False
+        self.held = cfg.hold_until_armed
         self.stats = EmulatorStats()
         self.sent: list[tuple[float, can.Message]] | None = [] if log_sent else None
         self._nodes = frozenset(cfg.node_ids)
@@ -412,9 +418,13 @@ class OdriveEmulator:
 
     def _step(self) -> None:
         self.cart.torque = tau = self._motor_torque()
-        self.x = rk4_step(self._deriv, self.x, self.cart_force() if tau else 0.0,
-                          self.config.plant_dt_s)
-        self._hard_stops()
+        if self.held and self.cart.state == p.AxisState.CLOSED_LOOP_CONTROL:
+            self.held = False
+            self._event({'event': 'released', 'sim_t': self.t})
+        if not self.held:
+            self.x = rk4_step(self._deriv, self.x, self.cart_force() if tau else 0.0,
+                              self.config.plant_dt_s)
+            self._hard_stops()
         self.step_index += 1
         self._checks()
         k = self.step_index
@@ -461,8 +471,13 @@ class OdriveEmulator:
             wall = clock()
             now = wall - start
             self.run_to(now)
-            if msg is not None:
+            while msg is not None:      # drain what is waiting: one frame a step lags
                 self.handle(msg)
+                try:
+                    msg = self.bus.recv(timeout=0.0)
+                except can.CanError:
+                    msg = None
+                    self.stats.rejected['bus receive error'] += 1
             while pending and pending[0][1] <= now:
                 self.inject(pending.pop(0)[0], wall)
             while not self._requests.empty():
@@ -534,6 +549,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument('--duration', type=float, default=0.0, help='stop after S seconds (0: never)')
     ap.add_argument('--inject', type=parse_fault, action='append', default=[],
                     metavar='FAULT@T', help=f'inject a fault at T s; FAULT in {FAULTS}')
+    ap.add_argument('--hold-until-armed', action='store_true',
+                    help='hold cart and pole at the start pose until the motor axis is armed')
     ap.add_argument('--events', action='store_true',
                     help='print state changes and faults as JSON lines (CLOCK_MONOTONIC t)')
     ap.add_argument('--control', action='store_true',
@@ -544,7 +561,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                   watchdog_timeout_s=args.watchdog_timeout or 0.1,
                   initial_state=(args.initial_angle, 0.0, 0.0, 0.0),
                   track_half_length_m=args.track_half_length, kt_nm_per_a=args.kt,
-                  gear_ratio=args.gear_ratio, r_pulley_m=args.r_pulley)
+                  gear_ratio=args.gear_ratio, r_pulley_m=args.r_pulley,
+                  hold_until_armed=args.hold_until_armed)
     stop = threading.Event()
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
@@ -560,7 +578,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         emu = run(bus, stop, cfg, args.inject, _print_event if args.events else None,
                   _stdin_control if args.control else None)
     finally:
-        bus.shutdown()
+        try:
+            bus.shutdown()
+        except can.CanError as exc:   # the hub went first: nothing left to close
+            print(f'bus shutdown: {exc}', file=sys.stderr)
     print(f'stopped at t={emu.t:.3f} s: received {emu.stats.received}, sent {emu.stats.sent}, '
           f'rejected {dict(emu.stats.rejected)}', file=sys.stderr)
     return 0

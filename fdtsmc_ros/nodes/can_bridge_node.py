@@ -1,0 +1,234 @@
+"""``can_bridge_node`` (node ``can_bridge``): the cart-pole rig's ODrive (0.5.x CANSimple) on ROS 2.
+
+/effort_controller/commands [force N] becomes Set_Input_Torque (tau = F r / gear, signed,
+clamped), sent only while armed. Both axes' encoder counts, polled every period, become
+/joint_states (slider_to_cart m, cart_to_pole rad, 0 upright), stamped at reception.
+Nothing energises on start: ``~/arm`` (std_srvs/Trigger) runs the arming sequence and
+answers once the heartbeat confirms CLOSED_LOOP_CONTROL or the request is refused;
+``~/disarm`` and ``~/estop`` stop the motor. Every fault, SIGINT and SIGTERM send zero
+torque, then IDLE; the reason goes to /diagnostics. The bus and its watchdogs run in a
+thread of their own (fdtsmc_ros.can.bridge); this node only moves messages.
+
+Effort commands are taken by a helper node (``can_bridge_effort``) spun by an executor in
+its own thread: the services block until the heartbeat answers (up to confirm_timeout),
+and the stale-effort watchdog must not see a blocked executor as a dead controller.
+"""
+from __future__ import annotations
+
+import math
+import sys
+import threading
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+import rclpy
+from rclpy.executors import (
+    ExternalShutdownException,
+    ShutdownException,
+    SingleThreadedExecutor,
+)
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
+
+from fdtsmc_ros.can import protocol as p
+from fdtsmc_ros.can.bridge import BridgeRunner, JointSample
+from fdtsmc_ros.can.bridge_config import BRIDGE_PARAM_NAMES, BRIDGE_PARAMS, bridge_config
+from fdtsmc_ros.core.joints import CART_JOINT, POLE_JOINT
+from fdtsmc_ros.core.params import ParameterError
+from fdtsmc_ros.nodes.common import (
+    DIAGNOSTICS_TOPIC,
+    EFFORT_TOPIC,
+    JOINT_STATES_TOPIC,
+    StartupError,
+    declare,
+    print_help,
+    reliable_qos,
+    run,
+    sensor_qos,
+    wants_help,
+)
+
+NODE_NAME = 'can_bridge'
+
+
+class CanBridgeNode(Node):
+    def __init__(self) -> None:
+        super().__init__(NODE_NAME)
+        values = {prm.name: declare(self, prm.name, prm.default, prm.description, prm.low,
+                                    prm.high, read_only=True) for prm in BRIDGE_PARAMS}
+        try:
+            self.config = c = bridge_config({n: values[n] for n in BRIDGE_PARAM_NAMES})
+        except ParameterError as exc:
+            raise StartupError(f'{NODE_NAME}: bad parameter: {exc}') from exc
+        self.failed: str | None = None
+        self._log = self.get_logger()
+        self._js = JointState()
+        self._js.name = [CART_JOINT, POLE_JOINT]
+        self.js_pub = self.create_publisher(JointState, JOINT_STATES_TOPIC, sensor_qos())
+        self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,
+                                              reliable_qos())
+        self._diag_lock = threading.Lock()
+        self.runner = BridgeRunner(c, on_sample=self._on_sample, on_notice=self._on_notice,
+                                   on_fault=self._on_fault)
+        try:
+            self.runner.open()
+        except Exception as exc:  # python-can raises many types for a missing device
+            raise StartupError(f'{NODE_NAME}: cannot open {c.interface}:{c.channel}: '
+                               f'{exc}') from exc
+        self._effort_node = rclpy.create_node(f'{NODE_NAME}_effort',
+                                              context=self.context)
+        self._effort_node.create_subscription(Float64MultiArray, EFFORT_TOPIC,
+                                              self._on_effort, reliable_qos())
+        self._effort_exec = SingleThreadedExecutor(context=self.context)
+        self._effort_exec.add_node(self._effort_node)
+        self._effort_stop = threading.Event()
+        self._effort_thread = threading.Thread(target=self._spin_effort, daemon=True,
+                                               name='can-bridge-effort')
+        self.create_service(Trigger, '~/arm', self._on_arm)
+        self.create_service(Trigger, '~/disarm', self._on_disarm)
+        self.create_service(Trigger, '~/estop', self._on_estop)
+        self.create_timer(c.diagnostics_period, self.publish_diagnostics)
+        self._closed = False
+        self.runner.start()
+        self._effort_thread.start()
+        self._log.info(f'{c.interface}:{c.channel} at {c.rate_hz:g} Hz, nodes motor '
+                       f'{c.motor_node} pole {c.pole_node}; disarmed (call ~/arm)')
+
+    # --- ROS -> bridge -------------------------------------------------------------------
+    def _spin_effort(self) -> None:
+        try:
+            while not self._effort_stop.is_set() and self.context.ok():
+                self._effort_exec.spin_once(timeout_sec=0.05)
+        except (ExternalShutdownException, ShutdownException):
+            pass
+
+    def _on_effort(self, msg: Float64MultiArray) -> None:
+        if not msg.data or not self.runner.set_effort(float(msg.data[0])):
+            self._log.warning(f'ignored effort command {list(msg.data)!r}',
+                              throttle_duration_sec=2.0)
+
+    def _request(self, kind: str, response: Trigger.Response) -> Trigger.Response:
+        req = self.runner.submit(kind)
+        if not req.done.wait(self.config.confirm_timeout + 2.0):
+            req.finish(False, 'bridge did not answer')
+        response.success, response.message = req.ok, req.message
+        if req.ok:
+            self._log.info(f'~/{kind}: {req.message}')
+        else:
+            self._log.warning(f'~/{kind}: {req.message}')
+        self.publish_diagnostics()
+        return response
+
+    def _on_arm(self, request: Trigger.Request, response: Trigger.Response):
+        return self._request('arm', response)
+
+    def _on_disarm(self, request: Trigger.Request, response: Trigger.Response):
+        return self._request('disarm', response)
+
+    def _on_estop(self, request: Trigger.Request, response: Trigger.Response):
+        return self._request('estop', response)
+
+    # --- bridge -> ROS (called from the bus thread) -------------------------------------
+    def _on_sample(self, s: JointSample) -> None:
+        js = self._js
+        js.header.stamp = self.get_clock().now().to_msg()
+        js.position = [s.cart_m, s.pole_rad]
+        js.velocity = ([s.cart_vel, s.pole_vel]
+                       if math.isfinite(s.cart_vel) and math.isfinite(s.pole_vel) else [])
+        js.effort = [s.force_n, 0.0]
+        self.js_pub.publish(js)
+
+    def _on_notice(self, level: str, text: str) -> None:
+        # rclpy refuses one call site logging at changing severities: one call per level.
+        if level == 'info':
+            self._log.info(text)
+        elif level == 'warn':
+            self._log.warning(text)
+        else:
+            self._log.error(text)
+
+    def _on_fault(self, reason: str) -> None:
+        self.publish_diagnostics()
+
+    def publish_diagnostics(self) -> None:
+        if self._closed:
+            return
+        r, core, c = self.runner, self.runner.core, self.config
+        now = r.clock()
+        if core.fault is not None:
+            level, message = DiagnosticStatus.ERROR, core.fault
+        elif core.arming.armed:
+            level, message = DiagnosticStatus.OK, 'armed'
+        elif core.refusal:
+            level, message = DiagnosticStatus.WARN, core.refusal
+        else:
+            level, message = DiagnosticStatus.OK, 'disarmed'
+        values = {'phase': core.arming.phase.value, 'fault': core.fault or '',
+                  'fault_age_s': '' if core.fault_at is None else f'{now - core.fault_at:.3f}',
+                  'faults': str(core.faults), 'refusal': core.refusal or '',
+                  'torque_nm': f'{core.torque:.4f}'}
+        for n, mon in core.monitors.items():
+            role = 'motor' if n == c.motor_node else 'pole'
+            values[f'{role}_state'] = p.state_name(mon.state)
+            values[f'{role}_error'] = p.describe_axis_error(mon.error)
+            values[f'{role}_heartbeat_age_ms'] = f'{mon.heartbeat_age(now) * 1e3:.1f}'
+            values[f'{role}_count_age_ms'] = f'{mon.count_age(now) * 1e3:.1f}'
+            values[f'{role}_count'] = str(mon.count)
+        effort_age = math.inf if core.effort is None else now - core.effort[0]
+        values.update({'effort_age_ms': f'{effort_age * 1e3:.1f}',
+                       'frames_rx': str(core.rx), 'frames_tx': str(r.tx),
+                       'malformed': str(sum(core.malformed.values())),
+                       'malformed_by_reason': ', '.join(f'{k}: {v}' for k, v in
+                                                        sorted(core.malformed.items())),
+                       'error_frames': str(core.error_frames),
+                       'send_errors': str(r.send_errors), 'reconnects': str(r.reconnects),
+                       'bus_up': str(core.bus_up), 'late_ticks': str(r.late_ticks),
+                       'joint_samples': str(r.samples),
+                       'sample_gap_max_ms': f'{r.sample_gap_max * 1e3:.1f}',
+                       'sample_gaps_over_5_periods': str(r.sample_gaps_over_5_periods),
+                       'bus_load_pct': f'{c.bus_load() * 100:.1f}',
+                       'rejected_efforts': str(core.rejected_efforts)})
+        msg = DiagnosticArray()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.status = [DiagnosticStatus(level=level, name=f'{NODE_NAME}: drive', message=message,
+                                       hardware_id=f'{c.interface}:{c.channel}',
+                                       values=[KeyValue(key=k, value=v)
+                                               for k, v in values.items()])]
+        with self._diag_lock:
+            self.diag_pub.publish(msg)
+        if r.error is not None and self.failed is None:
+            self.failed = f'bridge thread died: {r.error!r}'
+
+    def close(self) -> None:
+        """Zero torque, then IDLE, then close the bus (SIGINT, SIGTERM, or an error)."""
+        t0 = time.perf_counter()
+        self.runner.stop()
+        self._effort_stop.set()
+        self._effort_thread.join(1.0)
+        self._effort_exec.remove_node(self._effort_node)
+        self._effort_node.destroy_node()
+        self.publish_diagnostics()
+        self._closed = True
+        self._log.info(f'stopped: zero torque and IDLE sent in '
+                       f'{(time.perf_counter() - t0) * 1e3:.1f} ms; frames tx {self.runner.tx}, '
+                       f'rx {self.runner.core.rx}, malformed '
+                       f'{sum(self.runner.core.malformed.values())}; joint samples '
+                       f'{self.runner.samples}, gaps over 5 periods '
+                       f'{self.runner.sample_gaps_over_5_periods}, max gap '
+                       f'{self.runner.sample_gap_max * 1e3:.1f} ms')
+
+
+def main(args: list[str] | None = None) -> int:
+    argv = sys.argv if args is None else args
+    if wants_help(argv):
+        print_help('can_bridge_node', NODE_NAME, __doc__,
+                   {prm.name: f'{prm.description} [default {prm.default!r}]'
+                    for prm in BRIDGE_PARAMS})
+        return 0
+    return run(CanBridgeNode, argv)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
