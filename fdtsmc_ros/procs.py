@@ -36,12 +36,21 @@ class Child:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait()
-        self.log.close()
+        if not self.log.closed:
+            self.log.close()
         return self.proc.returncode
 
+    @property
+    def returncode(self) -> int | None:
+        return self.proc.poll()
+
+    def output(self) -> str:
+        if not self.log.closed:
+            self.log.flush()
+        return self.log_path.read_text()
+
     def tail(self, lines: int = 5) -> str:
-        self.log.flush()
-        return '\n'.join(self.log_path.read_text().splitlines()[-lines:])
+        return '\n'.join(self.output().splitlines()[-lines:])
 
 
 def start_node(executable: str, ros_args: list[str], log_dir: Path,

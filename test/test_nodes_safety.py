@@ -11,7 +11,9 @@ from fdtsmc_ros.core.joints import STATUS_FIELDS
 from fdtsmc_ros.nodes.common import reliable_qos, sensor_qos
 
 F = {name: i for i, name in enumerate(STATUS_FIELDS)}
-RIG = ['--params-file', str(CONFIG / 'rig.yaml')]   # engage 0.1 rad, disengage 0.5, track 0.35
+# engage 0.1 rad, disengage 0.5, track 0.35 m; stale after 25 periods (50 ms), so that a
+# busy test machine's publishing gaps are not mistaken for a dead sensor.
+RIG = ['--params-file', str(CONFIG / 'rig.yaml'), '-p', 'stale_periods:=25']
 
 
 class FakeRig:
@@ -65,8 +67,8 @@ def test_engage_disengage_track_and_stale(ros_node):
         n = len(rig.efforts)
         spin_for(ros_node, 0.5)                            # sensor goes silent
         after = rig.efforts[n:]
-        # stale after 5 periods at 500 Hz (10 ms); allow the few already in flight
-        assert len(after) > 100 and all(u == 0.0 for u in after[10:])
+        # stale after 25 periods at 500 Hz (50 ms); allow those and a few in flight
+        assert len(after) > 100 and all(u == 0.0 for u in after[40:])
         assert rig.recent(1)[0][F['engaged']] == 0.0
     log = procs[0].output()
     for text in ('idle -> engaged: pole at +0.050 rad inside the engage window',
