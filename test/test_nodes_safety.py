@@ -52,7 +52,8 @@ def test_engage_disengage_track_and_stale(ros_node):
         assert all(s[F['engaged']] == 0.0 and s[F['u']] == 0.0 for s in rig.recent())
         rig.hold(pole=0.05, cart=0.0, seconds=1.0)         # raised by hand into the window
         recent = rig.recent()
-        assert all(s[F['engaged']] == 1.0 for s in recent)
+        assert all(s[F['engaged']] == 1.0 for s in recent), \
+            [(s[F['engaged']], round(s[F['sample_age_s']], 4)) for s in recent]
         assert all(abs(s[F['u']]) > 0.1 for s in recent)
         rig.hold(pole=0.3, cart=0.0, seconds=0.5)          # inside the wider disengage window
         assert all(s[F['engaged']] == 1.0 for s in rig.recent(20))
