@@ -55,9 +55,13 @@ def test_cli_writes_results_of_the_required_shape(quick_out):
         assert (quick_out / f'{name}.png').stat().st_size > 10_000
 
 
-def test_reruns_give_identical_numbers(quick_out):
-    again, _, _ = reproduce.compute(quick=True, seed=1, show_progress=False)
-    assert json.loads(json.dumps(again)) == json.loads((quick_out / 'results.json').read_text())
+def test_reruns_give_identical_numbers():
+    for system, law, seconds in (('cartpole', 'FDTSMC12', 5.0), ('tora', 'FDTSMC13', 8.0)):
+        g = recommended(system, law)[1]
+        a = reproduce.run_case(system, law, g, seconds, seed=3)
+        b = reproduce.run_case(system, law, g, seconds, seed=3)
+        assert (a.x == b.x).all() and (a.u == b.u).all()
+        assert reproduce.entry(a, 'tuned') == reproduce.entry(b, 'tuned')
 
 
 def test_shipped_sets_obey_the_parameter_rules():

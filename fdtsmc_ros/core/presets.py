@@ -57,8 +57,8 @@ TUNED: dict[str, dict[str, Gains]] = {
     },
     'tora': {
         'FDTSMC12': PRINTED['tora']['FDTSMC12'].with_values(
-            lambda1=20.0, lambda2=5.28, lambda3=3.59, lambda4=0.173, k1=0.409, k2=0.0856,
-            K=2.19, phi1=1.09, phi_z=1.88),
+            lambda1=25.5, lambda2=5.94, lambda3=3.31, lambda4=0.199, k1=0.404, k2=0.0938, K=1.9,
+            phi1=1.28, phi_z=3.07, gamma1=1.108, gamma3=1.157, gamma4=1.702, rho=0.4101),
         # z_max = 1 reaches 29.99 s at best (DE then ES); 3 % more rotor travel gives margin.
         'FDTSMC13': PRINTED['tora']['FDTSMC13'].with_values(
             lambda1=189.0, lambda3=2.3, lambda4=0.113, k1=0.109, k2=0.0611, K=1.98, phi1=0.904,
@@ -97,6 +97,11 @@ def recommended(system: str, law: str) -> tuple[str, Gains]:
 
 # Rig defaults (README "Realistic sensing"): Table 1 plant, 500 count/rev encoders.
 # Found by fdtsmc_ros.paper.study.optimise; the study reports what they reach.
-RIG: dict[str, Gains] = {'FDTSMC13': PRINTED['cartpole']['FDTSMC13']}
-RIG_SENSING: dict[str, object] = {'centred': True, 'estimator': 'lowpass', 'tau': 0.02}
+# DE at 200 Hz over the FDTSMC13 gains and tau, centred quantiser, pole from +-0.1 rad.
+RIG: dict[str, Gains] = {
+    'FDTSMC13': PRINTED['cartpole']['FDTSMC13'].with_values(
+        lambda1=0.646, lambda2=17.8, lambda3=18.3, gamma1=1.065, gamma2=1.158, gamma3=1.672,
+        k1=4.76, k2=4.13, K=1.22, rho=0.764, phi1=18.0, phi_z=3.95),
+}
+RIG_SENSING: dict[str, object] = {'centred': True, 'estimator': 'lowpass', 'tau': 0.0832}
 RIG_RATE_HZ = 200

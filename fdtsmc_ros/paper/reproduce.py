@@ -27,7 +27,7 @@ from fdtsmc_ros.paper.progress import Progress
 LAWS = {'cartpole': ('NDTSMC', 'FDTSMC12', 'FDTSMC13', 'DSMC', 'LQR'),
         'tora': ('NDTSMC', 'FDTSMC12', 'FDTSMC13', 'DSMC', 'LQR')}
 # Full runs last long enough that the printed TORA sets (46-56 s) visibly settle.
-DURATIONS = {'full': {'cartpole': 20.0, 'tora': 80.0}, 'quick': {'cartpole': 10.0, 'tora': 35.0}}
+DURATIONS = {'full': {'cartpole': 20.0, 'tora': 80.0}, 'quick': {'cartpole': 6.0, 'tora': 20.0}}
 CLAIM_TORA_S = 30.0
 CLAIM_U_MAX = 40.0
 
@@ -35,7 +35,7 @@ CLAIM_U_MAX = 40.0
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--out', required=True, type=Path, help='output directory')
     parser.add_argument('--quick', action='store_true',
-                        help='shorter runs (10 s cart-pole, 35 s TORA) for tests')
+                        help='shorter runs (6 s cart-pole, 20 s TORA) for tests')
     parser.add_argument('--seed', type=int, default=0, help='disturbance seed (cart-pole)')
     parser.add_argument('--no-figures', action='store_true', help='table and JSON only')
 

@@ -44,7 +44,7 @@ PAPER_SENSING = {'centred': False, 'estimator': 'first_difference', 'tau': 0.0}
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--out', required=True, type=Path, help='output directory')
-    parser.add_argument('--quick', action='store_true', help='10 s runs at 100 and 500 Hz')
+    parser.add_argument('--quick', action='store_true', help='6 s runs at 100 and 500 Hz')
     parser.add_argument('--no-figures', action='store_true', help='table and JSON only')
 
 
@@ -93,7 +93,7 @@ def configurations() -> list[tuple[str, str, Gains, dict]]:
 
 def compute(quick: bool = False, show_progress: bool = True) -> tuple[dict, dict]:
     rates = (100, 500) if quick else RATES
-    duration = 10.0 if quick else DURATION
+    duration = 6.0 if quick else DURATION
     configs = configurations()
     bar = Progress(duration * len(rates) * len(configs)) if show_progress else None
     table: dict = {}
@@ -117,10 +117,10 @@ def compute(quick: bool = False, show_progress: bool = True) -> tuple[dict, dict
     rec = next(lab for lab in table if lab.startswith('recommended'))
     for rate in map(str, rates):
         mine, lqr = table[rec]['rates'][rate], table['LQR, rig sensing']['rates'][rate]
-        mine['no_worse_than_lqr'] = (not mine['fell'] and not lqr['fell'] and
-                                     mine['cart_m_after_20s'] <= lqr['cart_m_after_20s'] and
-                                     mine['pole_counts_after_20s']
-                                     <= max(lqr['pole_counts_after_20s'], 1.0))
+        pole_ok = lqr['fell'] or (mine['pole_counts_after_20s']
+                                  <= max(lqr['pole_counts_after_20s'], 1.0))
+        mine['no_worse_than_lqr'] = not mine['fell'] and (
+            lqr['fell'] or (mine['cart_m_after_20s'] <= lqr['cart_m_after_20s'] and pole_ok))
     return table, runs
 
 
@@ -132,7 +132,7 @@ def markdown(table: dict, quick: bool) -> str:
     lines = ['# Realistic sensing study', '',
              f'Rig plant (Table 1), 500 count/rev on both axes, pulley radius '
              f'{RIG_PULLEY_RADIUS * 1000:g} mm, from x1 = 0.1 rad for '
-             f'{10 if quick else 30} s. Rig sensing: {json.dumps(RIG_SENSING)}; paper '
+             f'{6 if quick else 30} s. Rig sensing: {json.dumps(RIG_SENSING)}; paper '
              'sensing: floor quantiser, first differences. Goal: pole within 2 counts and cart '
              'within 3 cm after 20 s, sum abs(du) <= 300 N/s, abs(u) <= 40 N.', '',
              '| configuration | rate (Hz) | pole (counts) | cart (cm) | cart limit cycle (cm) '
@@ -176,7 +176,7 @@ def figure(out: Path, table: dict, runs: dict) -> Path:
     rate = RIG_RATE_HZ if any((lab, RIG_RATE_HZ) in runs for lab in table) else rates[0]
     for label in table:
         r = runs.get((label, rate))
-        if r is None or 'paper sensing' in label and 'LQR' not in label:
+        if r is None or 'paper sensing' in label:  # their chatter would hide the rest
             continue
         axes[1, 0].plot(r.t, 100 * r.x[:, 2], lw=0.8, label=label)
         axes[1, 1].plot(r.t, r.u, lw=0.6, label=label)
