@@ -34,11 +34,13 @@ class Disturbance:
         """A function t -> (d1, d2)."""
         if self.bound == 0.0:
             return lambda t: (0.0, 0.0)
-        ch1, ch2 = self.tones()
-        b = self.bound
+        (a1, w1, p1), (a2, w2, p2), (a3, w3, p3) = ((self.bound * a, w, p)
+                                                     for a, w, p in self.tones()[0])
+        (b1, v1, q1), (b2, v2, q2), (b3, v3, q3) = ((self.bound * a, w, p)
+                                                     for a, w, p in self.tones()[1])
         sin = math.sin
 
-        def d(t: float) -> tuple[float, float]:
-            return (b * sum(a * sin(w * t + p) for a, w, p in ch1),
-                    b * sum(a * sin(w * t + p) for a, w, p in ch2))
+        def d(t: float) -> tuple[float, float]:  # unrolled: it runs every physics step
+            return (a1 * sin(w1 * t + p1) + a2 * sin(w2 * t + p2) + a3 * sin(w3 * t + p3),
+                    b1 * sin(v1 * t + q1) + b2 * sin(v2 * t + q2) + b3 * sin(v3 * t + q3))
         return d
