@@ -143,7 +143,6 @@ class Hil:
         self.children: dict[str, _Child] = {}
         self.events: list[dict] = []
         self.diags: list[tuple[float, int, str]] = []
-        self.joints: list[tuple[float, float, float]] = []
         self.engaged: list[tuple[float, float]] = []
         self.summary: dict[str, Any] = {'logs': str(self.logdir)}
         self._events_lock = threading.Lock()
@@ -165,7 +164,8 @@ class Hil:
         emu = _Child('odrive_emulator', self._python(
             '-m', 'fdtsmc_ros.can.emulator', '--interface', a.interface, '--channel', paths[1],
             '--watchdog-timeout', str(a.drive_watchdog), '--initial-angle',
-            str(a.initial_angle), '--hold-until-armed', '--events', '--control'),
+            str(a.initial_angle), '--hold-until-armed', '--events', '--plant-events', '0.01',
+            '--control'),
             self.env, self.logdir, stdin=True, stdout_pipe=True)
         self.children['emulator'] = emu
         threading.Thread(target=self._read_events, args=(emu,), daemon=True).start()
@@ -188,8 +188,10 @@ class Hil:
         self.children['bridge'] = _Child('can_bridge', self._python(
             '-m', 'fdtsmc_ros.nodes.can_bridge_node', *_ros_args(self.params, *bridge)),
             self.env, self.logdir)
+        # spin_us 0: no busy-wait before each deadline; under SCHED_FIFO the wake-up is
+        # prompt anyway, and the CPU is needed by the other four loop processes.
         self.children['controller'] = _Child('controller', self._python(
-            '-m', 'fdtsmc_ros.nodes.controller_node', *_ros_args(self.params)),
+            '-m', 'fdtsmc_ros.nodes.controller_node', *_ros_args(self.params, 'spin_us:=0')),
             self.env, self.logdir)
         if a.bag:
             self.children['recorder'] = _Child('recorder', self._python(
@@ -217,15 +219,13 @@ class Hil:
         from fdtsmc_ros.nodes.common import reliable_qos, sensor_qos
         rclpy.init()
         node = rclpy.create_node(f'fdtsmc_hil_{os.getpid()}')
-        i_eng, i_pole, i_cart = (STATUS_FIELDS.index(k) for k in ('engaged', 'x1', 'x3'))
+        i_eng = STATUS_FIELDS.index('engaged')
 
-        # Only the controller's status (pole, cart, engaged), not /joint_states as well:
-        # this process competes for the same two cores as the loop.
+        # The controller's status only until armed (to arm once it is engaged); after that
+        # the pole and cart come from the emulator's true state at 100 Hz: this process
+        # competes for the same two cores as the loop.
         def on_status(msg: Float64MultiArray) -> None:
-            d = msg.data
-            t = time.monotonic()
-            self.joints.append((t, d[i_cart], d[i_pole]))
-            self.engaged.append((t, d[i_eng]))
+            self.engaged.append((time.monotonic(), msg.data[i_eng]))
 
         def on_diag(msg: DiagnosticArray) -> None:
             for st in msg.status:
@@ -233,8 +233,8 @@ class Hil:
                     self.diags.append((time.monotonic(), st.level[0] if isinstance(
                         st.level, bytes) else int(st.level), st.message))
 
-        node.create_subscription(Float64MultiArray, '/fdtsmc_controller/status', on_status,
-                                 sensor_qos(100))
+        self.status_sub = node.create_subscription(
+            Float64MultiArray, '/fdtsmc_controller/status', on_status, sensor_qos(100))
         node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, reliable_qos(100))
         clients = {k: node.create_client(Trigger, f'/can_bridge/{k}')
                    for k in ('arm', 'disarm')}
@@ -275,6 +275,7 @@ class Hil:
                 continue
             ok, message = self._call('arm')
             if ok:
+                self.node.destroy_subscription(self.status_sub)
                 return time.monotonic()
         raise RuntimeError(f'could not arm within {timeout:g} s: {message}')
 
@@ -349,7 +350,8 @@ class Hil:
     def _analyse(self, t_arm: float, t_end: float, fault_wall: float | None) -> None:
         s = self.summary
         upto = fault_wall if fault_wall is not None else t_end
-        armed = [(t, x, th) for t, x, th in self.joints if t_arm <= t <= upto]
+        plant = [ev for ev in self._snapshot() if ev.get('event') == 'plant']
+        armed = [(ev['t'], ev['cart'], ev['pole']) for ev in plant if t_arm <= ev['t'] <= upto]
         if armed:
             s['samples'] = len(armed)
             s['pole_max_abs_rad'] = max(abs(th) for _, _, th in armed)
@@ -357,13 +359,11 @@ class Hil:
             s['cart_max_abs_m'] = max(abs(x) for _, x, _ in armed)
             tail = [th for t, _, th in armed if t >= upto - 1.0]
             s['pole_last_s_max_abs_rad'] = max(abs(th) for th in tail) if tail else math.nan
-            s['sample_rate_hz'] = (len(armed) - 1) / max(1e-9, armed[-1][0] - armed[0][0])
-        eng = [e for t, e in self.engaged if t_arm <= t <= upto]
-        s['engaged_fraction'] = sum(eng) / len(eng) if eng else 0.0
+        s['balanced_s'] = upto - t_arm
         s['balanced'] = bool(armed) and s['pole_max_abs_rad'] < 0.5 and \
-            s['engaged_fraction'] > 0.95
+            self._armed_throughout(t_arm, upto)
         if fault_wall is None:
-            s['faults_seen'] = [m for t, lvl, m in self.diags if lvl == 2 and t >= t_arm]
+            s['faults_seen'] = sorted({m for t, lvl, m in self.diags if lvl == 2 and t >= t_arm})
             return
         s['fault'] = self.args.inject[0]
         idle = [ev for ev in self._snapshot() if ev.get('event') == 'state'
@@ -382,6 +382,13 @@ class Hil:
             s['fault_to_diagnostics_ms'] = (reasons[0][0] - fault_wall) * 1e3
         s['fault_handled'] = (s['fault_to_idle_ms'] < LIMIT_S * 1e3 and bool(reasons)
                               and s.get('idle_torque_nm', 1.0) == 0.0)
+
+    def _armed_throughout(self, t0: float, t1: float) -> bool:
+        """No ERROR on /diagnostics and the motor axis in closed loop from t0 to t1."""
+        if any(lvl == 2 and t0 < t <= t1 for t, lvl, _ in self.diags):
+            return False
+        return all(ev['state'] == 'CLOSED_LOOP_CONTROL' for ev in self._snapshot()
+                   if ev.get('event') == 'plant' and t0 + 0.05 <= ev['t'] <= t1)
 
     def _final_state(self) -> None:
         states = [ev for ev in self._snapshot() if ev.get('event') == 'state'

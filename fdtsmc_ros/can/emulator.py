@@ -100,6 +100,7 @@ class EmulatorConfig:
     overspeed_tolerance: float = 1.2
     vbus_v: float = 24.0
     hold_until_armed: bool = False
+    plant_event_period_s: float = 0.0
 
 
 @dataclass
@@ -461,6 +462,8 @@ class OdriveEmulator:
         start = clock() - self.t
         pending = sorted(faults, key=lambda f: f[1])
         dt = self.config.plant_dt_s
+        plant_every = self._every(self.config.plant_event_period_s)
+        next_plant = 0
         while not stop_event.is_set():
             wait = (self.step_index + 1) * dt - (clock() - start)
             try:
@@ -484,6 +487,11 @@ class OdriveEmulator:
                 self.inject(self._requests.get_nowait(), wall)
             if self.on_event is not None:
                 self._watch_states(wall)
+                if plant_every and self.step_index >= next_plant:
+                    next_plant = self.step_index + plant_every
+                    self._event({'event': 'plant', 't': wall, 'pole': float(self.x[0]),
+                                 'cart': float(self.x[2]), 'torque': self.cart.torque,
+                                 'state': p.state_name(self.cart.state)})
 
 
 def run(bus: can.BusABC, stop_event: threading.Event, config: EmulatorConfig | None = None,
@@ -553,6 +561,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help='hold cart and pole at the start pose until the motor axis is armed')
     ap.add_argument('--events', action='store_true',
                     help='print state changes and faults as JSON lines (CLOCK_MONOTONIC t)')
+    ap.add_argument('--plant-events', type=float, default=0.0, metavar='PERIOD',
+                    help='with --events, also the true pole angle and cart position every '
+                         'PERIOD s (0: never)')
     ap.add_argument('--control', action='store_true',
                     help=f'read faults to inject from stdin, one a line: {", ".join(CONTROLS)}')
     args = ap.parse_args(argv)
@@ -562,7 +573,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                   initial_state=(args.initial_angle, 0.0, 0.0, 0.0),
                   track_half_length_m=args.track_half_length, kt_nm_per_a=args.kt,
                   gear_ratio=args.gear_ratio, r_pulley_m=args.r_pulley,
-                  hold_until_armed=args.hold_until_armed)
+                  hold_until_armed=args.hold_until_armed,
+                  plant_event_period_s=args.plant_events)
     stop = threading.Event()
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
