@@ -124,7 +124,11 @@ def cmd_play(args: argparse.Namespace) -> int:
     except ValueError as exc:
         return _fail(str(exc), 2)
     with BagReader(args.path) as bag:          # fail here, before rclpy starts
-        select_topics(bag, options)
+        topics, warnings = select_topics(bag, options)
+        if not topics:
+            reason = '; '.join(warnings) or (f'damaged: {bag.problems[0]}' if bag.problems
+                                             else 'no messages')
+            return _fail(f'{args.path}: nothing to play ({reason})')
     from rclpy.parameter import Parameter
 
     from fdtsmc_ros.nodes.player_node import play

@@ -3,7 +3,7 @@
 The node only creates publishers and hands :class:`Player` two callbacks; everything else
 is here so it can be tested without DDS: which topics play, with what QoS, and when each
 message goes out. Deadlines are absolute (``t0 + (log_time - start) / rate`` on the
-monotonic clock, slept to within a fraction of a millisecond and then spun), so timing
+monotonic clock, waited for with a timed wait), so timing
 errors do not accumulate over a long bag; a late message is sent at once, never skipped.
 """
 from __future__ import annotations
@@ -23,7 +23,10 @@ from fdtsmc_ros.bag.reader import BagMessage, BagReader, TopicSummary
 from fdtsmc_ros.bag.writer import parse_qos_profiles
 
 PREFETCH = 2048  # messages read ahead by a thread, so reading a chunk never delays a deadline
-SPIN_S = 3e-4   # busy-wait this long before a deadline: sleep() overshoots by ~0.1 ms
+# Busy-wait this long before a deadline. 0: a timed wait overshoots by ~0.1 ms, which is
+# far inside what a subscriber sees, while spinning took ~40 % of a CPU at 1.5 kHz and
+# starved the very subscribers it plays to on a loaded 2-CPU machine.
+SPIN_S = 0.0
 MAX_LATENESS_SAMPLES = 1_000_000   # bounded memory when --loop runs for hours
 
 
@@ -164,7 +167,7 @@ class Player:
         self.start_ns, self.end_ns = start, end
 
     def _wait_until(self, deadline: float) -> bool:
-        """Sleep, then spin, until ``deadline`` (perf_counter); False if stopped."""
+        """Wait, then spin, until ``deadline`` (perf_counter); False if stopped."""
         left = deadline - time.perf_counter()
         if left > SPIN_S and self.stop.wait(left - SPIN_S):
             return False
