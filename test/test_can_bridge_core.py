@@ -1,0 +1,329 @@
+"""The bridge's logic without ROS: BridgeCore against an in-memory emulated drive, simulated time.
+
+Every period the test hands the core's frames to the emulator and the emulator's replies
+back to the core, so watchdog reaction times are exact multiples of the period and the
+numbers asserted here do not depend on the machine's load.
+"""
+from __future__ import annotations
+
+from dataclasses import replace
+import math
+import threading
+import time
+
+import can
+import pytest
+
+from fdtsmc_ros.can import protocol as p
+from fdtsmc_ros.can.arming import ArmPhase
+from fdtsmc_ros.can.axis_monitor import wrap_int32
+from fdtsmc_ros.can.bridge import BridgeCore, BridgeRunner, wrap_angle
+from fdtsmc_ros.can.bridge_config import BUS_LOAD_WARNING, bridge_config
+from fdtsmc_ros.can.emulator import EmulatorConfig, OdriveEmulator
+from fdtsmc_ros.core.params import ParameterError
+
+
+class SimRig:
+    """BridgeCore <-> OdriveEmulator frame exchange at the bridge rate, in simulated time."""
+
+    def __init__(self, angle: float = 0.05, **params) -> None:
+        self.core = BridgeCore(bridge_config({'interface': 'virtual', **params}))
+        self.emu = OdriveEmulator(None, replace(EmulatorConfig(),
+                                                initial_state=(angle, 0.0, 0.0, 0.0)),
+                                  log_sent=True)
+        self.t = 0.0
+        self.samples = []
+        self.idle_at: float | None = None
+        self.to_drive: list[can.Message] = []
+
+    def send(self, frames) -> None:
+        for f in frames:
+            self.emu.handle(f)
+
+    def step(self, effort: float | None = None) -> None:
+        dt = self.core.config.period
+        self.t += dt
+        if effort is not None:
+            self.core.set_effort(effort, self.t)
+        frames = self.core.tick(self.t)
+        self.to_drive += frames
+        self.send(frames)
+        self.emu.run_to(self.t)
+        sent, self.emu.sent[:] = list(self.emu.sent), []
+        for _, msg in sent:
+            out, sample = self.core.on_frame(msg, self.t)
+            self.send(out)
+            if sample is not None:
+                self.samples.append(sample)
+        if self.idle_at is None and self.emu.cart.state == p.AxisState.IDLE and \
+                self._was_closed:
+            self.idle_at = self.t
+        self._was_closed = self.emu.cart.state == p.AxisState.CLOSED_LOOP_CONTROL
+
+    _was_closed = False
+
+    def run(self, seconds: float, effort: float | None = None) -> None:
+        for _ in range(round(seconds / self.core.config.period)):
+            self.step(effort)
+
+    def arm(self, effort: float = 0.0) -> None:
+        self.run(0.2, effort)
+        frames, refusal = self.core.request_arm(self.t)
+        assert refusal is None, refusal
+        self.send(frames)
+        self.run(0.15, effort)
+        assert self.core.arming.armed, self.core.refusal
+
+
+def test_config_defaults_and_refusals() -> None:
+    c = bridge_config({})
+    assert (c.interface, c.channel, c.bitrate, c.nodes, c.rate_hz) == \
+        ('socketcan', 'can0', 1000000, (0, 1), 500.0)
+    assert c.effort_timeout == pytest.approx(25 / 500.0)
+    assert c.bus_load() == pytest.approx(0.2872, abs=1e-4)
+    for bad in ({'pole_node': 0}, {'torque_sign': 2}, {'heartbeat_timeout': 0.1},
+                {'rate_hz': 5000.0}, {'cart_cpr': 0}, {'pulley_radius': -1.0},
+                {'nonsense': 1}, {'encoder_timeout': float('nan')}):
+        with pytest.raises(ParameterError):
+            bridge_config(bad)
+
+
+def test_bus_load_logged_and_warned_above_70_percent() -> None:
+    notices = []
+    BridgeRunner(bridge_config({'rate_hz': 500.0}), on_notice=lambda *a: notices.append(a))
+    low = BridgeRunner(bridge_config({'rate_hz': 500.0})).core.notices
+    assert low[0][0] == 'info' and '28.7 %' in low[0][1]
+    high_cfg = bridge_config({'rate_hz': 2000.0, 'bitrate': 500000})
+    assert high_cfg.bus_load() > BUS_LOAD_WARNING
+    level, text = BridgeRunner(high_cfg).core.notices[0]
+    assert level == 'warn' and 'above 70 %' in text
+
+
+def test_joint_sample_units_and_hanging_zero() -> None:
+    rig = SimRig(angle=0.05)
+    rig.run(0.1)
+    s = rig.samples[0]
+    # pole hung at count 0: upright is pi away, one count is 2 pi / 500 rad
+    assert abs(s.pole_rad - 0.05) <= 2 * math.pi / 500
+    assert s.cart_m == 0.0 and s.force_n == 0.0
+    assert rig.samples[-1].pole_rad > s.pole_rad      # falling away from upright, +
+    assert len(rig.samples) >= 45      # one sample per 2 ms period
+    assert wrap_angle(2 * math.pi - 0.1) == pytest.approx(-0.1)
+    assert wrap_angle(math.pi) == pytest.approx(-math.pi)
+
+
+def test_nothing_energises_until_armed_and_torque_then_follows_force() -> None:
+    rig = SimRig()
+    rig.run(0.3, effort=4.0)
+    assert not any(f.arbitration_id & 0x1F == p.Cmd.SET_INPUT_TORQUE for f in rig.to_drive)
+    assert rig.emu.cart.state == p.AxisState.IDLE
+    rig.arm(effort=4.0)
+    rig.run(0.02, effort=4.0)
+    assert rig.emu.cart.state == p.AxisState.CLOSED_LOOP_CONTROL
+    assert rig.emu.cart.input_torque == pytest.approx(4.0 * 0.0125, rel=1e-6)
+    assert rig.samples[-1].force_n == pytest.approx(4.0, rel=1e-6)
+    rig.run(0.02, effort=100.0)                       # clamped to torque_limit 0.3 Nm
+    assert rig.emu.cart.input_torque == pytest.approx(0.3, rel=1e-6)
+    rig.core.config = replace(rig.core.config, torque_limit=1.0, current_limit=2.0)
+    rig.run(0.02, effort=-100.0)                      # Kt * 2 A = 0.0613 Nm is lower
+    assert rig.emu.cart.input_torque == pytest.approx(-2.0 * 8.27 / 270.0, rel=1e-5)
+
+
+def test_torque_sign_parameter() -> None:
+    rig = SimRig(torque_sign=-1)
+    rig.arm(effort=2.0)
+    rig.run(0.02, effort=2.0)
+    assert rig.emu.cart.input_torque == pytest.approx(-0.025, rel=1e-6)
+
+
+def test_refusals_before_any_frame_is_sent() -> None:
+    rig = SimRig()
+    frames, refusal = rig.core.request_arm(0.0)
+    assert frames == [] and 'no fresh encoder counts' in refusal
+    rig.run(0.2)
+    frames, refusal = rig.core.request_arm(rig.t)
+    assert frames == [] and 'no effort commands' in refusal
+
+
+def test_refusal_on_a_persistent_axis_error() -> None:
+    rig = SimRig()
+    rig.emu.undervoltage()
+    rig.run(0.2, effort=0.0)
+    frames, refusal = rig.core.request_arm(rig.t)
+    assert refusal is None                       # the heartbeat decides, after Clear_Errors
+    rig.send(frames)
+    rig.run(0.3, effort=0.0)
+    assert rig.core.arming.phase is ArmPhase.REFUSED
+    assert 'axis error present' in rig.core.refusal
+    assert 'DC_BUS_UNDER_VOLTAGE' in rig.core.refusal
+    assert rig.emu.cart.state == p.AxisState.IDLE
+
+
+def test_refusal_without_heartbeat() -> None:
+    rig = SimRig()
+    rig.emu.config = replace(rig.emu.config, heartbeat_period_s=0.0)
+    rig.emu._hb_every = 0
+    rig.run(0.2, effort=0.0)
+    frames, refusal = rig.core.request_arm(rig.t)
+    assert frames == [] and 'no heartbeat seen' in refusal
+
+
+@pytest.mark.parametrize('fault, reason', [
+    ('effort', 'effort commands stale'),
+    ('encoder-stall', 'encoder replies stale'),
+    ('bus-off', 'drive silent'),
+    ('drive-error', 'drive error: node 0: MOTOR_FAILED'),
+])
+def test_watchdogs_fault_to_idle_in_simulated_time(fault: str, reason: str) -> None:
+    rig = SimRig()
+    rig.emu.config = replace(rig.emu.config, watchdog_enabled=True, watchdog_timeout_s=0.06)
+    rig.arm(effort=0.1)
+    rig.run(0.1, effort=0.1)
+    t_fault = rig.t
+    effort = None if fault == 'effort' else 0.1
+    if fault != 'effort':
+        rig.emu.inject(fault)
+    rig.run(0.2, effort=effort)
+    assert rig.core.fault is not None and reason in rig.core.fault
+    assert rig.idle_at is not None
+    took = rig.idle_at - t_fault
+    assert took < 0.100, (fault, took)
+    assert rig.emu.cart.torque == 0.0
+    if fault in ('effort', 'encoder-stall'):
+        # limit 50 ms, plus at most two periods
+        assert 0.048 <= took <= 0.056, took
+        assert rig.emu.cart.input_torque == 0.0   # zero torque was sent before IDLE
+    if fault == 'bus-off':
+        assert rig.emu.cart.error & p.AxisError.WATCHDOG_TIMER_EXPIRED
+
+
+def test_track_limit_fault() -> None:
+    rig = SimRig()
+    rig.arm(effort=2.0)
+    t_cross = None
+    for _ in range(1000):
+        rig.step(2.0)
+        if t_cross is None and rig.samples[-1].cart_m > 0.38:
+            t_cross = rig.t
+        if rig.core.fault:
+            break
+    assert 'past the track limit +-0.380 m' in rig.core.fault
+    assert rig.idle_at is not None and rig.idle_at - t_cross <= 0.004
+
+
+def test_malformed_frames_counted_never_raised() -> None:
+    core = BridgeCore(bridge_config({}))
+    bad = [
+        can.Message(arbitration_id=0x1, is_extended_id=True, data=bytes(8)),
+        can.Message(arbitration_id=0x00A, is_extended_id=False, dlc=3, data=bytes(3)),
+        can.Message(arbitration_id=0x01D, is_extended_id=False, data=bytes(8)),
+        p.encode(p.Cmd.GET_ENCODER_COUNT, 5, 1, 1),                    # another node
+        can.Message(arbitration_id=0x009, is_extended_id=False,
+                    data=bytes.fromhex('0000c07f00000000')),             # NaN position
+        p.set_input_torque(0, 1.0),                                      # a host command
+    ]
+    for msg in bad:
+        assert core.on_frame(msg, 0.0) == ([], None)
+    assert sum(core.malformed.values()) == len(bad)
+    assert core.malformed[p.FrameReason.UNEXPECTED.value] == 2
+    assert core.rx == 0
+
+
+def test_count_wrap_keeps_the_cart_continuous() -> None:
+    rig = SimRig()
+    rig.run(0.05)
+    rig.emu.handle(p.set_linear_count(0, (1 << 31) - 3))     # 3 counts below the int32 edge
+    rig.run(0.02)
+    before = rig.samples[-1].cart_m
+    rig.emu.cart.count_offset += 10                          # ten counts on, across the edge
+    rig.run(0.01)
+    assert wrap_int32(rig.emu.linear_count(0)) < 0           # the register wrapped
+    count_m = 2 * math.pi * 0.0125 / 500
+    assert rig.samples[-1].cart_m - before == pytest.approx(10 * count_m, abs=1.5 * count_m)
+
+
+class FlakyBus(can.BusABC):
+    """A virtual bus whose sends fail while `broken` is set."""
+
+    def __init__(self, channel: str, broken: threading.Event) -> None:
+        self.inner = can.Bus(interface='virtual', channel=channel)
+        self.broken = broken
+        super().__init__(channel=channel)
+
+    def send(self, msg, timeout=None) -> None:
+        if self.broken.is_set():
+            raise can.CanOperationError('Transmit buffer full')
+        self.inner.send(msg, timeout)
+
+    def _recv_internal(self, timeout):
+        return self.inner.recv(timeout), False
+
+    def shutdown(self) -> None:
+        self.inner.shutdown()
+        super().shutdown()
+
+
+def test_runner_send_failure_faults_and_reconnects(tmp_path) -> None:
+    broken = threading.Event()
+    opened = []
+    channel = f'flaky-{time.monotonic_ns()}'
+
+    def factory(cfg):
+        if broken.is_set() and opened:
+            raise can.CanInitializationError('adapter gone')
+        opened.append(1)
+        return FlakyBus(channel, broken)
+
+    log = tmp_path / 'frames.log'
+    cfg = bridge_config({'interface': 'virtual', 'channel': channel, 'reconnect_period': 0.1,
+                         'can_log': str(log)})
+    drive_bus = can.Bus(interface='virtual', channel=channel)
+    emu = OdriveEmulator(drive_bus, replace(EmulatorConfig(), watchdog_enabled=True,
+                                            watchdog_timeout_s=0.06))
+    stop = threading.Event()
+    th = threading.Thread(target=emu.run, args=(stop,), daemon=True)
+    th.start()
+    faults = []
+    runner = BridgeRunner(cfg, on_fault=faults.append, bus_factory=factory).start()
+    try:
+        feeding = threading.Event()
+
+        def feed():
+            while not feeding.is_set():
+                runner.set_effort(0.0)
+                time.sleep(0.002)
+        threading.Thread(target=feed, daemon=True).start()
+        time.sleep(0.3)
+        req = runner.submit('arm')
+        assert req.done.wait(2.0) and req.ok, req.message
+        broken.set()
+        t_break = time.monotonic()
+        deadline = time.monotonic() + 2.0
+        while not faults and time.monotonic() < deadline:
+            time.sleep(0.005)
+        assert faults and faults[0].startswith('bus error: send failed'), faults
+        assert runner.send_errors >= 1 and not runner.core.arming.armed
+        time.sleep(0.3)
+        assert runner.open_failures >= 1 and runner.bus is None
+        # the drive, no longer fed, disarms itself through its own watchdog
+        assert emu.cart.state == p.AxisState.IDLE
+        assert emu.cart.error & p.AxisError.WATCHDOG_TIMER_EXPIRED
+        broken.clear()
+        deadline = time.monotonic() + 2.0
+        while runner.reconnects == 0 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert runner.reconnects == 1 and runner.core.bus_up
+        assert time.monotonic() - t_break < 2.0
+        time.sleep(0.2)
+        assert not runner.core.arming.armed          # reconnecting never re-arms
+        feeding.set()
+    finally:
+        runner.stop()
+        stop.set()
+        th.join(2.0)
+        drive_bus.shutdown()
+    frames = list(can.CanutilsLogReader(log))
+    assert len(frames) > 100
+    assert any(f.is_remote_frame and f.arbitration_id == 0x00A for f in frames)
+    assert any(f.arbitration_id == 0x001 and f.is_rx for f in frames)
+    assert any(f.arbitration_id == 0x007 and not f.is_rx for f in frames)
