@@ -70,6 +70,8 @@ def main(argv: list[str] | None = None) -> int:
                                      description=__doc__.splitlines()[0])
     parser.add_argument('--out', default='bags', help='directory for the sample bags (bags/)')
     parser.add_argument('--only', choices=sorted(SAMPLES), help='regenerate just this one')
+    parser.add_argument('--seconds', type=float, default=None,
+                        help='closed-loop seconds after the release (default per sample: 4)')
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -81,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
         with tempfile.TemporaryDirectory(prefix='fdtsmc-sample-') as tmp:
             bag = Path(tmp) / name
             try:
-                record(bag, config_file(params), seconds, Path(tmp) / 'logs')
+                record(bag, config_file(params), args.seconds or seconds, Path(tmp) / 'logs')
             except RuntimeError as exc:
                 print(f'error: {name}: {exc}', file=sys.stderr)
                 return 1
