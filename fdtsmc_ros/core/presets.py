@@ -56,15 +56,17 @@ TUNED: dict[str, dict[str, Gains]] = {
             phi1=20.0, phi_z=3.91, gamma1=1.389, gamma2=1.077, gamma3=1.86, rho=0.3),
     },
     'tora': {
-        'FDTSMC12': PRINTED['tora']['FDTSMC12'].with_values(
-            lambda1=25.5, lambda2=5.94, lambda3=3.31, lambda4=0.199, k1=0.404, k2=0.0938, K=1.9,
-            phi1=1.28, phi_z=3.07, gamma1=1.108, gamma3=1.157, gamma4=1.702, rho=0.4101),
         # z_max = 1 reaches 29.99 s at best (DE then ES); 3 % more rotor travel gives margin.
         'FDTSMC13': PRINTED['tora']['FDTSMC13'].with_values(
             lambda1=189.0, lambda3=2.3, lambda4=0.113, k1=0.109, k2=0.0611, K=1.98, phi1=0.904,
             phi_z=17.5, gamma1=1.135, gamma3=1.105, gamma4=1.324, rho=0.7094, z_max=1.03),
     },
 }
+# TORA FDTSMC12 is FDTSMC13's set plus its own linear cart term lambda2 = 1 (unprinted,
+# errata 7): the DE's own FDTSMC12 sets settled in 27.7 s only from exactly x1(0) = 1
+# (never from 0.9-1.1) or robustly but in 30.6 s; this one is 27.4 s and 27.4-31.3 s
+# from x1(0) = 0.9-1.1 (FINDINGS.md).
+TUNED['tora']['FDTSMC12'] = TUNED['tora']['FDTSMC13'].with_values(lambda2=1.0)
 
 
 def ndtsmc_from(g: Gains) -> Gains:
