@@ -207,3 +207,24 @@ def test_play_bad_input_is_one_line(tmp_path) -> None:
         assert proc.returncode == code, err
         assert 'Traceback' not in err and len(err.strip().splitlines()) == 1
         assert err.startswith(text)
+
+
+def test_play_of_a_damaged_bag_plays_the_rest_and_fails(tmp_path) -> None:
+    bag = tmp_path / 'bag'
+    bag.mkdir()
+    for f in SAMPLE.iterdir():
+        (bag / f.name).write_bytes(f.read_bytes())
+    file = next(bag.glob('*.mcap'))
+    data = bytearray(file.read_bytes())
+    data[len(data) // 2:len(data) // 2 + 64] = bytes(64)     # inside a compressed chunk
+    file.write_bytes(bytes(data))
+    proc = play_cli(str(bag), '--rate', '20', '--topics', JS)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 1, err
+    errors = [line for line in err.splitlines() if line.startswith('error:')]
+    assert len(errors) == 1 and 'Traceback' not in err
+    assert 'chunk skipped' in errors[0] and 'messages lost' in errors[0]
+    played = int(out.split('played ')[1].split()[0])
+    with BagReader(SAMPLE) as whole:
+        assert 0.5 * whole.topics[JS].message_count < played < whole.topics[JS].message_count
+    assert f'played the readable part ({played} messages)' in errors[0]

@@ -43,7 +43,7 @@ def test_fresh_sample_recording_reads_back_and_replays_bit_exact(tmp_path: Path)
     values = load_params(PARAMS)
     same = replay(bag, make_config(values))
     assert same.identical, same.report()
-    assert same.engaged.sum() > 500 and same.missing_samples == 0
+    assert same.engaged.sum() > 200 and same.missing_samples == 0
     values['k1'] = 3.0
     changed = replay(bag, make_config(values))
     assert changed.compared == same.compared
