@@ -3,7 +3,9 @@
 Where the paper prints no value, the choice is stated next to it. NDTSMC's printed G3..G8
 cannot be mapped onto a law the paper does not restate (errata 8), so its set is built
 from FDTSMC13's with the hybrid term removed: the comparison then isolates what the
-hybrid surface adds.
+hybrid surface adds. TUNED sets come from ``fdtsmc_ros.paper.tune`` and RIG from
+``fdtsmc_ros.paper.study.optimise``; fdtsmc_ros/paper/FINDINGS.md says why each exists and
+what it reaches.
 """
 from __future__ import annotations
 

@@ -287,7 +287,7 @@ def rig_cost(res: dict, lqr_cart: float) -> np.ndarray:
 
 
 def optimise(law: str = 'FDTSMC13', rate: float = 200.0, pop: int = 40, gens: int = 30,
-             seed: int = 0, log=None) -> tuple[Gains, float, float]:
+             seed: int = 0, log=None, physics_dt: float = 2.5e-3) -> tuple[Gains, float, float]:
     """DE over the law's gains and the low-pass tau, centred quantiser, at one rate.
 
     Scored from +-0.1 rad (the floor quantiser is asymmetric, the centred one is not, but a
@@ -307,7 +307,7 @@ def optimise(law: str = 'FDTSMC13', rate: float = 200.0, pop: int = 40, gens: in
         taus = np.array([space.decode(r)['tau'] for r in xs])
         m = len(x0s)
         res = rig_rollout(law, [g for g in gs for _ in range(m)], rate, True,
-                          np.repeat(taus, m), x0s * len(gs))
+                          np.repeat(taus, m), x0s * len(gs), physics_dt=physics_dt)
         return rig_cost(res, lqr_cart).reshape(len(gs), m).max(axis=1)
 
     from fdtsmc_ros.paper.tune import de_minimise
@@ -325,9 +325,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--pop', type=int, default=40)
     ap.add_argument('--gens', type=int, default=30)
     ap.add_argument('--seed', type=int, default=0)
+    ap.add_argument('--physics-dt', type=float, default=2.5e-3,
+                    help='limit cycles depend on it: 1e-3 matches the study')
     a = ap.parse_args(argv)
     g, tau, c = optimise(a.law, a.rate, a.pop, a.gens, a.seed,
-                         log=lambda s: print(s, file=sys.stderr))
+                         log=lambda s: print(s, file=sys.stderr), physics_dt=a.physics_dt)
     names = [n for n in g.as_dict() if g.as_dict()[n] != Gains().as_dict()[n]]
     print(f'# {a.law} at {a.rate:g} Hz: cost {c:.3f}, tau {tau}')
     print('Gains(' + ', '.join(f'{n}={getattr(g, n)!r}' for n in names) + ')')

@@ -1,16 +1,19 @@
-"""Differential evolution over a law's gains: how the TUNED sets in core/presets.py were found.
+"""Search over a law's gains: how the TUNED sets in core/presets.py were found.
 
-``python -m fdtsmc_ros.paper.tune tora FDTSMC12`` reruns a search. The exponents (gamma_i,
-rho) stay as printed and z_max = 1, use_zdot = False (the paper's structure); the search
-moves the positive gains the law reads, in log space, inside wide boxes. Every candidate
-passes ``core.gains.validate`` by construction (positive gains only). The cost is the
-settling time, with runs that do not settle ranked by how far out they end, plus small
-effort terms; the printed set seeds the population, so the search can only improve on it.
-Runs are batched (``paper.batch``) at a coarse control rate; the winner is re-checked at
+``python -m fdtsmc_ros.paper.tune tora FDTSMC13`` reruns a differential evolution (DE);
+``--gens 0`` polishes the recommended set with a (1+lambda) evolution strategy instead, and
+``--z-max`` lets z_max move in [1, 1.5] (the paper's structure is z_max = 1). use_zdot stays
+False. Positive gains move in log space inside wide boxes, exponents linearly inside
+(1, 2] and rho in [0.3, 0.95], so every candidate passes ``core.gains.validate``. The cost
+is the settling time (mean over disturbance seeds or perturbed initial states), with
+unsettled runs ranked by how far out they end, plus small effort and IAE terms. The
+starting set competes in the population, so the search never ends worse than it began.
+Runs are batched (``paper.batch``) at a coarse control rate. The winner is re-checked at
 1 kHz with the scalar ``core.simulate`` path (``verify``) before anything is quoted.
 
-Plain rand/1/bin DE (Storn and Price 1997) in numpy rather than scipy: the search is only
-needed to regenerate presets, and a 30-line loop keeps the package's dependencies as they are.
+The DE is plain rand/1/bin (Storn and Price 1997) in numpy rather than scipy. The search
+is only needed to regenerate presets, and a short loop keeps the package's dependencies
+as they are.
 """
 from __future__ import annotations
 
