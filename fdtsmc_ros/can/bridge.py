@@ -478,6 +478,9 @@ class BridgeRunner:
             elif req.kind == 'disarm':
                 self._send(self.core.disarm(now))
                 req.finish(True, 'disarmed: zero torque, then IDLE sent')
+            elif req.kind == 'signal':
+                self._send(self.core.disarm(now, 'signal received'))
+                req.finish(True, 'disarmed on a signal')
             elif req.kind == 'estop':
                 self._send(self.core.estop(now))
                 req.finish(True, 'e-stop sent: zero torque, IDLE, Estop on both axes')

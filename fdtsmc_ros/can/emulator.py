@@ -67,7 +67,7 @@ from fdtsmc_ros.core.plants import CartPole
 
 FAULTS = ('encoder-stall', 'drive-error', 'bus-off')
 #: Further requests `request()` and `--control` accept: a persistent error, and recovery.
-CONTROLS = (*FAULTS, 'undervoltage', 'recover')
+CONTROLS = (*FAULTS, 'undervoltage', 'recover', 'home')
 
 
 @dataclass(frozen=True)
@@ -245,6 +245,10 @@ class OdriveEmulator:
         self.set_silent(False)
         self.undervoltage(False)
 
+    def home(self) -> None:
+        """A hand puts cart and pole back at the start pose, at rest (tests, rehearsals)."""
+        self.x = np.array(self.config.initial_state, dtype=float)
+
     def inject(self, fault: str, now: float | None = None) -> None:
         if fault == 'encoder-stall':
             self.stall_encoders()
@@ -256,6 +260,8 @@ class OdriveEmulator:
             self.undervoltage()
         elif fault == 'recover':
             self.recover()
+        elif fault == 'home':
+            self.home()
         else:
             raise ValueError(f'unknown fault {fault!r}; known: {", ".join(CONTROLS)}')
         self._event({'event': 'fault', 't': self.t if now is None else now, 'fault': fault})

@@ -12,10 +12,18 @@ thread of their own (fdtsmc_ros.can.bridge); this node only moves messages.
 Effort commands are taken by a helper node (``can_bridge_effort``) spun by an executor in
 its own thread: the services block until the heartbeat answers (up to confirm_timeout),
 and the stale-effort watchdog must not see a blocked executor as a dead controller.
+
+SIGINT and SIGTERM disarm at once: `signal.set_wakeup_fd` makes the C-level handler write
+the signal number to a pipe that a watcher thread waits on, so the drive goes IDLE within a
+bridge period, not after the main thread's next executor wake-up (up to 50 ms later);
+the usual shutdown (nodes.common.run) follows.
 """
 from __future__ import annotations
 
 import math
+import os
+import select
+import signal
 import sys
 import threading
 import time
@@ -93,8 +101,30 @@ class CanBridgeNode(Node):
         self._closed = False
         self.runner.start()
         self._effort_thread.start()
+        self._watch_signals()
         self._log.info(f'{c.interface}:{c.channel} at {c.rate_hz:g} Hz, nodes motor '
                        f'{c.motor_node} pole {c.pole_node}; disarmed (call ~/arm)')
+
+    def _watch_signals(self) -> None:
+        if threading.current_thread() is not threading.main_thread():
+            return
+        r, w = os.pipe()
+        os.set_blocking(w, False)
+        try:
+            signal.set_wakeup_fd(w)
+        except ValueError:
+            os.close(r)
+            os.close(w)
+            return
+        wanted = {int(signal.SIGINT), int(signal.SIGTERM)}
+
+        def watch() -> None:
+            while True:
+                select.select([r], [], [])
+                if wanted & set(os.read(r, 64)):
+                    self.runner.submit('signal')
+                    return
+        threading.Thread(target=watch, daemon=True, name='can-bridge-signals').start()
 
     # --- ROS -> bridge -------------------------------------------------------------------
     def _spin_effort(self) -> None:
