@@ -8,13 +8,13 @@ errors do not accumulate over a long bag; a late message is sent at once, never 
 """
 from __future__ import annotations
 
-from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 import itertools
+import queue
 import threading
 import time
-from typing import Any
+from typing import NamedTuple
 
 import numpy as np
 
@@ -229,37 +229,41 @@ class Player:
 def _prefetch(items: Iterable[BagMessage], stop: threading.Event) -> Iterator[BagMessage]:
     """Yield ``items`` read ahead by another thread, so decompressing a chunk never waits.
 
-    A lock-free deque and short sleeps, not queue.Queue: with the player spinning on its
-    deadlines, Queue's condition variables measured waits of up to 0.4 s for an item
-    that was already queued (lock convoy on the GIL).
+    queue.SimpleQueue (C, one lock) and not queue.Queue: with the player waiting on its
+    deadlines, Queue's Python condition variables measured waits of up to 0.4 s for an
+    item that was already queued; polling a deque stalled for 0.5 s under load.
     """
-    buffer: deque[BagMessage] = deque()
-    state: dict[str, Any] = {'done': False, 'error': None}
+    buffer: queue.SimpleQueue = queue.SimpleQueue()
 
     def produce() -> None:
         try:
             for item in items:
-                buffer.append(item)
-                while len(buffer) >= PREFETCH and not stop.is_set():
-                    time.sleep(0.005)
+                buffer.put(item)
+                while buffer.qsize() >= PREFETCH and not stop.is_set():
+                    time.sleep(0.01)
                 if stop.is_set():
-                    return
+                    break
         except BaseException as exc:  # noqa: BLE001 - re-raised in the consumer
-            state['error'] = exc
-        finally:
-            state['done'] = True
+            buffer.put(_Failure(exc))
+        buffer.put(_END)
 
     thread = threading.Thread(target=produce, name='bag-reader', daemon=True)
     thread.start()
     while not stop.is_set():
-        if buffer:
-            yield buffer.popleft()
-        elif state['done']:
-            if buffer:
-                continue
+        try:
+            item = buffer.get(timeout=0.1)
+        except queue.Empty:
+            continue
+        if item is _END:
             break
-        else:
-            time.sleep(0.0002)
-    thread.join()
-    if state['error'] is not None:
-        raise state['error']
+        if isinstance(item, _Failure):
+            raise item.error
+        yield item
+    thread.join(1.0)
+
+
+_END = object()
+
+
+class _Failure(NamedTuple):
+    error: BaseException
