@@ -35,6 +35,8 @@ import threading
 import time
 from typing import Any
 
+from fdtsmc_ros.can.bridge import wrap_angle
+
 FAULTS = ('controller-crash', 'encoder-stall', 'drive-error', 'bus-off')
 LIMIT_S = 0.100
 ROOT = Path(__file__).resolve().parent.parent
@@ -95,7 +97,7 @@ def _raise_priority() -> None:
 
 class _Child:
     def __init__(self, name: str, cmd: list[str], env: dict[str, str], logdir: Path,
-                 stdin: bool = False, stdout_pipe: bool = False) -> None:
+                 stdin: bool = False, stdout_pipe: bool = False, realtime: bool = True) -> None:
         self.name = name
         self.log_path = logdir / f'{name}.log'
         self.log = open(self.log_path, 'w')
@@ -103,7 +105,7 @@ class _Child:
             cmd, env=env, cwd=ROOT, start_new_session=True, text=True,
             stdin=subprocess.PIPE if stdin else subprocess.DEVNULL,
             stdout=subprocess.PIPE if stdout_pipe else self.log,
-            stderr=self.log, preexec_fn=_raise_priority)
+            stderr=self.log, preexec_fn=_raise_priority if realtime else None)
 
     def alive(self) -> bool:
         return self.proc.poll() is None
@@ -197,7 +199,7 @@ class Hil:
             self.children['recorder'] = _Child('recorder', self._python(
                 '-m', 'fdtsmc_ros.nodes.recorder_node',
                 *_ros_args(self.params, f'output:={Path(a.bag).resolve()}')),
-                self.env, self.logdir)
+                self.env, self.logdir, realtime=False)   # not part of the loop
 
     def stop_all(self) -> None:
         for key in ('recorder', 'controller', 'bridge', 'emulator', 'hub'):
@@ -351,7 +353,8 @@ class Hil:
         s = self.summary
         upto = fault_wall if fault_wall is not None else t_end
         plant = [ev for ev in self._snapshot() if ev.get('event') == 'plant']
-        armed = [(ev['t'], ev['cart'], ev['pole']) for ev in plant if t_arm <= ev['t'] <= upto]
+        armed = [(ev['t'], ev['cart'], wrap_angle(ev['pole'])) for ev in plant
+                 if t_arm <= ev['t'] <= upto]
         if armed:
             s['samples'] = len(armed)
             s['pole_max_abs_rad'] = max(abs(th) for _, _, th in armed)

@@ -499,18 +499,24 @@ class BridgeRunner:
 
     def _send(self, frames: list[can.Message]) -> None:
         bus = self.bus
-        for msg in frames:
-            if bus is None:
-                return
-            try:
-                bus.send(msg)
-            except (can.CanError, OSError, ValueError) as exc:
-                self.send_errors += 1
-                self._bus_failed(f'send failed: {exc}')
-                return
-            self.tx += 1
-            if self._log_writer is not None:
-                msg.timestamp = time.time()
+        if bus is None or not frames:
+            return
+        send_many = getattr(bus, 'send_many', None)
+        try:
+            if send_many is not None and len(frames) > 1:
+                send_many(frames)           # one write for the period's frames (slcan-fast)
+            else:
+                for msg in frames:
+                    bus.send(msg)
+        except (can.CanError, OSError, ValueError) as exc:
+            self.send_errors += 1
+            self._bus_failed(f'send failed: {exc}')
+            return
+        self.tx += len(frames)
+        if self._log_writer is not None:
+            stamp = time.time()
+            for msg in frames:
+                msg.timestamp = stamp
                 msg.is_rx = False
                 self._log_writer.on_message_received(msg)
 

@@ -6,8 +6,9 @@ that blocks until the other end has read the line. Through `pty_hub` that tops o
 3000 received frames/s on this 2-core machine, too little for a 1 kHz loop polling two
 axes. `FastSlcanBus` keeps the stock class (same wire format, same constructor arguments)
 and replaces only `_read` (read whatever is waiting, split lines in the buffer) and
-`_write` (no drain). Use it with `open_bus('slcan-fast', path)`; `open_bus('slcan', ...)`
-is the stock interface.
+`_write` (no drain), and adds `send_many` (several frames in one write: a pty write costs
+~90 us here, so a bridge period's three frames in one call save two thirds of that). Use it
+with `open_bus('slcan-fast', path)`; `open_bus('slcan', ...)` is the stock interface.
 """
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ import os
 import re
 import select
 import time
-from typing import Any
+from typing import Any, Sequence
 
 import can
 from can.exceptions import error_check
@@ -27,9 +28,27 @@ _LINE_END = re.compile(rb'[\r\a]')
 class FastSlcanBus(slcanBus):
     """slcan with buffered reads and undrained writes; otherwise python-can's slcanBus."""
 
+    _batch: list[bytes] | None = None
+
     def _write(self, string: str) -> None:
+        line = string.encode() + self.LINE_TERMINATOR
+        if self._batch is not None:
+            self._batch.append(line)
+            return
         with error_check('Could not write to serial device'):
-            self.serialPortOrig.write(string.encode() + self.LINE_TERMINATOR)
+            self.serialPortOrig.write(line)
+
+    def send_many(self, msgs: Sequence[can.Message]) -> None:
+        """Send `msgs` in order with one write (all or, on an error, an exception)."""
+        self._batch = []
+        try:
+            for msg in msgs:
+                self.send(msg)
+        finally:
+            data, self._batch = b''.join(self._batch), None
+        if data:
+            with error_check('Could not write to serial device'):
+                self.serialPortOrig.write(data)
 
     def _read(self, timeout: float | None) -> str | None:
         buf = self._buffer

@@ -157,6 +157,7 @@ class OdriveEmulator:
         self.sent: list[tuple[float, can.Message]] | None = [] if log_sent else None
         self._nodes = frozenset(cfg.node_ids)
         self.on_event: Callable[[dict], None] | None = None
+        self._outbox: list[can.Message] | None = None
         self._requests: queue.SimpleQueue[str] = queue.SimpleQueue()
         self._power_on()
         self._seen = {n: (a.state, a.error) for n, a in self.axes.items()}
@@ -297,6 +298,9 @@ class OdriveEmulator:
         if self.sent is not None:
             self.sent.append((self.t, msg))
         if self.bus is None:
+            return
+        if self._outbox is not None:
+            self._outbox.append(msg)
             return
         try:
             self.bus.send(msg)
@@ -470,6 +474,9 @@ class OdriveEmulator:
         dt = self.config.plant_dt_s
         plant_every = self._every(self.config.plant_event_period_s)
         next_plant = 0
+        send_many = getattr(self.bus, 'send_many', None)
+        if send_many is not None:      # a loop iteration's replies in one write
+            self._outbox = []
         while not stop_event.is_set():
             wait = (self.step_index + 1) * dt - (clock() - start)
             try:
@@ -491,6 +498,13 @@ class OdriveEmulator:
                 self.inject(pending.pop(0)[0], wall)
             while not self._requests.empty():
                 self.inject(self._requests.get_nowait(), wall)
+            if self._outbox:
+                out, self._outbox = self._outbox, []
+                try:
+                    send_many(out)
+                    self.stats.sent += len(out)
+                except can.CanError:
+                    self.stats.send_errors += len(out)
             if self.on_event is not None:
                 self._watch_states(wall)
                 if plant_every and self.step_index >= next_plant:
