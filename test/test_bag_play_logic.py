@@ -112,3 +112,18 @@ def test_clock_ticks_carry_bag_time(tmp_path: Path) -> None:
     steps = np.diff(clocks) * 1e-9
     assert np.median(steps) == pytest.approx(0.1, rel=0.02)
     assert clocks[0] == T0
+
+
+def test_bag_commands_other_than_play_never_load_rclpy() -> None:
+    import subprocess
+    import sys
+    code = ('import sys\n'
+            'import fdtsmc_ros.bag.cli, fdtsmc_ros.bag.play, fdtsmc_ros.bag.replay\n'
+            'import fdtsmc_ros.bag.plot, fdtsmc_ros.bag.samples\n'
+            'from fdtsmc_ros.cli import main\n'
+            'assert main(["bag", "info", "bags/cartpole_sim"]) == 0\n'
+            'sys.exit(1 if "rclpy" in sys.modules else 0)')
+    root = Path(__file__).resolve().parent.parent
+    result = subprocess.run([sys.executable, '-c', code], cwd=root, capture_output=True,
+                            text=True)
+    assert result.returncode == 0, result.stderr
