@@ -214,12 +214,15 @@ class Hil:
     def _ros(self):
         from diagnostic_msgs.msg import DiagnosticArray
         import rclpy
+        from rclpy.signals import SignalHandlerOptions
         from std_msgs.msg import Float64MultiArray
         from std_srvs.srv import Trigger
 
         from fdtsmc_ros.core.joints import STATUS_FIELDS
         from fdtsmc_ros.nodes.common import reliable_qos, sensor_qos
-        rclpy.init()
+        # rclpy's own SIGINT handler would shut the context down under our feet; Ctrl-C
+        # must instead reach the code below as KeyboardInterrupt, to disarm first.
+        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
         node = rclpy.create_node(f'fdtsmc_hil_{os.getpid()}')
         i_eng = STATUS_FIELDS.index('engaged')
 
@@ -321,7 +324,8 @@ class Hil:
             self.stop_all()
             if self.rclpy is not None:
                 self.node.destroy_node()
-                self.rclpy.shutdown()
+                if self.rclpy.ok():
+                    self.rclpy.shutdown()
         self._final_state()
         if interrupted:
             raise KeyboardInterrupt
