@@ -20,5 +20,5 @@ PUBLISHED_JOINTS = {
 # The joint the effort command drives (one entry in Float64MultiArray, ros2_control order).
 ACTUATED_JOINT = {'cartpole': CART_JOINT, 'tora': ROTOR_JOINT}
 
-STATUS_FIELDS = ('stamp', 'sample_stamp', 'x1', 'x2', 'x3', 'x4', 'u', 'sigma1', 'sigma2', 'z', 'engaged',
-                 'period_s', 'compute_s', 'sample_age_s')
+STATUS_FIELDS = ('stamp', 'sample_stamp', 'x1', 'x2', 'x3', 'x4', 'u', 'sigma1', 'sigma2', 'z',
+                 'engaged', 'period_s', 'compute_s', 'sample_age_s')
