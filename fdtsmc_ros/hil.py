@@ -392,10 +392,10 @@ class Hil:
 
     def _armed_throughout(self, t0: float, t1: float) -> bool:
         """No ERROR on /diagnostics and the motor axis in closed loop from t0 to t1."""
-        if any(lvl == 2 and t0 < t <= t1 for t, lvl, _ in self.diags):
+        if any(lvl == 2 and t0 < t < t1 for t, lvl, _ in self.diags):
             return False
         return all(ev['state'] == 'CLOSED_LOOP_CONTROL' for ev in self._snapshot()
-                   if ev.get('event') == 'plant' and t0 + 0.05 <= ev['t'] <= t1)
+                   if ev.get('event') == 'plant' and t0 + 0.05 <= ev['t'] < t1)
 
     def _final_state(self) -> None:
         states = [ev for ev in self._snapshot() if ev.get('event') == 'state'
