@@ -68,7 +68,7 @@ def test_shipped_sets_obey_the_parameter_rules():
     for system, laws in TUNED.items():
         for law, g in laws.items():
             validate(system, law, g)
-            # The paper's structure: no z' term; z_max 1 (TORA FDTSMC13: 1.03, FINDINGS.md).
+            # The paper's structure: no z' term; z_max 1 (TORA FDTSMC13: 1.03, README).
             assert g.use_zdot is False and 1.0 <= g.z_max <= 1.03
 
 

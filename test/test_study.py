@@ -58,7 +58,7 @@ def test_printed_gains_with_paper_sensing_wander(tmp_path):
 
 
 def test_rig_defaults_against_lqr_under_the_same_sensing(at_rig_rate):
-    """Where we land (FINDINGS.md): less chattering than LQR; cart within twice LQR's."""
+    """Where we land (README): less chattering than LQR; cart within twice LQR's."""
     mine, lqr = at_rig_rate
     assert mine['effort_tv_per_s'] < lqr['effort_tv_per_s']
     assert mine['cart_m_after_20s'] <= 2.5 * lqr['cart_m_after_20s']

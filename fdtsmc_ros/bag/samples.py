@@ -6,7 +6,7 @@ order, and only starts the sim once the recorder has subscribed to the controlle
 The sim holds x0 until both the controller and the recorder listen to ``/joint_states``
 (``wait_for_subscribers:=2``), so the bag holds every sample the controller used after the
 release: that is what lets ``fdtsmc bag replay-controller`` reproduce the effort bit for bit.
-Run it inside the private network namespace (see bags/README.md). No rclpy import here.
+Run it inside the private network namespace (README, "Bags"). No rclpy import here.
 """
 from __future__ import annotations
 

@@ -4,7 +4,7 @@ Where the paper prints no value, the choice is stated next to it. NDTSMC's print
 cannot be mapped onto a law the paper does not restate (errata 8), so its set is built
 from FDTSMC13's with the hybrid term removed: the comparison then isolates what the
 hybrid surface adds. TUNED sets come from ``fdtsmc_ros.paper.tune`` and RIG from
-``fdtsmc_ros.paper.study.optimise``; fdtsmc_ros/paper/FINDINGS.md says why each exists and
+``fdtsmc_ros.paper.study.optimise``; README ("The paper, reproduced") says why each exists and
 what it reaches.
 """
 from __future__ import annotations
@@ -67,7 +67,7 @@ TUNED: dict[str, dict[str, Gains]] = {
 # TORA FDTSMC12 is FDTSMC13's set plus its own linear cart term lambda2 = 1 (unprinted,
 # errata 7): the DE's own FDTSMC12 sets settled in 27.7 s only from exactly x1(0) = 1
 # (never from 0.9-1.1) or robustly but in 30.6 s; this one is 27.4 s and 27.4-31.3 s
-# from x1(0) = 0.9-1.1 (FINDINGS.md).
+# from x1(0) = 0.9-1.1 (README).
 TUNED['tora']['FDTSMC12'] = TUNED['tora']['FDTSMC13'].with_values(lambda2=1.0)
 
 

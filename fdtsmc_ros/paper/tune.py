@@ -236,7 +236,7 @@ def _rounded(g: Gains, names: list[str], start: Gains | None = None) -> Gains:
 
 
 def verify(system: str, law: str, g: Gains, duration: float, seed: int = 0) -> dict:
-    """The 1 kHz scalar-path metrics that presets and FINDINGS quote."""
+    """The 1 kHz scalar-path metrics that presets and the README quote."""
     plant = CartPole() if system == 'cartpole' else Tora()
     x0 = CARTPOLE_X0 if system == 'cartpole' else TORA_X0
     dist = Disturbance(PAPER_DISTURBANCE_BOUND, seed) if system == 'cartpole' else None

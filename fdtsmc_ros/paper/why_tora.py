@@ -1,4 +1,4 @@
-"""Why the printed TORA sets need 46-56 s: the measurements FINDINGS.md quotes.
+"""Why the printed TORA sets need 46-56 s: the measurements the README quotes.
 
 ``python -m fdtsmc_ros.paper.why_tora`` prints, for each set, the settling time, how often
 z sits at its bound, how far the rotor lags z, and the same set with the z' term kept.
