@@ -222,6 +222,7 @@ class Hil:
         from fdtsmc_ros.nodes.common import reliable_qos, sensor_qos
         # rclpy's own SIGINT handler would shut the context down under our feet; Ctrl-C
         # must instead reach the code below as KeyboardInterrupt, to disarm first.
+        os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')  # a rehearsal
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
         node = rclpy.create_node(f'fdtsmc_hil_{os.getpid()}')
         i_eng = STATUS_FIELDS.index('engaged')

@@ -7,6 +7,8 @@
 - `emulator`: a two-axis ODrive with the cart-pole behind it (simulated or real time).
 - `pty_hub`, `buses`: a cross-process virtual CAN bus (slcan over ptys) and bus opening.
 - `loop_bench`: bridge-shaped load over the hub, for measuring what the transport sustains.
+- `bridge`, `bridge_config`: the CAN bridge's watchdogs, arming and bus thread, and its
+  parameter table (nodes/can_bridge_node.py is the ROS wrapper). See README.md here.
 
 Nothing here imports rclpy, so all of it runs and is tested without ROS.
 """
