@@ -6,16 +6,16 @@ import math
 import numpy as np
 import pytest
 
-from fdtsmc_ros.core.integrate import rk4_step
+from fdtsmc_ros.core.integrate import rk4_scalar
 from fdtsmc_ros.core.plants import CartPole, Tora
 
 
 def _energy_drift(plant, x0, seconds=5.0, dt=1e-3):
-    x = np.array(x0, dtype=float)
+    x = tuple(x0)
     e0 = float(plant.energy(x))
     worst = 0.0
     for _ in range(int(seconds / dt)):
-        x = rk4_step(lambda s, u: plant.derivative(s, u), x, 0.0, dt)
+        x = rk4_scalar(plant.rates, x, 0.0, 0.0, 0.0, dt)
         worst = max(worst, abs(float(plant.energy(x)) - e0))
     return worst, e0
 
@@ -36,16 +36,16 @@ def test_tora_as_printed_does_not_conserve_energy():
     t = Tora()
     e = t.eps
 
-    def printed(x, u):
-        s, c = math.sin(x[2]), math.cos(x[2])
+    def printed(x1, x2, x3, x4, u, d1, d2, sin, cos):
+        s, c = sin(x3), cos(x3)
         den = 1 - e * e * c * c
-        x4d = -e * c / den * (x[0] - e * (1 + x[3] ** 2) * s) + u / den
-        return np.array([x[1], -x[0] + e * s, x[3], x4d])
+        x4d = -e * c / den * (x1 - e * (1 + x4 ** 2) * s) + u / den
+        return x2, -x1 + e * s, x4, x4d
 
-    x = np.array([1.0, 0.0, math.pi / 6, 0.5])
+    x = (1.0, 0.0, math.pi / 6, 0.5)
     e0 = float(t.energy(x))
     for _ in range(20000):
-        x = rk4_step(printed, x, 0.0, 1e-3)
+        x = rk4_scalar(printed, x, 0.0, 0.0, 0.0, 1e-3)
     assert abs(float(t.energy(x)) - e0) > 1e-3
 
 

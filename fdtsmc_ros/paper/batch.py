@@ -16,6 +16,7 @@ import numpy as np
 
 from fdtsmc_ros.core.disturbance import Disturbance
 from fdtsmc_ros.core.gains import Gains
+from fdtsmc_ros.core.integrate import rk4_scalar
 from fdtsmc_ros.core.laws import NUMPY_OPS, make_core
 from fdtsmc_ros.core.metrics import SETTLE_BAND
 from fdtsmc_ros.core.plants import Plant
@@ -90,7 +91,7 @@ def rollout(plant: Plant, law: str, gains: Sequence[Gains], x0: Sequence[float],
                 break
             for j in range(substeps):
                 d1, d2 = d_of_t(t + j * h)
-                x = _rk4(rates, x, u, d1, d2, h, sin, cos)
+                x = rk4_scalar(rates, x, u, d1, d2, h, sin, cos)
     finite = np.all(np.isfinite(np.stack(x)), axis=0)
     settled = (last_out < steps - 1) & finite
     settle = np.where(settled, (last_out + 1) * period, np.nan)
@@ -114,17 +115,3 @@ def batch_sampler(disturbance, n: int):
         v = bound * np.sum(amp * np.sin(w * t + phi), axis=-1)
         return v[:, 0], v[:, 1]
     return d
-
-
-def _rk4(rates, x, u, d1, d2, h, sin, cos):
-    a1, a2, a3, a4 = x
-    k1 = rates(a1, a2, a3, a4, u, d1, d2, sin, cos)
-    hh = 0.5 * h
-    k2 = rates(a1 + hh * k1[0], a2 + hh * k1[1], a3 + hh * k1[2], a4 + hh * k1[3], u, d1, d2,
-               sin, cos)
-    k3 = rates(a1 + hh * k2[0], a2 + hh * k2[1], a3 + hh * k2[2], a4 + hh * k2[3], u, d1, d2,
-               sin, cos)
-    k4 = rates(a1 + h * k3[0], a2 + h * k3[1], a3 + h * k3[2], a4 + h * k3[3], u, d1, d2,
-               sin, cos)
-    s = h / 6.0
-    return [a + s * (p + 2.0 * (q + r) + w) for a, p, q, r, w in zip(x, k1, k2, k3, k4)]

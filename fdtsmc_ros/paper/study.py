@@ -23,6 +23,7 @@ from typing import Sequence
 import numpy as np
 
 from fdtsmc_ros.core.gains import Gains, validate
+from fdtsmc_ros.core.integrate import rk4_scalar
 from fdtsmc_ros.core.laws import NUMPY_OPS, make_core, make_law
 from fdtsmc_ros.core.metrics import limit_cycle, metrics
 from fdtsmc_ros.core.plants import CartPole
@@ -257,25 +258,10 @@ def rig_rollout(law: str, gains: Sequence[Gains], rate: float, centred: bool,
             if k == steps - 1:
                 break
             for _ in range(sub):
-                x = _rk4(rates, x, u, h)
+                x = list(rk4_scalar(rates, x, u, 0.0, 0.0, h, np.sin, np.cos))
                 x[0] = np.where(fell, np.clip(x[0], -3.0, 3.0), x[0])
     return {'pole_counts': pole / POLE_COUNT, 'cart_m': cart, 'tv_per_s': tv / duration,
             'peak': peak, 'fell': fell}
-
-
-def _rk4(rates, x, u, h):
-    a1, a2, a3, a4 = x
-    sin, cos = np.sin, np.cos
-    k1 = rates(a1, a2, a3, a4, u, 0.0, 0.0, sin, cos)
-    hh = 0.5 * h
-    k2 = rates(a1 + hh * k1[0], a2 + hh * k1[1], a3 + hh * k1[2], a4 + hh * k1[3], u, 0.0, 0.0,
-               sin, cos)
-    k3 = rates(a1 + hh * k2[0], a2 + hh * k2[1], a3 + hh * k2[2], a4 + hh * k2[3], u, 0.0, 0.0,
-               sin, cos)
-    k4 = rates(a1 + h * k3[0], a2 + h * k3[1], a3 + h * k3[2], a4 + h * k3[3], u, 0.0, 0.0,
-               sin, cos)
-    s = h / 6.0
-    return [a + s * (p + 2.0 * (q + r) + w) for a, p, q, r, w in zip(x, k1, k2, k3, k4)]
 
 
 def rig_cost(res: dict, lqr_cart: float) -> np.ndarray:
