@@ -117,3 +117,14 @@ def test_bad_plant_values_refused(bad):
 def test_tora_eps_range():
     with pytest.raises(ValueError, match='eps'):
         Tora(eps=1.0)
+
+
+def test_rates_is_terms_inlined():
+    """rates() inlines terms() for speed; they must stay the same formula."""
+    rng = np.random.default_rng(3)
+    for plant in (CartPole(), CartPole(m_c=0.411, m_p=0.078, L=0.175)):
+        for x1, x2, x3, x4, u, d1, d2 in rng.normal(size=(50, 7)):
+            f1, b1, f2, b2 = plant.terms(x1, x2, x3, x4)
+            got = plant.rates(x1, x2, x3, x4, u, d1, d2)
+            np.testing.assert_allclose(got, (x2, f1 + b1 * u + d1, x4, f2 + b2 * u + d2),
+                                       rtol=1e-12, atol=1e-12)

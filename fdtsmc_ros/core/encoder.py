@@ -32,15 +32,11 @@ class Encoder:
         POSITIVE.check('scale', self.scale)
         if not math.isfinite(self.zero_offset):
             raise ParameterError('zero_offset', 'finite', self.zero_offset)
-
-    @property
-    def step(self) -> float:
-        """Joint units per count."""
-        return TWO_PI * self.scale / self.cpr
+        object.__setattr__(self, 'step', TWO_PI * self.scale / self.cpr)  # joint units a count
+        object.__setattr__(self, '_round', 0.5 if self.centred else 0.0)
 
     def count(self, value: float) -> int:
-        raw = self.direction * (value - self.zero_offset) / self.step
-        return math.floor(raw + 0.5) if self.centred else math.floor(raw)
+        return math.floor(self.direction * (value - self.zero_offset) / self.step + self._round)
 
     def value(self, count: int) -> float:
         """The joint value a count decodes to: always a whole number of counts from zero."""

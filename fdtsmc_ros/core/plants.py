@@ -35,6 +35,10 @@ class CartPole:
     def __post_init__(self) -> None:
         for name in ('m_c', 'm_p', 'L', 'g'):
             check_positive(name, getattr(self, name))
+        m_t, m_p, L, g = self.m_c + self.m_p, self.m_p, self.L, self.g
+        # Constants of terms(), folded once: it runs four times per RK4 step.
+        object.__setattr__(self, '_k', (3.0 * m_t * g / L, 3.0 * m_p, 4.0 * m_t, 3.0 / L,
+                                        3.0 * m_p * g, 4.0 * m_p * L))
 
     @property
     def m_t(self) -> float:
@@ -46,19 +50,25 @@ class CartPole:
 
     def terms(self, x1, x2, x3, x4, sin=math.sin, cos=math.cos):
         """(f1, b1, f2, b2) from scalars (math) or arrays (numpy sin/cos): one formula for both."""
+        # f1 = 3 (m_t g s - m_p L x2^2 s c) / (L den), b1 = 3 c / (L den),
+        # f2 = m_p s (3 g c - 4 L x2^2) / den, b2 = 4 / den, den = 4 m_t - 3 m_p c^2.
+        a, b, c4, d, e, f = self._k
         s, c = sin(x1), cos(x1)
-        m_t, m_p, L = self.m_c + self.m_p, self.m_p, self.L
-        den = 4.0 * m_t - 3.0 * m_p * c * c
-        f1 = 3.0 * (m_t * self.g * s - m_p * L * x2 * x2 * s * c) / (L * den)
-        b1 = 3.0 * c / (L * den)
-        f2 = m_p * s * (3.0 * self.g * c - 4.0 * L * x2 * x2) / den
-        b2 = 4.0 / den
-        return f1, b1, f2, b2
+        w = x2 * x2
+        inv = 1.0 / (c4 - b * c * c)
+        return (a * s - b * w * s * c) * inv, d * c * inv, s * (e * c - f * w) * inv, 4.0 * inv
 
     def rates(self, x1, x2, x3, x4, u, d1=0.0, d2=0.0, sin=math.sin, cos=math.cos):
-        """x-dot for force u and additive disturbances d1, d2 (scalars or arrays)."""
-        f1, b1, f2, b2 = self.terms(x1, x2, x3, x4, sin, cos)
-        return x2, f1 + b1 * u + d1, x4, f2 + b2 * u + d2
+        """x-dot for force u and additive disturbances d1, d2 (scalars or arrays).
+
+        terms() inlined (a test holds them equal): RK4 calls this four times a step.
+        """
+        a, b, c4, d, e, f = self._k
+        s, c = sin(x1), cos(x1)
+        w = x2 * x2
+        inv = 1.0 / (c4 - b * c * c)
+        return (x2, (a * s - b * w * s * c + d * c * u) * inv + d1,
+                x4, (s * (e * c - f * w) + 4.0 * u) * inv + d2)
 
     def derivative(self, x, u, d=(0.0, 0.0)) -> np.ndarray:
         """x-dot as an array, for one state or a batch."""

@@ -106,7 +106,7 @@ def simulate(plant: Plant, law: Law, x0: Sequence[float], duration: float,
             x = rk4_scalar(rates, x, u, d1, d2, h)
         if progress is not None and k % 1000 == 0:
             progress(t)
-        if not all(math.isfinite(v) for v in x):
+        if not math.isfinite(x[0] + x[1] + x[2] + x[3]):  # any inf or nan poisons the sum
             raise FloatingPointError(f'state diverged at t = {t:.3f} s')
     return Run(np.asarray(ts), np.asarray(xs), np.asarray(ms), np.asarray(us), np.asarray(s1s),
                np.asarray(s2s), np.asarray(zs), period,
