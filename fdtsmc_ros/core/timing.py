@@ -67,10 +67,21 @@ class FixedRateLoop:
         self.period = 1.0 / rate_hz
 
     def start(self) -> None:
+        """Run in a daemon thread (tests, tools); nodes use ``run_here`` instead."""
         # The loop thread must get the GIL back within microseconds of its deadline; with
-        # CPython's default 5 ms switch interval an executor thread can hold it that long.
+        # CPython's default 5 ms switch interval another thread can hold it that long.
         sys.setswitchinterval(min(sys.getswitchinterval(), SWITCH_INTERVAL_S))
         self._thread.start()
+
+    def run_here(self, idle: Callable[[float], object], should_stop: Callable[[], bool]) -> None:
+        """Run in the calling thread, calling ``idle(seconds)`` while waiting for a deadline.
+
+        A node passes its executor's ``spin_once``: callbacks run in the gaps between
+        ticks, in the same thread, so the tick never waits for the GIL (measured: a loop
+        thread beside an executor thread had a p99 period error of about 2 ms at 1 kHz).
+        Exceptions from ``step`` propagate to the caller, which fails safe.
+        """
+        self._loop(idle, should_stop)
 
     def stop(self, timeout: float = 1.0) -> None:
         self._stop.set()
@@ -82,27 +93,30 @@ class FixedRateLoop:
         return self._thread.is_alive()
 
     def _run(self) -> None:
+        try:
+            self._loop(self._stop.wait, self._stop.is_set)
+        except BaseException as exc:  # surfaced by the owner, which decides to fail safe
+            self.error = exc
+
+    def _loop(self, idle: Callable[[float], object], should_stop: Callable[[], bool]) -> None:
         clock = time.perf_counter
         deadline = clock()
         last = None
-        try:
-            while not self._stop.is_set():
-                now = clock()
-                if last is not None:
-                    self.stats.add(now - last)
-                last = now
-                self._step(now)
-                deadline += self.period + self._shift
-                self._shift = 0.0
-                now = clock()
-                if now > deadline:  # overrun: skip the missed deadlines
-                    missed = int((now - deadline) / self.period) + 1
-                    self.stats.overruns += missed
-                    deadline += missed * self.period
-                remaining = deadline - now - self.spin_s
-                if remaining > 0:
-                    self._stop.wait(remaining)
-                while clock() < deadline:
-                    pass
-        except BaseException as exc:  # surfaced by the owner, which decides to fail safe
-            self.error = exc
+        while not should_stop() and not self._stop.is_set():
+            now = clock()
+            if last is not None:
+                self.stats.add(now - last)
+            last = now
+            self._step(now)
+            deadline += self.period + self._shift
+            self._shift = 0.0
+            now = clock()
+            if now > deadline:  # overrun: skip the missed deadlines
+                missed = int((now - deadline) / self.period) + 1
+                self.stats.overruns += missed
+                deadline += missed * self.period
+            # Idle (callbacks may run) until just before the deadline, then spin to it.
+            while (remaining := deadline - clock() - self.spin_s) > 0:
+                idle(remaining)
+            while clock() < deadline:
+                pass

@@ -85,18 +85,30 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
     try:
         node = make_node()
         executor.add_node(node)
-        while not stop.is_set() and rclpy.ok():
-            executor.spin_once(timeout_sec=0.05)
+
+        def stopped() -> bool:
             failed = getattr(node, 'failed', None)
             if failed:
                 print(f'error: {failed}', file=sys.stderr)
-                code = 1
-                break
+                return True
+            return stop.is_set() or not rclpy.ok()
+        loop = getattr(node, 'loop', None)
+        if loop is not None:
+            # The node's fixed-rate loop drives this thread; callbacks run between ticks.
+            loop.run_here(lambda t: executor.spin_once(timeout_sec=t), stopped)
+        else:
+            while not stopped():
+                executor.spin_once(timeout_sec=0.05)
+        if getattr(node, 'failed', None):
+            code = 1
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except StartupError as exc:
         print(f'error: {exc}', file=sys.stderr)
         code = 2
+    except Exception as exc:  # noqa: BLE001 - any crash still ends in close() (zero effort)
+        print(f'error: {type(exc).__name__}: {exc}', file=sys.stderr)
+        code = 1
     finally:
         if node is not None:
             close = getattr(node, 'close', None)

@@ -1,15 +1,15 @@
 """``controller_node`` (node ``fdtsmc_controller``): the law at a fixed rate over /joint_states.
 
 Velocities are first differences of encoder counts over the sample period (stamps), or the
-configured estimator. The loop runs on absolute deadlines in its own thread
-(core.timing); the executor thread only stores the latest joint state and serves
-parameters. Every live parameter change goes through core.config.controller_config, so a
-refused value changes nothing and an accepted one takes effect at the next step.
+configured estimator. The loop runs on absolute deadlines (core.timing) in the main thread;
+subscriptions and parameter services run between ticks in the same thread, so a tick never
+waits for the GIL, and ticks are phase-locked to the joint-state arrivals. Every live
+parameter change goes through core.config.controller_config, so a refused value changes
+nothing and an accepted one takes effect at the next step.
 """
 from __future__ import annotations
 
 import sys
-import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -55,7 +55,6 @@ class ControllerNode(Node):
             self.config = controller_config(values)
         except ParameterError as exc:
             raise StartupError(f'{NODE_NAME}: bad parameter: {exc}') from exc
-        self._lock = threading.Lock()
         self.core = ControlCore(self.config)
         self.supervisor = Supervisor(self.config.safety)
         self._sample = None       # (receive perf time, stamp s, x1 position, x3 position)
@@ -81,7 +80,6 @@ class ControllerNode(Node):
         self.create_timer(1.0, self._publish_diagnostics)
         self.loop = FixedRateLoop(self.config.rate_hz, self._tick, self.config.spin_s,
                                   name='fdtsmc-control')
-        self.loop.start()
         c = self.config
         self.get_logger().info(
             f'{c.law_name} on {c.system} at {c.rate_hz:g} Hz, estimator {c.estimator}, '
@@ -110,10 +108,9 @@ class ControllerNode(Node):
     def _apply(self, params: list[Parameter]) -> None:
         old = self.config
         new = controller_config(self._values())
-        with self._lock:
-            self.core.reconfigure(new)
-            self.config = new
-            self.supervisor.config = new.safety
+        self.core.reconfigure(new)
+        self.config = new
+        self.supervisor.config = new.safety
         if new.rate_hz != old.rate_hz:
             self.loop.set_rate(new.rate_hz)
         for p in params:
@@ -144,17 +141,16 @@ class ControllerNode(Node):
         period = now - self._last_tick if self._last_tick is not None else 0.0
         self._last_tick = now
         sample = self._sample
-        with self._lock:
-            core, config = self.core, self.config
-            if sample is None:
-                state = self.supervisor.update(now, None, 0.0, 0.0)
-                x = core.state
-                sample_stamp = float('nan')
-            else:
-                _, sample_stamp, p1, p3 = sample
-                x = core.measure(sample_stamp, p1, p3)
-                state = self.supervisor.update(now, sample[0], x[0], x[2])
-            u, d = core.act(x, state == ENGAGED)
+        core, config = self.core, self.config
+        if sample is None:
+            state = self.supervisor.update(now, None, 0.0, 0.0)
+            x = core.state
+            sample_stamp = float('nan')
+        else:
+            _, sample_stamp, p1, p3 = sample
+            x = core.measure(sample_stamp, p1, p3)
+            state = self.supervisor.update(now, sample[0], x[0], x[2])
+        u, d = core.act(x, state == ENGAGED)
         if state != self._last_state:
             self.get_logger().info(f'state {self._last_state} -> {state}: '
                                    f'{self.supervisor.reason}')
@@ -184,11 +180,6 @@ class ControllerNode(Node):
         self.loop.shift(-0.1 * err)
 
     def _publish_diagnostics(self) -> None:
-        if self.loop.error is not None:
-            self.get_logger().fatal(f'control loop died: {self.loop.error!r}; effort zeroed')
-            self._zero()
-            self.failed = f'control loop died: {self.loop.error!r}'
-            return
         c = self.config
         timing = self.loop.stats.summary(1.0 / c.rate_hz)
         state = self.supervisor.state

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import math
 import sys
-import threading
 import time
 
 from rclpy.node import Node
@@ -49,7 +48,6 @@ class SimNode(Node):
             self.config = c = sim_config(values)
         except ParameterError as exc:
             raise StartupError(f'{NODE_NAME}: bad parameter: {exc}') from exc
-        self._lock = threading.Lock()
         self._disturb = Disturbance(c.disturbance_bound, c.disturbance_seed).sampler()
         self._h = 1.0 / c.physics_rate_hz
         self._command = None  # (perf time received, force)
@@ -71,20 +69,18 @@ class SimNode(Node):
                                  reliable_qos())
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.loop = FixedRateLoop(c.physics_rate_hz, self._tick, name='cartpole-physics')
-        self.loop.start()
         sensing = f'encoders {c.pole_encoder.cpr} count/rev' if c.pole_encoder else 'ideal'
         self.get_logger().info(
             f'{c.system} from x0 = {list(c.x0)}; physics {c.physics_rate_hz:g} Hz, joint states '
             f'{c.physics_rate_hz / c.publish_every:g} Hz, {sensing} sensing')
 
     def _reset_state(self) -> None:
-        with self._lock:
-            self.x = self.config.x0
-            self.t = 0.0
-            self.k = 0
-            self._ticks = 0
-            self._command = None
-            self._holding = True
+        self.x = self.config.x0
+        self.t = 0.0
+        self.k = 0
+        self._ticks = 0
+        self._command = None
+        self._holding = True
 
     def _on_reset(self, request, response):
         self._reset_state()
@@ -112,24 +108,23 @@ class SimNode(Node):
 
     def _tick(self, now: float) -> None:
         c = self.config
-        with self._lock:
-            self._ticks += 1
-            if self._ticks % c.publish_every == 1 or c.publish_every == 1:
-                self._publish(self._force(now))
-            if self._holding:
-                if (c.hold_until_command and self._command is None) or \
-                        self.pub.get_subscription_count() < c.wait_for_subscribers:
-                    return  # x0 held, still published, until a controller (and all) listen
-                self._holding = False
-                self.get_logger().info('released from x0')
-            u = self._force(now)
-            d1, d2 = self._disturb(self.t)
-            x = rk4_scalar(c.plant.rates, self.x, u, d1, d2, self._h)
-            if c.system == 'cartpole' and abs(x[2]) > c.track_limit:
-                x = (x[0], x[1], math.copysign(c.track_limit, x[2]), 0.0)
-            self.x = x
-            self.k += 1
-            self.t = self.k * self._h
+        self._ticks += 1
+        if self._ticks % c.publish_every == 1 or c.publish_every == 1:
+            self._publish(self._force(now))
+        if self._holding:
+            if (c.hold_until_command and self._command is None) or \
+                    self.pub.get_subscription_count() < c.wait_for_subscribers:
+                return  # x0 held, still published, until a controller (and all) listen
+            self._holding = False
+            self.get_logger().info('released from x0')
+        u = self._force(now)
+        d1, d2 = self._disturb(self.t)
+        x = rk4_scalar(c.plant.rates, self.x, u, d1, d2, self._h)
+        if c.system == 'cartpole' and abs(x[2]) > c.track_limit:
+            x = (x[0], x[1], math.copysign(c.track_limit, x[2]), 0.0)
+        self.x = x
+        self.k += 1
+        self.t = self.k * self._h
 
     def _publish(self, u: float) -> None:
         c = self.config
