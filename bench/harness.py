@@ -149,15 +149,25 @@ def loop_and_latency(rate: float, seconds: float, work: Path) -> dict:
             'compute_us_p50': float(np.median(s[:, F['compute_s']]) * 1e6)}
 
 
-def recorder(quick: bool, work: Path) -> dict:
+def recorder_ramp(quick: bool, work: Path) -> dict:
+    """The recorder at rising rates; the figure is the highest rate recorded without a loss."""
+    runs = [recorder(rate, 1.0 if quick else 3.0, work / f'rec_{int(rate)}')
+            for rate in ((2000.0,) if quick else (6000.0, 12000.0, 20000.0))]
+    lossless = [r for r in runs if r['dropped'] == 0]
+    best = max(lossless, key=lambda r: r['msgs_per_s']) if lossless else runs[0]
+    return {'msgs_per_s': best['msgs_per_s'], 'dropped': best['dropped'], 'sent': best['sent'],
+            'recorded': best['recorded'], 'by_rate': runs}
+
+
+def recorder(rate: float, seconds: float, work: Path) -> dict:
     """Publish JointState reliably at a fixed rate into the recorder; count what the bag holds."""
     import rclpy
     from sensor_msgs.msg import JointState
 
     from fdtsmc_ros.bag import BagReader
     from fdtsmc_ros.nodes.common import reliable_qos
-    rate, seconds = (2000.0, 1.0) if quick else (6000.0, 3.0)
-    bag = work / 'recorder_bag'
+    work.mkdir(parents=True, exist_ok=True)
+    bag = work / 'bag'
     rec = _node('fdtsmc_ros.nodes.recorder_node', ['-p', f'output:={bag}', '-p',
                                                    'topics:=[/bench/joint_states]'],
                 work / 'recorder.log')
@@ -171,15 +181,17 @@ def recorder(quick: bool, work: Path) -> dict:
         msg = JointState()
         msg.name = ['slider_to_cart', 'cart_to_pole']
         n = int(rate * seconds)
-        t0 = time.perf_counter()
+        burst = max(1, int(rate / 1000))   # paced per millisecond by sleeping, not spinning,
+        t0 = time.perf_counter()           # so the publisher leaves the recorder its core
         for k in range(n):
             msg.header.stamp.sec, msg.header.stamp.nanosec = k // 1000, (k % 1000) * 1000000
             msg.position = [k * 1e-6, 0.0]
             msg.effort = [0.0, 0.0]
             pub.publish(msg)
-            due = t0 + (k + 1) / rate
-            while time.perf_counter() < due:
-                pass
+            if (k + 1) % burst == 0:
+                left = t0 + (k + 1) / rate - time.perf_counter()
+                if left > 0:
+                    time.sleep(left)
         sent_for = time.perf_counter() - t0
         time.sleep(1.5)
     finally:
@@ -255,7 +267,7 @@ def run_all(quick: bool = False, ros: bool = True) -> dict:
                                  'p99': first['latency_us']['p99'],
                                  'sample_age_at_tick_p50': first['sample_age_at_tick_us']['p50']}
             print('recorder ...', file=sys.stderr, flush=True)
-            out['recorder'] = recorder(quick, work)
+            out['recorder'] = recorder_ramp(quick, work)
         finally:
             rclpy.shutdown()
     out['machine'] = {'cpus': os.cpu_count(), 'python': sys.version.split()[0],

@@ -22,6 +22,7 @@ from fdtsmc_ros.bag.writer import BagWriter, qos_profile, qos_profiles_yaml
 from fdtsmc_ros.nodes.common import StartupError, declare, print_help, run, wants_help
 
 NODE_NAME = 'mcap_recorder'
+DRAIN_MAX = 256  # messages taken per callback before other topics get their turn
 DEFAULT_TOPICS = ['/joint_states', '/effort_controller/commands', '/fdtsmc_controller/status',
                   '/diagnostics']
 PARAMS = {
@@ -94,19 +95,36 @@ class RecorderNode(Node):
                 self.get_logger().error(f'cannot record {topic} ({type_name}): {exc}')
                 self.subs[topic] = None
                 continue
-            self.subs[topic] = self.create_subscription(
-                cls, topic, self._writer_for(topic), qos, raw=True)
+            holder: list = []
+            sub = self.create_subscription(cls, topic, self._writer_for(topic, cls, holder),
+                                           qos, raw=True)
+            holder.append(sub)
+            self.subs[topic] = sub
             self.get_logger().info(f'recording {topic} [{type_name}], '
                                    f"{'reliable' if reliable else 'best effort'}")
 
-    def _writer_for(self, topic: str):
+    def _writer_for(self, topic: str, cls, holder: list):
+        """The callback for one topic: writes the message, then drains what else is queued.
+
+        Taking the queued messages directly saves the executor's per-message wake-up
+        (rebuilding its wait set), which is what limited the recorder's rate.
+        """
         write = self.writer.write
         clock = self._now_ns
 
         def on_message(data: bytes) -> None:
             try:
                 write(topic, data, clock())
-                self.received += 1
+                n = 1
+                handle = holder[0].handle
+                with handle:
+                    for _ in range(DRAIN_MAX):
+                        taken = handle.take_message(cls, True)
+                        if taken is None:
+                            break
+                        write(topic, taken[0], clock())
+                        n += 1
+                self.received += n
             except BagError as exc:
                 if self.failed is None:
                     self.failed = f'recording stopped: {exc}'
