@@ -3,27 +3,31 @@
 fdtsmc_controller:
   ros__parameters:
     system: cartpole
-    law: FDTSMC12
+    law: FDTSMC13
     m_c: 0.411
     m_p: 0.078
     L: 0.175
     g: 9.81
-    lambda1: 5.0
-    lambda2: 1.0
-    lambda3: 0.5
-    lambda4: 0.5
-    gamma1: 1.1052631578947367
-    gamma2: 1.4
-    gamma3: 1.1052631578947367
-    k1: 2.0
-    k2: 5.0
-    K: 5.0
-    rho: 0.7142857142857143
-    phi1: 5.0
-    phi_z: 10.0
+    # The recommended rig defaults (core.presets.RIG, README "Realistic sensing study"):
+    # FDTSMC13 found by search under 500 count/rev sensing with a centred quantiser and
+    # low-pass rates; the paper's printed gains limit-cycle 8-22 cm on this sensing.
+    lambda1: 0.646
+    lambda2: 17.8
+    lambda3: 18.3
+    gamma1: 1.065
+    gamma2: 1.158
+    gamma3: 1.672
+    k1: 4.76
+    k2: 4.13
+    K: 1.22
+    rho: 0.764
+    phi1: 18.0
+    phi_z: 3.95
+    z_max: 1.0
     u_max: 10.0
-    rate_hz: 500.0
-    estimator: first_difference
+    rate_hz: 200.0
+    estimator: lowpass
+    velocity_tau: 0.0832
     pole_cpr: 500
     cart_cpr: 500
     pulley_radius: 0.0125
