@@ -27,8 +27,6 @@ import json
 import math
 import os
 from pathlib import Path
-import signal
-import subprocess
 import sys
 import tempfile
 import threading
@@ -36,6 +34,7 @@ import time
 from typing import Any
 
 from fdtsmc_ros.can.bridge import wrap_angle
+from fdtsmc_ros.procs import Child, raise_priority, start, start_node
 
 FAULTS = ('controller-crash', 'encoder-stall', 'drive-error', 'bus-off')
 LIMIT_S = 0.100
@@ -77,57 +76,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--json', metavar='FILE', help='also write the summary as JSON')
 
 
-def _raise_priority() -> None:
-    """SCHED_FIFO (priority 10) for the loop processes, else nice -10, where permitted.
-
-    On a shared 2-core machine the bus, drive, bridge and controller otherwise see 30-700 ms
-    scheduling gaps, which trip the watchdogs; a rig would run them real-time too. All of
-    them block on select between frames, and the kernel's RT throttling keeps 5 % for others.
-    """
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
-        return
-    except (OSError, AttributeError):
-        pass
-    try:
-        os.nice(-10)
-    except OSError:
-        pass
-
-
-class _Child:
-    def __init__(self, name: str, cmd: list[str], env: dict[str, str], logdir: Path,
-                 stdin: bool = False, stdout_pipe: bool = False, realtime: bool = True) -> None:
-        self.name = name
-        self.log_path = logdir / f'{name}.log'
-        self.log = open(self.log_path, 'w')
-        self.proc = subprocess.Popen(
-            cmd, env=env, cwd=ROOT, start_new_session=True, text=True,
-            stdin=subprocess.PIPE if stdin else subprocess.DEVNULL,
-            stdout=subprocess.PIPE if stdout_pipe else self.log,
-            stderr=self.log, preexec_fn=_raise_priority if realtime else None)
-
-    def alive(self) -> bool:
-        return self.proc.poll() is None
-
-    def stop(self, sig: int = signal.SIGINT, timeout: float = 5.0) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
-            try:
-                self.proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        self.log.close()
-        return self.proc.returncode
-
-    def output(self) -> str:
-        self.log.flush()
-        return self.log_path.read_text()
-
-
 def _ros_args(params: Path, *overrides: str) -> list[str]:
-    args = ['--ros-args', '--params-file', str(params)]
+    args = ['--params-file', str(params)]
     for o in overrides:
         args += ['-p', o]
     return args
@@ -142,7 +92,7 @@ class Hil:
         self.logdir = Path(tempfile.mkdtemp(prefix='fdtsmc-hil-'))
         self.env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                         PYTHONUNBUFFERED='1')
-        self.children: dict[str, _Child] = {}
+        self.children: dict[str, Child] = {}
         self.events: list[dict] = []
         self.diags: list[tuple[float, int, str]] = []
         self.engaged: list[tuple[float, float]] = []
@@ -155,24 +105,26 @@ class Hil:
         return [sys.executable, *module_args]
 
     def start_bus_and_drive(self) -> None:
-        hub = _Child('pty_hub', self._python('-m', 'fdtsmc_ros.can.pty_hub', '--ports', '2'),
-                     self.env, self.logdir, stdout_pipe=True)
+        hub = start('pty_hub', self._python('-m', 'fdtsmc_ros.can.pty_hub', '--ports', '2'),
+                    self.logdir, env=self.env, stdout_pipe=True, preexec=raise_priority,
+                    cwd=ROOT, new_session=True)
         self.children['hub'] = hub
         paths = [hub.proc.stdout.readline().strip() for _ in range(2)]
         if not all(p.startswith('/dev/') for p in paths):
             raise RuntimeError(f'pty hub did not start: {paths} {hub.output()}')
         self.paths = paths
         a = self.args
-        emu = _Child('odrive_emulator', self._python(
+        emu = start('odrive_emulator', self._python(
             '-m', 'fdtsmc_ros.can.emulator', '--interface', a.interface, '--channel', paths[1],
             '--watchdog-timeout', str(a.drive_watchdog), '--initial-angle',
             str(a.initial_angle), '--hold-until-armed', '--events', '--plant-events', '0.01',
             '--control'),
-            self.env, self.logdir, stdin=True, stdout_pipe=True)
+            self.logdir, env=self.env, stdin=True, stdout_pipe=True, preexec=raise_priority,
+            cwd=ROOT, new_session=True)
         self.children['emulator'] = emu
         threading.Thread(target=self._read_events, args=(emu,), daemon=True).start()
 
-    def _read_events(self, emu: _Child) -> None:
+    def _read_events(self, emu: Child) -> None:
         for line in emu.proc.stdout:
             try:
                 event = json.loads(line)
@@ -187,19 +139,18 @@ class Hil:
         bridge = [f'interface:={a.interface}', f'channel:={self.paths[0]}']
         if a.can_log:
             bridge.append(f'can_log:={Path(a.can_log).resolve()}')
-        self.children['bridge'] = _Child('can_bridge', self._python(
-            '-m', 'fdtsmc_ros.nodes.can_bridge_node', *_ros_args(self.params, *bridge)),
-            self.env, self.logdir)
+        self.children['bridge'] = start_node(
+            'can_bridge_node', _ros_args(self.params, *bridge), self.logdir, env=self.env,
+            name='can_bridge', preexec=raise_priority, new_session=True)
         # spin_us 0: no busy-wait before each deadline; under SCHED_FIFO the wake-up is
         # prompt anyway, and the CPU is needed by the other four loop processes.
-        self.children['controller'] = _Child('controller', self._python(
-            '-m', 'fdtsmc_ros.nodes.controller_node', *_ros_args(self.params, 'spin_us:=0')),
-            self.env, self.logdir)
+        self.children['controller'] = start_node(
+            'controller_node', _ros_args(self.params, 'spin_us:=0'), self.logdir, env=self.env,
+            name='controller', preexec=raise_priority, new_session=True)
         if a.bag:
-            self.children['recorder'] = _Child('recorder', self._python(
-                '-m', 'fdtsmc_ros.nodes.recorder_node',
-                *_ros_args(self.params, f'output:={Path(a.bag).resolve()}')),
-                self.env, self.logdir, realtime=False)   # not part of the loop
+            self.children['recorder'] = start_node(   # not part of the loop: normal priority
+                'recorder_node', _ros_args(self.params, f'output:={Path(a.bag).resolve()}'),
+                self.logdir, env=self.env, name='recorder', new_session=True)
 
     def stop_all(self) -> None:
         for key in ('recorder', 'controller', 'bridge', 'emulator', 'hub'):
@@ -293,7 +244,7 @@ class Hil:
         interrupted = False
         self.rclpy = None
         try:
-            _raise_priority()     # this process too: a starved service call re-arms late
+            raise_priority()      # this process too: a starved service call re-arms late
             self.start_bus_and_drive()
             self.start_nodes()
             self.rclpy, self.node, self.clients, self.Trigger = self._ros()

@@ -11,8 +11,8 @@ from fdtsmc_ros.core.joints import STATUS_FIELDS
 from fdtsmc_ros.nodes.common import reliable_qos, sensor_qos
 
 F = {name: i for i, name in enumerate(STATUS_FIELDS)}
-# engage 0.1 rad, disengage 0.5, track 0.35 m; stale after 25 periods (50 ms), so that a
-# busy test machine's publishing gaps are not mistaken for a dead sensor.
+# engage 0.1 rad, disengage 0.5, track 0.35 m, 200 Hz; stale after 25 periods (125 ms),
+# so that a busy test machine's publishing gaps are not mistaken for a dead sensor.
 RIG = ['--params-file', str(CONFIG / 'rig.yaml'), '-p', 'stale_periods:=25']
 
 
@@ -30,6 +30,7 @@ class FakeRig:
                                  lambda m: self.status.append(list(m.data)), sensor_qos(100))
 
     def hold(self, pole: float, cart: float, seconds: float, rate: float = 500.0) -> None:
+        """Publish a constant joint state at ``rate``, as a sensor would."""
         msg = JointState()
         msg.name = ['slider_to_cart', 'cart_to_pole']
         end = time.monotonic() + seconds
@@ -68,8 +69,9 @@ def test_engage_disengage_track_and_stale(ros_node):
         n = len(rig.efforts)
         spin_for(ros_node, 0.5)                            # sensor goes silent
         after = rig.efforts[n:]
-        # stale after 25 periods at 500 Hz (50 ms); allow those and a few in flight
-        assert len(after) > 100 and all(u == 0.0 for u in after[40:])
+        # stale after 25 periods at 200 Hz (125 ms); allow those and a few in flight
+        assert len(after) >= 90 and all(u == 0.0 for u in after[30:])
+        assert any(u != 0.0 for u in after[:20])   # it was acting until the sensor stopped
         assert rig.recent(1)[0][F['engaged']] == 0.0
     log = procs[0].output()
     for text in ('idle -> engaged: pole at +0.050 rad inside the engage window',
