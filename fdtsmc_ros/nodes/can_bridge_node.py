@@ -51,11 +51,11 @@ from fdtsmc_ros.nodes.common import (
     JOINT_STATES_TOPIC,
     StartupError,
     declare,
-    print_help,
+    node_main,
+    param_help,
     reliable_qos,
     run,
     sensor_qos,
-    wants_help,
 )
 
 NODE_NAME = 'can_bridge'
@@ -251,13 +251,8 @@ class CanBridgeNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    argv = sys.argv if args is None else args
-    if wants_help(argv):
-        print_help('can_bridge_node', NODE_NAME, __doc__,
-                   {prm.name: f'{prm.description} [default {prm.default!r}]'
-                    for prm in BRIDGE_PARAMS})
-        return 0
-    return run(CanBridgeNode, argv)
+    return node_main('can_bridge_node', NODE_NAME, __doc__, param_help(BRIDGE_PARAMS),
+                     lambda argv: run(CanBridgeNode, argv), args)
 
 
 if __name__ == '__main__':

@@ -131,6 +131,21 @@ def wants_help(argv: list[str]) -> bool:
     return any(a in ('-h', '--help') for a in head)
 
 
+def param_help(params) -> dict[str, str]:
+    """Help lines from a table of core.config.Param-like entries."""
+    return {p.name: f'{p.description} [default {p.default!r}]' for p in params}
+
+
+def node_main(executable: str, node_name: str, doc: str, help_lines: dict[str, str],
+              start: Callable[[list[str]], int], args: list[str] | None = None) -> int:
+    """A node's console script: ``--help`` lists its parameters, else ``start(argv)``."""
+    argv = sys.argv if args is None else args
+    if wants_help(argv):
+        print_help(executable, node_name, doc, help_lines)
+        return 0
+    return start(argv)
+
+
 def print_help(name: str, node_name: str, doc: str, params: dict[str, str]) -> None:
     print(f'usage: {name} [--ros-args [--params-file FILE] [-p NAME:=VALUE] [-r FROM:=TO]]\n')
     print(doc.strip() + '\n')

@@ -33,12 +33,12 @@ from fdtsmc_ros.nodes.common import (
     StartupError,
     accept,
     declare,
-    print_help,
+    node_main,
+    param_help,
     refuse,
     reliable_qos,
     run,
     sensor_qos,
-    wants_help,
 )
 
 NODE_NAME = 'fdtsmc_controller'
@@ -215,13 +215,8 @@ class ControllerNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    argv = sys.argv if args is None else args
-    if wants_help(argv):
-        print_help('controller_node', NODE_NAME, __doc__,
-                   {p.name: f'{p.description} [default {p.default!r}]'
-                    for p in CONTROLLER_PARAMS})
-        return 0
-    return run(ControllerNode, argv)
+    return node_main('controller_node', NODE_NAME, __doc__, param_help(CONTROLLER_PARAMS),
+                     lambda argv: run(ControllerNode, argv), args)
 
 
 if __name__ == '__main__':

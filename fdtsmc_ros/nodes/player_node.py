@@ -22,7 +22,7 @@ from rosgraph_msgs.msg import Clock
 from fdtsmc_ros.bag.errors import BagError
 from fdtsmc_ros.bag.play import Player, PlayOptions, PlayQos, PlayStats, select_topics
 from fdtsmc_ros.bag.reader import BagReader, Problem
-from fdtsmc_ros.nodes.common import StartupError, declare, print_help, run, wants_help
+from fdtsmc_ros.nodes.common import StartupError, declare, node_main, run
 from fdtsmc_ros.nodes.recorder_node import message_class
 
 NODE_NAME = 'bag_player'
@@ -166,13 +166,10 @@ def play(overrides: list[Parameter] | None = None, argv: list[str] | None = None
 
 
 def main(args: list[str] | None = None) -> int:
-    argv = sys.argv if args is None else args
-    if wants_help(argv):
-        print_help('player_node', NODE_NAME, __doc__,
-                   {k: f'{text} [default {[] if isinstance(d, Parameter.Type) else d!r}]'
-                    for k, (d, text) in PARAMS.items()})
-        return 0
-    return play(None, argv)[0]
+    return node_main('player_node', NODE_NAME, __doc__,
+                     {k: f'{text} [default {[] if isinstance(d, Parameter.Type) else d!r}]'
+                      for k, (d, text) in PARAMS.items()},
+                     lambda argv: play(None, argv)[0], args)
 
 
 if __name__ == '__main__':

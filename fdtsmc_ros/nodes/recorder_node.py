@@ -19,7 +19,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from fdtsmc_ros.bag.errors import BagError
 from fdtsmc_ros.bag.writer import BagWriter, qos_profile, qos_profiles_yaml
-from fdtsmc_ros.nodes.common import StartupError, declare, print_help, run, wants_help
+from fdtsmc_ros.nodes.common import StartupError, declare, node_main, run
 
 NODE_NAME = 'mcap_recorder'
 DRAIN_MAX = 256  # messages taken per callback before other topics get their turn
@@ -149,12 +149,9 @@ class RecorderNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    argv = sys.argv if args is None else args
-    if wants_help(argv):
-        print_help('recorder_node', NODE_NAME, __doc__,
-                   {k: f'{text} [default {d!r}]' for k, (d, text) in PARAMS.items()})
-        return 0
-    return run(RecorderNode, argv)
+    return node_main('recorder_node', NODE_NAME, __doc__,
+                     {k: f'{text} [default {d!r}]' for k, (d, text) in PARAMS.items()},
+                     lambda argv: run(RecorderNode, argv), args)
 
 
 if __name__ == '__main__':

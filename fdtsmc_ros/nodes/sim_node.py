@@ -28,11 +28,11 @@ from fdtsmc_ros.nodes.common import (
     JOINT_STATES_TOPIC,
     StartupError,
     declare,
-    print_help,
+    node_main,
+    param_help,
     reliable_qos,
     run,
     sensor_qos,
-    wants_help,
 )
 
 NODE_NAME = 'cartpole_sim'
@@ -155,12 +155,8 @@ class SimNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    argv = sys.argv if args is None else args
-    if wants_help(argv):
-        print_help('sim_node', NODE_NAME, __doc__,
-                   {p.name: f'{p.description} [default {p.default!r}]' for p in SIM_PARAMS})
-        return 0
-    return run(SimNode, argv)
+    return node_main('sim_node', NODE_NAME, __doc__, param_help(SIM_PARAMS),
+                     lambda argv: run(SimNode, argv), args)
 
 
 if __name__ == '__main__':

@@ -1,0 +1,42 @@
+"""Every node and command answers --help with what it takes, and exits 0."""
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from fdtsmc_ros.cli import SUBCOMMANDS
+from fdtsmc_ros.procs import NODE_MODULES
+
+NODE_PARAMS = {'sim_node': ['x0', 'physics_rate_hz', 'pole_cpr'],
+               'controller_node': ['lambda1', 'rate_hz', 'estimator', 'sync_offset_us'],
+               'recorder_node': ['topics', 'output', 'max_bag_size'],
+               'can_bridge_node': ['interface', 'channel', 'pulley_radius'],
+               'player_node': ['path', 'rate', 'loop']}
+
+
+@pytest.mark.parametrize('executable', sorted(NODE_MODULES))
+def test_node_help_lists_parameters(executable):
+    res = subprocess.run([sys.executable, '-m', NODE_MODULES[executable], '--help'],
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.startswith(f'usage: {executable} [--ros-args')
+    for name in NODE_PARAMS[executable]:
+        assert f'\n  {name} ' in res.stdout, name
+
+
+@pytest.mark.parametrize('command', sorted(SUBCOMMANDS))
+def test_command_help(command):
+    res = subprocess.run([sys.executable, '-m', 'fdtsmc_ros.cli', command, '--help'],
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.startswith(f'usage: fdtsmc {command}')
+
+
+def test_bare_fdtsmc_lists_commands():
+    res = subprocess.run([sys.executable, '-m', 'fdtsmc_ros.cli'], capture_output=True,
+                         text=True, timeout=60)
+    assert res.returncode == 2
+    for command in SUBCOMMANDS:
+        assert command in res.stdout
