@@ -41,7 +41,7 @@ mcap_recorder:
     topics: [/joint_states, /effort_controller/commands, /fdtsmc_controller/status, /diagnostics]
 
 # The CAN bridge to the rig's two-axis ODrive v3.6 (firmware 0.5.x CANSimple); see
-# fdtsmc_ros/can/README.md. `fdtsmc hil` overrides interface and channel (slcan-fast on a pty).
+# README, "The CAN bridge and the real rig". `fdtsmc hil` overrides interface and channel (slcan-fast on a pty).
 can_bridge:
   ros__parameters:
     interface: socketcan

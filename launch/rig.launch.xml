@@ -1,6 +1,6 @@
 <launch>
   <!-- The physical rig: the ODrive (fw 0.5.x CANSimple) on can0, the controller, a recorder.
-       Bring can0 up first (see fdtsmc_ros/can/README.md). Nothing energises until
+       Bring can0 up first (README, "The CAN bridge and the real rig"). Nothing energises until
        ros2 service call /can_bridge/arm std_srvs/srv/Trigger
        ros2 launch fdtsmc_ros rig.launch.xml [params:=...] [record:=true] -->
   <arg name="params" default="$(find-pkg-share fdtsmc_ros)/config/rig.yaml"/>
