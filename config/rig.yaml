@@ -40,8 +40,9 @@ mcap_recorder:
   ros__parameters:
     topics: [/joint_states, /effort_controller/commands, /fdtsmc_controller/status, /diagnostics]
 
-# The CAN bridge to the rig's two-axis ODrive v3.6 (firmware 0.5.x CANSimple); see
-# README, "The CAN bridge and the real rig". `fdtsmc hil` overrides interface and channel (slcan-fast on a pty).
+# The CAN bridge to the rig's two-axis ODrive v3.6 (firmware 0.5.x CANSimple); see README,
+# "The CAN bridge and the real rig". `fdtsmc hil` overrides interface and channel (slcan-fast
+# on a pty).
 can_bridge:
   ros__parameters:
     interface: socketcan
