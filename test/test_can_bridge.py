@@ -22,7 +22,7 @@ import pytest
 from rosproc import CONFIG, ROOT
 
 from fdtsmc_ros.can.buses import open_bus
-from fdtsmc_ros.hil import _raise_priority
+from fdtsmc_ros.procs import raise_priority
 
 rclpy = pytest.importorskip('rclpy')
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
@@ -49,14 +49,14 @@ class Rig:
         self.logdir = logdir
         self.hub = subprocess.Popen([sys.executable, '-m', 'fdtsmc_ros.can.pty_hub', '--ports',
                                      '3'], stdout=subprocess.PIPE, text=True, cwd=ROOT,
-                                    preexec_fn=_raise_priority)
+                                    preexec_fn=raise_priority)
         self.paths = [self.hub.stdout.readline().strip() for _ in range(3)]
         self.emu = subprocess.Popen(
             [sys.executable, '-m', 'fdtsmc_ros.can.emulator', '--interface', 'slcan-fast',
              '--channel', self.paths[1], '--watchdog-timeout', '0.06', '--initial-angle',
              '3.141592653589793', '--events', '--plant-events', '0.01', '--control'],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=ROOT,
-            preexec_fn=_raise_priority)
+            preexec_fn=raise_priority)
         self.events: list[dict] = []
         self._lock = threading.Lock()
         threading.Thread(target=self._read_events, daemon=True).start()
@@ -92,7 +92,7 @@ class Rig:
              str(CONFIG / 'rig.yaml'), '-p', 'interface:=slcan-fast',
              '-p', f'channel:={self.paths[0]}'],
             stdout=log, stderr=subprocess.STDOUT, env=self.env, cwd=ROOT,
-            preexec_fn=_raise_priority)
+            preexec_fn=raise_priority)
 
     def bridge_output(self) -> str:
         return open(self.bridge_log).read()
