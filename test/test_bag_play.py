@@ -32,6 +32,20 @@ P99_TOLERANCE = 0.010
 SPAN_TOLERANCE = 0.02    # relative error of the whole window's duration
 
 
+def _closed_loop_start(path: Path) -> float:
+    """Seconds from the bag's start to its first joint state.
+
+    Windows are taken after it, so the tests hold whatever the start-up took when the
+    sample bag was recorded.
+    """
+    with BagReader(path) as bag:
+        first = next(bag.messages([JS]))
+        return (first.log_time_ns - bag.start_ns) * 1e-9
+
+
+T0 = _closed_loop_start(SAMPLE)
+
+
 def recorded(path: Path, topics: list[str], start: float, duration: float
              ) -> list[tuple[str, bytes, int]]:
     """The messages the player must send, selected the way fdtsmc_ros.bag.play does."""
@@ -86,11 +100,11 @@ def timing_errors(want: list[tuple[str, bytes, int]], got: list[tuple[str, bytes
 
 def test_play_delivers_every_message_byte_for_byte(ros_node) -> None:
     topics = [JS, EFFORT]
-    want = recorded(SAMPLE, topics, 5.5, 2.0)
+    want = recorded(SAMPLE, topics, round(T0 + 0.5, 3), 2.0)
     assert len(want) > 2000
     probe = Probe(ros_node, {JS: JointState, EFFORT: Float64MultiArray})
-    proc = play_cli(str(SAMPLE), '--topics', *topics, '--start', '5.5', '--duration', '2',
-                    '--wait-for-subscribers', '15')
+    proc = play_cli(str(SAMPLE), '--topics', *topics, '--start', f'{T0 + 0.5:.3f}',
+                    '--duration', '2', '--wait-for-subscribers', '15')
     code, out, err = collect(ros_node, probe, proc, len(want), 30)
     assert code == 0, err
     assert f'played {len(want)} messages' in out
@@ -106,12 +120,12 @@ def test_play_delivers_every_message_byte_for_byte(ros_node) -> None:
 # 1.5-1.9 while the player itself reported p99 lateness of 2-6 ms).
 @pytest.mark.parametrize('rate', [1.0, 2.0])
 def test_play_keeps_the_recorded_timing_scaled_by_rate(ros_node, rate) -> None:
-    want = recorded(SAMPLE, [EFFORT], 5.5, 2.0)
+    want = recorded(SAMPLE, [EFFORT], round(T0 + 0.5, 3), 2.0)
     assert len(want) > 800
     probe = Probe(ros_node, {EFFORT: Float64MultiArray})
     started = time.perf_counter()
-    proc = play_cli(str(SAMPLE), '--topics', EFFORT, '--start', '5.5', '--duration', '2',
-                    '--rate', str(rate), '--wait-for-subscribers', '15')
+    proc = play_cli(str(SAMPLE), '--topics', EFFORT, '--start', f'{T0 + 0.5:.3f}',
+                    '--duration', '2', '--rate', str(rate), '--wait-for-subscribers', '15')
     code, out, err = collect(ros_node, probe, proc, len(want), 30)
     assert code == 0, err
     assert [g[1] for g in probe.got] == [w[1] for w in want]
@@ -138,13 +152,13 @@ def _match(want: list[tuple[str, bytes, int]], got: list[tuple[str, bytes, float
 
 def test_bare_mcap_file_with_clock(ros_node) -> None:
     file = next(SAMPLE.glob('*.mcap'))
-    want = recorded(file, [JS], 6.0, 1.0)
+    want = recorded(file, [JS], round(T0 + 1.0, 3), 1.0)
     clocks: list[int] = []
     ros_node.create_subscription(
         Clock, '/clock', lambda m: clocks.append(m.clock.sec * 1_000_000_000 + m.clock.nanosec),
         QoSProfile(depth=100))
     probe = Probe(ros_node, {JS: JointState})
-    proc = play_cli(str(file), '--topics', JS, '--start', '6', '--duration', '1',
+    proc = play_cli(str(file), '--topics', JS, '--start', f'{T0 + 1.0:.3f}', '--duration', '1',
                     '--clock', '50', '--wait-for-subscribers', '15')
     code, out, err = collect(ros_node, probe, proc, len(want), 30)
     assert code == 0, err
@@ -157,10 +171,11 @@ def test_bare_mcap_file_with_clock(ros_node) -> None:
 
 
 def test_player_node_process_with_parameters(ros_node) -> None:
-    want = recorded(SAMPLE, [EFFORT], 7.0, 1.0)
+    want = recorded(SAMPLE, [EFFORT], round(T0 + 1.5, 3), 1.0)
     probe = Probe(ros_node, {EFFORT: Float64MultiArray})
     node = NodeProcess(PLAYER, ['-p', f'path:={SAMPLE}', '-p', f'topics:=[{EFFORT}]',
-                                '-p', 'start:=7.0', '-p', 'duration:=1.0', '-p', 'rate:=2.0',
+                                '-p', f'start:={T0 + 1.5:.3f}', '-p', 'duration:=1.0',
+                                '-p', 'rate:=2.0',
                                 '-p', 'wait_for_subscribers:=15.0'])
     try:
         assert spin_until(ros_node, lambda: 'bag_player' in ros_node.get_node_names(), 20)
@@ -179,7 +194,7 @@ def test_topic_of_an_uninstalled_type_is_skipped_with_an_error(ros_node, tmp_pat
         out.add_topic(JS, src.topics[JS].type, src.topics[JS].offered_qos_profiles)
         out.add_topic('/odd', 'foo_msgs/msg/Bar', '', definition='int32 a\n',
                       type_description_hash='RIHS01_' + '0' * 64)
-        lo = src.start_ns + 6_000_000_000
+        lo = src.start_ns + int((T0 + 1.0) * 1e9)
         for m in src.messages([JS], lo, lo + 300_000_000):
             out.write(JS, m.data, m.log_time_ns)
         out.write('/odd', b'\x00\x01\x00\x00\x07\x00\x00\x00', lo)

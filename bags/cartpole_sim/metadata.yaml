@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 10251992950
+    nanoseconds: 4775681294
   starting_time:
-    nanoseconds_since_epoch: 1797175155310959857
-  message_count: 13638
+    nanoseconds_since_epoch: 1797177698423144477
+  message_count: 10919
   topics_with_message_count:
   - topic_metadata:
       name: /effort_controller/commands
@@ -28,7 +28,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
-    message_count: 3447
+    message_count: 2262
   - topic_metadata:
       name: /fdtsmc_controller/status
       type: std_msgs/msg/Float64MultiArray
@@ -50,7 +50,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
-    message_count: 3440
+    message_count: 2256
   - topic_metadata:
       name: /diagnostics
       type: diagnostic_msgs/msg/DiagnosticArray
@@ -72,7 +72,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
-    message_count: 10
+    message_count: 4
   - topic_metadata:
       name: /joint_states
       type: sensor_msgs/msg/JointState
@@ -94,7 +94,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e
-    message_count: 3372
+    message_count: 3201
   - topic_metadata:
       name: /cartpole_sim/ground_truth
       type: sensor_msgs/msg/JointState
@@ -116,7 +116,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e
-    message_count: 3369
+    message_count: 3196
   compression_format: ''
   compression_mode: ''
   relative_file_paths:
@@ -124,9 +124,9 @@ rosbag2_bagfile_information:
   files:
   - path: cartpole_sim_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797175155310959857
+      nanoseconds_since_epoch: 1797177698423144477
     duration:
-      nanoseconds: 10251992950
-    message_count: 13638
+      nanoseconds: 4775681294
+    message_count: 10919
   custom_data: null
   ros_distro: jazzy
