@@ -9,9 +9,7 @@ import json
 import math
 import os
 from pathlib import Path
-import signal
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
@@ -26,6 +24,7 @@ from fdtsmc_ros.core.laws import NUMPY_OPS, make_core, make_law
 from fdtsmc_ros.core.plants import CartPole
 from fdtsmc_ros.core.presets import CARTPOLE_X0, recommended
 from fdtsmc_ros.core.simulate import rig_sensing, simulate
+from fdtsmc_ros.procs import start_node
 from fdtsmc_ros.resources import config_file
 
 F = {name: i for i, name in enumerate(STATUS_FIELDS)}
@@ -84,55 +83,40 @@ def batch_rollout_steps_per_s(quick: bool) -> tuple[float, dict]:
 
 # ----------------------------------------------------------------------------- ROS 2 parts
 
-def _node(module: str, args: list[str], log: Path) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, '-m', module, '--ros-args', *args],
-                            stdout=open(log, 'w'), stderr=subprocess.STDOUT)
-
-
-def _stop(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-
-
 def _percentiles(values_us: np.ndarray) -> dict[str, float]:
     return {'p50': float(np.percentile(values_us, 50)), 'p99': float(np.percentile(values_us, 99)),
             'max': float(values_us.max()), 'n': int(values_us.size)}
 
 
-def loop_and_latency(rate: float, seconds: float, work: Path) -> dict:
-    """The controller node against the sim at ``rate``; then the rclpy timer baseline."""
+def controller_run(rate: float, timer: str, seconds: float, work: Path, rt: int = 0) -> dict:
+    """The controller node against the sim at ``rate``, its loop driven by ``timer``.
+
+    Both loops run the same tick (law, effort and status publishing) under the same load, so
+    their period errors compare like for like.
+    """
     import rclpy
     from std_msgs.msg import Float64MultiArray
 
     from fdtsmc_ros.nodes.common import sensor_qos
-    params = ['--params-file', str(config_file('cartpole_sim')), '-p', f'rate_hz:={rate}']
+    params = ['--params-file', str(config_file('cartpole_sim')), '-p', f'rate_hz:={rate}',
+              '-p', f'timer:={timer}', '-p', f'rt_priority:={rt}']
     status: list[list[float]] = []
-    node = rclpy.create_node(f'bench_probe_{int(rate)}')
+    node = rclpy.create_node(f'bench_probe_{int(rate)}_{timer}')
     node.create_subscription(Float64MultiArray, '/fdtsmc_controller/status',
                              lambda m: status.append(list(m.data)), sensor_qos(1000))
-    sim = _node('fdtsmc_ros.nodes.sim_node', params, work / f'sim_{rate:g}.log')
-    ctl = _node('fdtsmc_ros.nodes.controller_node', params, work / f'ctl_{rate:g}.log')
+    sim = start_node('sim_node', params, work, name=f'sim_{rate:g}_{timer}')
+    ctl = start_node('controller_node', params, work, name=f'ctl_{rate:g}_{timer}')
     try:
         end = time.monotonic() + 20.0
-        while not status and time.monotonic() < end:
+        while len(status) < 100 and time.monotonic() < end:
             rclpy.spin_once(node, timeout_sec=0.05)
         status.clear()
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             rclpy.spin_once(node, timeout_sec=0.05)
     finally:
-        _stop(ctl)
-        timer = subprocess.Popen([sys.executable, '-m', 'bench.timer_loop', str(rate)],
-                                 stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
-                                 cwd=Path(__file__).resolve().parent.parent)
-        time.sleep(seconds + 1.0)
-        timer.send_signal(signal.SIGINT)
-        baseline = json.loads(timer.communicate(timeout=20)[0].strip().splitlines()[-1])
-        _stop(sim)
+        ctl.stop()
+        sim.stop()
         node.destroy_node()
     s = np.array(status)
     period = s[:, F['period_s']]
@@ -142,11 +126,20 @@ def loop_and_latency(rate: float, seconds: float, work: Path) -> dict:
     first_use = np.r_[True, np.diff(s[:, F['sample_stamp']]) != 0]
     rows = s[first_use & np.isfinite(s[:, F['sample_stamp']])]
     lat = (rows[:, F['stamp']] - rows[:, F['sample_stamp']]) * 1e6
-    age = rows[:, F['sample_age_s']] * 1e6
-    return {'rate_hz': rate, 'period_err_us': _percentiles(err),
-            'rclpy_timer_period_err_us': baseline, 'latency_us': _percentiles(lat),
-            'sample_age_at_tick_us': _percentiles(age),
+    return {'period_err_us': _percentiles(err), 'latency_us': _percentiles(lat),
+            'sample_age_at_tick_us': _percentiles(rows[:, F['sample_age_s']] * 1e6),
             'compute_us_p50': float(np.median(s[:, F['compute_s']]) * 1e6)}
+
+
+def loop_and_latency(rate: float, seconds: float, work: Path, rt: int = 0) -> dict:
+    """The deadline loop, then the same node on an rclpy timer, at ``rate``."""
+    ours = controller_run(rate, 'deadline', seconds, work, rt)
+    timer = controller_run(rate, 'rclpy', seconds, work, rt)
+    return {'rate_hz': rate, 'rt_priority': rt, 'period_err_us': ours['period_err_us'],
+            'rclpy_timer_period_err_us': timer['period_err_us'],
+            'latency_us': ours['latency_us'], 'rclpy_timer_latency_us': timer['latency_us'],
+            'sample_age_at_tick_us': ours['sample_age_at_tick_us'],
+            'compute_us_p50': ours['compute_us_p50']}
 
 
 def recorder_ramp(quick: bool, work: Path) -> dict:
@@ -168,9 +161,8 @@ def recorder(rate: float, seconds: float, work: Path) -> dict:
     from fdtsmc_ros.nodes.common import reliable_qos
     work.mkdir(parents=True, exist_ok=True)
     bag = work / 'bag'
-    rec = _node('fdtsmc_ros.nodes.recorder_node', ['-p', f'output:={bag}', '-p',
-                                                   'topics:=[/bench/joint_states]'],
-                work / 'recorder.log')
+    rec = start_node('recorder_node', ['-p', f'output:={bag}', '-p',
+                                       'topics:=[/bench/joint_states]'], work)
     node = rclpy.create_node('bench_blaster')
     pub = node.create_publisher(JointState, '/bench/joint_states', reliable_qos(1000))
     try:
@@ -195,7 +187,7 @@ def recorder(rate: float, seconds: float, work: Path) -> dict:
         sent_for = time.perf_counter() - t0
         time.sleep(1.5)
     finally:
-        _stop(rec)
+        rec.stop()
         node.destroy_node()
     with BagReader(bag) as reader:
         got = reader.topics['/bench/joint_states'].message_count
@@ -234,7 +226,7 @@ def can(quick: bool) -> dict:
             'bus_load_1khz_1mbit': p.bridge_bus_load(1000.0, 1_000_000)}
 
 
-def run_all(quick: bool = False, ros: bool = True) -> dict:
+def run_all(quick: bool = False, ros: bool = True, rt: int = 0) -> dict:
     out: dict = {}
     print('controller step ...', file=sys.stderr, flush=True)
     out['controller_step_us'], out['controller_step_numpy_scalar_us'] = controller_step_us(quick)
@@ -254,7 +246,7 @@ def run_all(quick: bool = False, ros: bool = True) -> dict:
             loops = []
             for rate in (1000.0, 500.0):
                 print(f'loop at {rate:g} Hz ...', file=sys.stderr, flush=True)
-                loops.append(loop_and_latency(rate, seconds, work))
+                loops.append(loop_and_latency(rate, seconds, work, rt))
             first = loops[0]
             node, timer = first['period_err_us'], first['rclpy_timer_period_err_us']
             out['loop'] = {'rate_hz': first['rate_hz'],
@@ -265,6 +257,8 @@ def run_all(quick: bool = False, ros: bool = True) -> dict:
                            'rclpy_timer_period_err_max_us': timer['max'], 'by_rate': loops}
             out['latency_us'] = {'p50': first['latency_us']['p50'],
                                  'p99': first['latency_us']['p99'],
+                                 'rclpy_timer_p50': first['rclpy_timer_latency_us']['p50'],
+                                 'rclpy_timer_p99': first['rclpy_timer_latency_us']['p99'],
                                  'sample_age_at_tick_p50': first['sample_age_at_tick_us']['p50']}
             print('recorder ...', file=sys.stderr, flush=True)
             out['recorder'] = recorder_ramp(quick, work)
@@ -310,6 +304,7 @@ def table(r: dict) -> str:
         rows[-1] = rows[-1][:2] + ('<= 0.5', 'yes' if float(rows[-1][1]) <= 0.5 else 'NO')
         add('latency_us.p50', r['latency_us']['p50'], '{:.0f}')
         add('latency_us.p99', r['latency_us']['p99'], '{:.0f}')
+        add('latency_us.rclpy_timer_p99', r['latency_us']['rclpy_timer_p99'], '{:.0f}')
         add('recorder.msgs_per_s', r['recorder']['msgs_per_s'], '{:.0f}')
         add('recorder.dropped', r['recorder']['dropped'], '{:.0f}')
     add('can.frames_per_s', r['can']['frames_per_s'], '{:.0f}')
@@ -319,8 +314,9 @@ def table(r: dict) -> str:
     return '\n'.join('  '.join(c.ljust(w) for c, w in zip(row, width)) for row in rows)
 
 
-def main(quick: bool = False, json_path: str | None = None, ros: bool = True) -> int:
-    r = run_all(quick, ros)
+def main(quick: bool = False, json_path: str | None = None, ros: bool = True,
+         rt: int = 0) -> int:
+    r = run_all(quick, ros, rt)
     print(table(r))
     if json_path:
         Path(json_path).parent.mkdir(parents=True, exist_ok=True)

@@ -35,6 +35,7 @@ fdtsmc_controller:
     disengage_angle: 0.5
     track_limit: 0.35
     stale_periods: 5
+    rt_priority: 10     # SCHED_FIFO where permitted (CAP_SYS_NICE); a warning otherwise
 
 mcap_recorder:
   ros__parameters:

@@ -12,6 +12,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--json', default=None, metavar='FILE', help='also write the figures here')
     p.add_argument('--no-ros', action='store_true', help='skip the ROS 2 loop, latency and '
                    'recorder figures')
+    p.add_argument('--rt-priority', type=int, default=0, metavar='N',
+                   help='run the controller SCHED_FIFO at N in the loop figures (needs root)')
 
 
 def run(args: argparse.Namespace) -> int:
@@ -22,4 +24,4 @@ def run(args: argparse.Namespace) -> int:
     if str(SOURCE_ROOT) not in sys.path:
         sys.path.insert(0, str(SOURCE_ROOT))
     from bench.harness import main
-    return main(quick=args.quick, json_path=args.json, ros=not args.no_ros)
+    return main(quick=args.quick, json_path=args.json, ros=not args.no_ros, rt=args.rt_priority)

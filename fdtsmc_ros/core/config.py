@@ -29,6 +29,7 @@ class Param:
 
 
 _G = Gains()
+TIMERS = ('deadline', 'rclpy')
 _GAIN_TEXT = {
     'lambda1': 'sigma1 coefficient lambda1 (> 0)',
     'lambda2': 'sigma1 coefficient lambda2 (> 0; TORA FDTSMC12: linear term, not printed)',
@@ -72,7 +73,12 @@ CONTROLLER_PARAMS: tuple[Param, ...] = (
     Param('disengage_angle', 1.2, 'disengage when |pole angle| > this, rad'),
     Param('track_limit', 5.0, 'zero effort when |cart position| > this, m'),
     Param('stale_periods', 10, 'zero effort when no joint state for this many periods', 1, 10000),
-    Param('spin_us', 200, 'busy-wait before each deadline, us (timing vs CPU)', 0, 5000),
+    Param('spin_us', 0, 'busy-wait before each deadline, us (0: none; costs a core share, '
+          'and callbacks wait while it spins)', 0, 5000),
+    Param('timer', 'deadline', 'what drives the loop: deadline (absolute deadlines, callbacks '
+          'between ticks) or rclpy (create_timer, for comparison)'),
+    Param('rt_priority', 0, 'SCHED_FIFO priority for the node (1-99; 0: normal scheduling); '
+          'needs CAP_SYS_NICE, as on a rig', 0, 99),
     Param('sync_offset_us', 150, 'phase-lock ticks to this long after each joint state '
           'arrives, us (0: free-running)', 0, 100000),
 )
@@ -94,6 +100,8 @@ class ControllerConfig:
     safety: SafetyConfig
     spin_s: float
     sync_offset_s: float
+    timer: str
+    rt_priority: int
 
     def make_law(self) -> Law:
         return make_law(self.plant, self.law_name, self.gains)
@@ -144,7 +152,8 @@ def controller_config(values: dict[str, Any]) -> ControllerConfig:
         raise ParameterError('sync_offset_us', 'an integer >= 0', sync)
     return ControllerConfig(system, law, plant, gains, rate, estimator,
                             float(v['velocity_tau']), pole, cart, safety, spin * 1e-6,
-                            sync * 1e-6)
+                            sync * 1e-6, _choice('timer', v['timer'], TIMERS),
+                            int(v['rt_priority']))
 
 
 SIM_PARAMS: tuple[Param, ...] = (

@@ -9,6 +9,7 @@ nothing and an accepted one takes effect at the next step.
 """
 from __future__ import annotations
 
+import os
 import sys
 import time
 
@@ -24,7 +25,7 @@ from fdtsmc_ros.core.control_core import ControlCore
 from fdtsmc_ros.core.joints import STATE_JOINTS, STATUS_FIELDS
 from fdtsmc_ros.core.params import ParameterError
 from fdtsmc_ros.core.supervisor import ENGAGED, Supervisor, phase_error
-from fdtsmc_ros.core.timing import FixedRateLoop
+from fdtsmc_ros.core.timing import FixedRateLoop, PeriodStats
 from fdtsmc_ros.nodes.common import (
     DIAGNOSTICS_TOPIC,
     EFFORT_TOPIC,
@@ -42,6 +43,38 @@ from fdtsmc_ros.nodes.common import (
 )
 
 NODE_NAME = 'fdtsmc_controller'
+
+
+class RclpyTimerLoop:
+    """The same tick driven by rclpy's ``create_timer`` (``timer: rclpy``), for comparison.
+
+    It keeps FixedRateLoop's interface (stats, set_rate, shift, stop); phase shifts are
+    ignored, since an rclpy timer has no phase to move.
+    """
+
+    def __init__(self, node: Node, rate_hz: float, step) -> None:
+        self.node, self.step, self.period = node, step, 1.0 / rate_hz
+        self.stats = PeriodStats()
+        self._last: float | None = None
+        self._timer = node.create_timer(self.period, self._fire)
+
+    def _fire(self) -> None:
+        now = time.perf_counter()
+        if self._last is not None:
+            self.stats.add(now - self._last)
+        self._last = now
+        self.step(now)
+
+    def set_rate(self, rate_hz: float) -> None:
+        self.period = 1.0 / rate_hz
+        self.node.destroy_timer(self._timer)
+        self._timer = self.node.create_timer(self.period, self._fire)
+
+    def shift(self, seconds: float) -> None:
+        pass
+
+    def stop(self) -> None:
+        self._timer.cancel()
 
 
 class ControllerNode(Node):
@@ -64,8 +97,10 @@ class ControllerNode(Node):
         self.effort_pub = self.create_publisher(Float64MultiArray, EFFORT_TOPIC, reliable_qos())
         self.status_pub = self.create_publisher(Float64MultiArray, STATUS_TOPIC, sensor_qos())
         self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, reliable_qos())
+        # Depth 1: only the newest sample matters; a deeper queue would let a busy moment
+        # turn into a backlog of stale samples (measured: 8 ms latency at 1 kHz with 10).
         self.create_subscription(JointState, JOINT_STATES_TOPIC, self._on_joint_state,
-                                 sensor_qos())
+                                 sensor_qos(depth=1))
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
         self._effort = Float64MultiArray()
@@ -78,8 +113,13 @@ class ControllerNode(Node):
         self._sample_period = 0.0
         self.failed: str | None = None
         self.create_timer(1.0, self._publish_diagnostics)
-        self.loop = FixedRateLoop(self.config.rate_hz, self._tick, self.config.spin_s,
-                                  name='fdtsmc-control')
+        if self.config.rt_priority:
+            self._realtime(self.config.rt_priority)
+        if self.config.timer == 'rclpy':
+            self.loop = RclpyTimerLoop(self, self.config.rate_hz, self._tick)
+        else:
+            self.loop = FixedRateLoop(self.config.rate_hz, self._tick, self.config.spin_s,
+                                      name='fdtsmc-control')
         c = self.config
         self.get_logger().info(
             f'{c.law_name} on {c.system} at {c.rate_hz:g} Hz, estimator {c.estimator}, '
@@ -95,6 +135,9 @@ class ControllerNode(Node):
 
     def _validate(self, params: list[Parameter]) -> SetParametersResult:
         """Refuse the whole set if any value breaks a rule, naming the rule."""
+        for p in params:
+            if p.name in ('timer', 'rt_priority') and p.value != getattr(self.config, p.name):
+                return refuse(f'{p.name} is read at start; restart the node to change it')
         try:
             controller_config(self._values({p.name: p.value for p in params}))
         except ParameterError as exc:
@@ -167,6 +210,15 @@ class ControllerNode(Node):
                              d['sigma2'], d['z'], 1.0 if state == ENGAGED else 0.0, period,
                              compute, age]
         self.status_pub.publish(self._status)
+
+    def _realtime(self, priority: int) -> None:
+        """SCHED_FIFO for this process where permitted; say so either way."""
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            self.get_logger().info(f'running SCHED_FIFO priority {priority}')
+        except (OSError, AttributeError) as exc:
+            self.get_logger().warning(f'rt_priority {priority} not granted ({exc}); '
+                                      'running with normal scheduling')
 
     def _lock_phase(self, age: float, stamp: float) -> None:
         """Nudge the next deadline towards ``sync_offset`` after each sample's arrival."""
