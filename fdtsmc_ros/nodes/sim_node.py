@@ -68,7 +68,8 @@ class SimNode(Node):
         self.create_subscription(Float64MultiArray, EFFORT_TOPIC, self._on_command,
                                  reliable_qos())
         self.create_service(Trigger, '~/reset', self._on_reset)
-        self.loop = FixedRateLoop(c.physics_rate_hz, self._tick, name='cartpole-physics')
+        self.loop = FixedRateLoop(c.physics_rate_hz, self._tick, spin_s=0.0,
+                                  name='cartpole-physics')
         sensing = f'encoders {c.pole_encoder.cpr} count/rev' if c.pole_encoder else 'ideal'
         self.get_logger().info(
             f'{c.system} from x0 = {list(c.x0)}; physics {c.physics_rate_hz:g} Hz, joint states '
