@@ -93,7 +93,7 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
                 return True
             return stop.is_set() or not rclpy.ok()
         loop = getattr(node, 'loop', None)
-        if loop is not None:
+        if hasattr(loop, 'run_here'):
             # The node's fixed-rate loop drives this thread; callbacks run between ticks.
             loop.run_here(lambda t: executor.spin_once(timeout_sec=t), stopped)
         else:
