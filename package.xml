@@ -21,13 +21,17 @@
   <exec_depend>python3-serial</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <exec_depend>python3-mcap</exec_depend>
+  <!-- MCAP is written by the package's own streaming writer (fdtsmc_ros/bag); these are
+       its chunk compressors. The mcap library reads the bags back in the tests. -->
+  <exec_depend>python3-zstandard</exec_depend>
+  <exec_depend>python3-lz4</exec_depend>
 
   <test_depend>ament_copyright</test_depend>
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
+  <test_depend>python3-mcap</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

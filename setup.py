@@ -22,7 +22,8 @@ setup(
         'numpy>=1.24',
         'python-can>=4.3',
         'pyserial>=3.5',
-        'mcap>=1.1',
+        'zstandard>=0.19',
+        'lz4>=4',
         'matplotlib>=3.6',
         'PyYAML>=6',
     ],
@@ -36,6 +37,8 @@ setup(
             'pytest>=7',
             'hypothesis>=6',
             'ruff>=0.4',
+            # Independent readers for the bags the package writes with its own writer.
+            'mcap>=1.1',
             'rosbags>=0.10',
             'mcap-ros2-support>=0.5',
         ],

@@ -47,6 +47,9 @@ def test_set_get_describe_and_refuse(controller):
     assert not bad.successful and 'rho' in bad.reason
     bad = call(node, client.set_parameters([Parameter('law', value='PID')])).results[0]
     assert not bad.successful and 'law must be one of FDTSMC12' in bad.reason
+    bad = call(node, client.set_parameters([Parameter('timer', value='rclpy')])).results[0]
+    assert not bad.successful
+    assert bad.reason == 'timer is read at start; restart the node to change it'
     desc = call(node, client.describe_parameters(['lambda1', 'rate_hz'])).descriptors
     assert desc[0].description == next(p.description for p in CONTROLLER_PARAMS
                                        if p.name == 'lambda1')
