@@ -53,14 +53,14 @@ def controller_step_us(quick: bool) -> tuple[dict[str, float], dict[str, float]]
     return out, numpy_out
 
 
-def sim_realtime_factor(quick: bool) -> float:
-    """One rollout: FDTSMC12, 1 kHz RK4 physics and control, 500 count/rev encoders."""
+def sim_realtime_factor(quick: bool, control_rate: float = 1000.0) -> float:
+    """One rollout: FDTSMC12, 1 kHz RK4 physics, 500 count/rev encoders, disturbances."""
     plant = CartPole()
     law = make_law(plant, 'FDTSMC12', recommended('cartpole', 'FDTSMC12')[1])
     duration = 3.0 if quick else 20.0
     t0 = time.perf_counter()
-    simulate(plant, law, CARTPOLE_X0, duration, control_rate=1000.0, sensing=rig_sensing(),
-             disturbance=Disturbance(0.0873, 1))
+    simulate(plant, law, CARTPOLE_X0, duration, control_rate=control_rate,
+             sensing=rig_sensing(), disturbance=Disturbance(0.0873, 1))
     return duration / (time.perf_counter() - t0)
 
 
@@ -234,6 +234,7 @@ def run_all(quick: bool = False, ros: bool = True, rt: int = 0) -> dict:
                                           / out['controller_step_us']['FDTSMC12'])
     print('simulation ...', file=sys.stderr, flush=True)
     out['sim_realtime_factor'] = sim_realtime_factor(quick)
+    out['sim_realtime_factor_control_200hz'] = sim_realtime_factor(quick, 200.0)
     out['batch_rollout_steps_per_s'], out['batch_rollout'] = batch_rollout_steps_per_s(quick)
     print('CAN ...', file=sys.stderr, flush=True)
     out['can'] = can(quick)
@@ -291,6 +292,7 @@ def table(r: dict) -> str:
         r['controller_step_numpy_scalar_us']['FDTSMC12'], '{:.2f}')
     add('controller_step_numpy_ratio', r['controller_step_numpy_ratio'], '{:.1f}')
     add('sim_realtime_factor', r['sim_realtime_factor'], '{:.1f}')
+    add('sim_realtime_factor_control_200hz', r['sim_realtime_factor_control_200hz'], '{:.1f}')
     add('batch_rollout_steps_per_s', r['batch_rollout_steps_per_s'], '{:.3g}')
     if 'loop' in r:
         lp = r['loop']
