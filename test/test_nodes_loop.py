@@ -47,3 +47,29 @@ def test_closed_loop_balances_from_paper_x0(ros_node):
     pole = np.array([s[1] for s in sensed])
     np.testing.assert_allclose(pole / q, np.round(pole / q), atol=1e-9)
     assert procs[0].returncode == 0 and procs[1].returncode == 0
+
+
+def test_sim_reset_service_restarts_from_x0(ros_node):
+    """~/reset (std_srvs/Trigger) puts the plant back at x0, held until commands resume."""
+    from std_srvs.srv import Trigger
+    truth: list[list[float]] = []
+    ros_node.create_subscription(JointState, '/cartpole_sim/ground_truth',
+                                 lambda m: truth.append(list(m.position)), sensor_qos(100))
+    pub = ros_node.create_publisher(Float64MultiArray, '/effort_controller/commands', 10)
+    with nodes((SIM, PARAMS)) as procs:
+        client = ros_node.create_client(Trigger, '/cartpole_sim/reset')
+        assert client.wait_for_service(timeout_sec=20), procs[0].output()
+        # A zero command releases the sim; the pole then falls from -pi/6.
+        assert spin_until(ros_node, lambda: pub.get_subscription_count() > 0, 20)
+        for _ in range(50):
+            pub.publish(Float64MultiArray(data=[0.0]))
+            spin_until(ros_node, lambda: False, 0.01)
+        assert spin_until(ros_node, lambda: bool(truth) and truth[-1][1] < -0.7, 10)
+        future = client.call_async(Trigger.Request())
+        assert spin_until(ros_node, future.done, 10)
+        assert future.result().success
+        assert 'reset to x0' in future.result().message
+        n = len(truth)
+        assert spin_until(ros_node, lambda: len(truth) > n + 50, 10)
+    assert abs(truth[-1][1] + math.pi / 6) < 1e-9   # held at x0 again (no commands)
+    assert truth[-1][0] == 0.0
