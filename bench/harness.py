@@ -88,7 +88,8 @@ def _percentiles(values_us: np.ndarray) -> dict[str, float]:
             'max': float(values_us.max()), 'n': int(values_us.size)}
 
 
-def controller_run(rate: float, timer: str, seconds: float, work: Path, rt: int = 0) -> dict:
+def controller_run(rate: float, timer: str, seconds: float, work: Path, rt: int = 0,
+                   extra: tuple[str, ...] = ()) -> dict:
     """The controller node against the sim at ``rate``, its loop driven by ``timer``.
 
     Both loops run the same tick (law, effort and status publishing) under the same load, so
@@ -99,7 +100,8 @@ def controller_run(rate: float, timer: str, seconds: float, work: Path, rt: int 
 
     from fdtsmc_ros.nodes.common import sensor_qos
     params = ['--params-file', str(config_file('cartpole_sim')), '-p', f'rate_hz:={rate}',
-              '-p', f'timer:={timer}', '-p', f'rt_priority:={rt}']
+              '-p', f'timer:={timer}', '-p', f'rt_priority:={rt}',
+              *(a for e in extra for a in ('-p', e))]
     status: list[list[float]] = []
     node = rclpy.create_node(f'bench_probe_{int(rate)}_{timer}')
     node.create_subscription(Float64MultiArray, '/fdtsmc_controller/status',

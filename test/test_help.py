@@ -10,7 +10,7 @@ from fdtsmc_ros.cli import SUBCOMMANDS
 from fdtsmc_ros.procs import NODE_MODULES
 
 NODE_PARAMS = {'sim_node': ['x0', 'physics_rate_hz', 'pole_cpr'],
-               'controller_node': ['lambda1', 'rate_hz', 'estimator', 'sync_offset_us'],
+               'controller_node': ['lambda1', 'rate_hz', 'estimator', 'timer', 'rt_priority'],
                'recorder_node': ['topics', 'output', 'max_bag_size'],
                'can_bridge_node': ['interface', 'channel', 'pulley_radius'],
                'player_node': ['path', 'rate', 'loop']}

@@ -79,8 +79,6 @@ CONTROLLER_PARAMS: tuple[Param, ...] = (
           'between ticks) or rclpy (create_timer, for comparison)'),
     Param('rt_priority', 0, 'SCHED_FIFO priority for the node (1-99; 0: normal scheduling); '
           'needs CAP_SYS_NICE, as on a rig', 0, 99),
-    Param('sync_offset_us', 150, 'phase-lock ticks to this long after each joint state '
-          'arrives, us (0: free-running)', 0, 100000),
 )
 PARAM_NAMES = tuple(p.name for p in CONTROLLER_PARAMS)
 DEFAULTS = {p.name: p.default for p in CONTROLLER_PARAMS}
@@ -99,7 +97,6 @@ class ControllerConfig:
     cart_encoder: Encoder
     safety: SafetyConfig
     spin_s: float
-    sync_offset_s: float
     timer: str
     rt_priority: int
 
@@ -147,12 +144,9 @@ def controller_config(values: dict[str, Any]) -> ControllerConfig:
     spin = v['spin_us']
     if isinstance(spin, bool) or not isinstance(spin, int) or spin < 0:
         raise ParameterError('spin_us', 'an integer >= 0', spin)
-    sync = v['sync_offset_us']
-    if isinstance(sync, bool) or not isinstance(sync, int) or sync < 0:
-        raise ParameterError('sync_offset_us', 'an integer >= 0', sync)
     return ControllerConfig(system, law, plant, gains, rate, estimator,
                             float(v['velocity_tau']), pole, cart, safety, spin * 1e-6,
-                            sync * 1e-6, _choice('timer', v['timer'], TIMERS),
+                            _choice('timer', v['timer'], TIMERS),
                             int(v['rt_priority']))
 
 

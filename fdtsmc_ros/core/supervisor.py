@@ -68,15 +68,3 @@ class Supervisor:
         self.state, self.reason = state, reason
         return state
 
-
-def phase_error(sample_age: float, sample_period: float, target: float) -> float:
-    """How late this tick came after its sample, beyond ``target``, wrapped to +-period/2.
-
-    The controller shifts its next deadline by a fraction of this, so that ticks settle
-    ``target`` seconds after each joint state arrives: the command then leaves about one
-    transport delay after the sample, instead of up to a whole period later.
-    """
-    if sample_period <= 0.0:
-        return 0.0
-    err = (sample_age - target) % sample_period
-    return err - sample_period if err > 0.5 * sample_period else err

@@ -55,12 +55,6 @@ class FixedRateLoop:
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self.error: BaseException | None = None
-        self._shift = 0.0
-
-    def shift(self, seconds: float) -> None:
-        """Move the next deadline (phase only; the rate is unchanged), at most a tenth period."""
-        limit = 0.1 * self.period
-        self._shift = max(-limit, min(limit, seconds))
 
     def set_rate(self, rate_hz: float) -> None:
         """Takes effect from the next deadline."""
@@ -108,8 +102,7 @@ class FixedRateLoop:
                 self.stats.add(now - last)
             last = now
             self._step(now)
-            deadline += self.period + self._shift
-            self._shift = 0.0
+            deadline += self.period
             now = clock()
             if now > deadline:  # overrun: skip the missed deadlines
                 missed = int((now - deadline) / self.period) + 1

@@ -3,7 +3,7 @@
 Velocities are first differences of encoder counts over the sample period (stamps), or the
 configured estimator. The loop runs on absolute deadlines (core.timing) in the main thread;
 subscriptions and parameter services run between ticks in the same thread, so a tick never
-waits for the GIL, and ticks are phase-locked to the joint-state arrivals. Every live
+waits for the GIL. Every live
 parameter change goes through core.config.controller_config, so a refused value changes
 nothing and an accepted one takes effect at the next step.
 """
@@ -24,7 +24,7 @@ from fdtsmc_ros.core.config import CONTROLLER_PARAMS, PARAM_NAMES, controller_co
 from fdtsmc_ros.core.control_core import ControlCore
 from fdtsmc_ros.core.joints import STATE_JOINTS, STATUS_FIELDS
 from fdtsmc_ros.core.params import ParameterError
-from fdtsmc_ros.core.supervisor import ENGAGED, Supervisor, phase_error
+from fdtsmc_ros.core.supervisor import ENGAGED, Supervisor
 from fdtsmc_ros.core.timing import FixedRateLoop, PeriodStats
 from fdtsmc_ros.nodes.common import (
     DIAGNOSTICS_TOPIC,
@@ -48,8 +48,7 @@ NODE_NAME = 'fdtsmc_controller'
 class RclpyTimerLoop:
     """The same tick driven by rclpy's ``create_timer`` (``timer: rclpy``), for comparison.
 
-    It keeps FixedRateLoop's interface (stats, set_rate, shift, stop); phase shifts are
-    ignored, since an rclpy timer has no phase to move.
+    It keeps FixedRateLoop's interface (stats, set_rate, stop).
     """
 
     def __init__(self, node: Node, rate_hz: float, step) -> None:
@@ -69,9 +68,6 @@ class RclpyTimerLoop:
         self.period = 1.0 / rate_hz
         self.node.destroy_timer(self._timer)
         self._timer = self.node.create_timer(self.period, self._fire)
-
-    def shift(self, seconds: float) -> None:
-        pass
 
     def stop(self) -> None:
         self._timer.cancel()
@@ -109,8 +105,6 @@ class ControllerNode(Node):
                                                        size=len(STATUS_FIELDS),
                                                        stride=len(STATUS_FIELDS))]
         self._last_state = None
-        self._last_stamp: float | None = None
-        self._sample_period = 0.0
         self.failed: str | None = None
         self.create_timer(1.0, self._publish_diagnostics)
         if self.config.rt_priority:
@@ -184,7 +178,7 @@ class ControllerNode(Node):
         period = now - self._last_tick if self._last_tick is not None else 0.0
         self._last_tick = now
         sample = self._sample
-        core, config = self.core, self.config
+        core = self.core
         if sample is None:
             state = self.supervisor.update(now, None, 0.0, 0.0)
             x = core.state
@@ -200,8 +194,6 @@ class ControllerNode(Node):
             self._last_state = state
         self._effort.data = [u]
         self.effort_pub.publish(self._effort)
-        if sample is not None and config.sync_offset_s > 0.0:
-            self._lock_phase(now - sample[0], sample[1])
         compute = time.perf_counter() - t0
         self._compute = compute
         stamp = self.get_clock().now().nanoseconds * 1e-9
@@ -219,17 +211,6 @@ class ControllerNode(Node):
         except (OSError, AttributeError) as exc:
             self.get_logger().warning(f'rt_priority {priority} not granted ({exc}); '
                                       'running with normal scheduling')
-
-    def _lock_phase(self, age: float, stamp: float) -> None:
-        """Nudge the next deadline towards ``sync_offset`` after each sample's arrival."""
-        last = self._last_stamp
-        self._last_stamp = stamp
-        if last is None or stamp <= last:
-            return
-        self._sample_period += 0.05 * ((stamp - last) - self._sample_period) \
-            if self._sample_period else (stamp - last)
-        err = phase_error(age, self._sample_period, self.config.sync_offset_s)
-        self.loop.shift(-0.1 * err)
 
     def _publish_diagnostics(self) -> None:
         c = self.config
