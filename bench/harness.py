@@ -133,6 +133,32 @@ def controller_run(rate: float, timer: str, seconds: float, work: Path, rt: int 
             'compute_us_p50': float(np.median(s[:, F['compute_s']]) * 1e6)}
 
 
+def dds_floor(seconds: float, work: Path) -> dict:
+    """Publish (stamped, one process) to callback (this process), plain rclpy, 1 kHz."""
+    import rclpy
+    from sensor_msgs.msg import JointState
+
+    from fdtsmc_ros.nodes.common import sensor_qos
+    from fdtsmc_ros.procs import start
+    lat: list[float] = []
+    node = rclpy.create_node('bench_dds_floor')
+    node.create_subscription(
+        JointState, '/bench/stamped',
+        lambda m: lat.append(time.time() - m.header.stamp.sec - m.header.stamp.nanosec * 1e-9),
+        sensor_qos(1))
+    pub = start('stamped_publisher', [sys.executable, '-m', 'bench.stamped_publisher',
+                                      str(seconds + 2.0)], work,
+                cwd=Path(__file__).resolve().parent.parent)
+    try:
+        while pub.alive():
+            rclpy.spin_once(node, timeout_sec=0.05)
+    finally:
+        pub.stop()
+        node.destroy_node()
+    values = np.array(lat[500:]) * 1e6
+    return _percentiles(values) if values.size else {'p50': math.nan, 'p99': math.nan}
+
+
 def loop_and_latency(rate: float, seconds: float, work: Path, rt: int = 0) -> dict:
     """The deadline loop, then the same node on an rclpy timer, at ``rate``."""
     ours = controller_run(rate, 'deadline', seconds, work, rt)
@@ -263,6 +289,7 @@ def run_all(quick: bool = False, ros: bool = True, rt: int = 0) -> dict:
                                  'rclpy_timer_p50': first['rclpy_timer_latency_us']['p50'],
                                  'rclpy_timer_p99': first['rclpy_timer_latency_us']['p99'],
                                  'sample_age_at_tick_p50': first['sample_age_at_tick_us']['p50']}
+            out['latency_us']['dds_floor'] = dds_floor(seconds, work)
             print('recorder ...', file=sys.stderr, flush=True)
             out['recorder'] = recorder_ramp(quick, work)
         finally:
@@ -309,6 +336,8 @@ def table(r: dict) -> str:
         add('latency_us.p50', r['latency_us']['p50'], '{:.0f}')
         add('latency_us.p99', r['latency_us']['p99'], '{:.0f}')
         add('latency_us.rclpy_timer_p99', r['latency_us']['rclpy_timer_p99'], '{:.0f}')
+        add('latency_us.dds_floor_p50', r['latency_us']['dds_floor']['p50'], '{:.0f}')
+        add('latency_us.dds_floor_p99', r['latency_us']['dds_floor']['p99'], '{:.0f}')
         add('recorder.msgs_per_s', r['recorder']['msgs_per_s'], '{:.0f}')
         add('recorder.dropped', r['recorder']['dropped'], '{:.0f}')
     add('can.frames_per_s', r['can']['frames_per_s'], '{:.0f}')

@@ -1,0 +1,37 @@
+"""A plain rclpy publisher of stamped JointState at 1 kHz: the DDS latency floor's far end."""
+from __future__ import annotations
+
+import sys
+import time
+
+import rclpy
+from sensor_msgs.msg import JointState
+
+from fdtsmc_ros.nodes.common import sensor_qos
+
+
+def main() -> int:
+    seconds = float(sys.argv[1])
+    rclpy.init()
+    node = rclpy.create_node('bench_stamped_publisher')
+    pub = node.create_publisher(JointState, '/bench/stamped', sensor_qos())
+    msg = JointState()
+    msg.name = ['slider_to_cart']
+    msg.position = [0.0]
+    msg.effort = [0.0]
+    t0 = time.perf_counter()
+    k = 0
+    while time.perf_counter() - t0 < seconds:
+        k += 1
+        due = t0 + k * 1e-3
+        while time.perf_counter() < due:
+            time.sleep(2e-4)
+        msg.header.stamp = node.get_clock().now().to_msg()
+        pub.publish(msg)
+    node.destroy_node()
+    rclpy.shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
