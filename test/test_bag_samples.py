@@ -1,0 +1,32 @@
+"""The shipped sample bags: read whole by an independent reader, replayed bit for bit."""
+from __future__ import annotations
+
+from pathlib import Path
+import subprocess
+import sys
+
+import pytest
+from rosbags.highlevel import AnyReader
+
+ROOT = Path(__file__).resolve().parent.parent
+SAMPLES = {'cartpole_sim': ROOT / 'config' / 'cartpole_sim.yaml',
+           'hil_rig': ROOT / 'config' / 'rig.yaml'}
+
+
+@pytest.mark.parametrize('name', sorted(SAMPLES))
+def test_sample_bag_is_whole_and_replays_bit_exact(name):
+    bag = ROOT / 'bags' / name
+    assert sum(f.stat().st_size for f in bag.glob('*.mcap')) < 1 << 20
+    counts: dict[str, int] = {}
+    with AnyReader([bag]) as reader:
+        for conn, _, raw in reader.messages():
+            reader.deserialize(raw, conn.msgtype)
+            counts[conn.topic] = counts.get(conn.topic, 0) + 1
+    assert counts['/joint_states'] > 1000
+    assert counts['/fdtsmc_controller/status'] > 500
+    res = subprocess.run([sys.executable, '-m', 'fdtsmc_ros.cli', 'bag', 'replay-controller',
+                          str(bag), '--params', str(SAMPLES[name])],
+                         capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert res.returncode == 0, res.stderr
+    assert 'identical:          bit-exact' in res.stdout
+    assert 'rows differing:     0' in res.stdout
