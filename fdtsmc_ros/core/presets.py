@@ -71,17 +71,12 @@ TUNED: dict[str, dict[str, Gains]] = {
 TUNED['tora']['FDTSMC12'] = TUNED['tora']['FDTSMC13'].with_values(lambda2=1.0)
 
 
-def ndtsmc_from(g: Gains) -> Gains:
-    """NDTSMC built from an FDTSMC13 set: the same gains, the hybrid term simply unused."""
-    return g
-
-
 def as_printed(system: str, law: str) -> Gains | None:
     """The as-printed set a law is compared against, or None where the paper prints none."""
     if law in PRINTED[system]:
         return PRINTED[system][law]
     if law == 'NDTSMC':
-        return ndtsmc_from(PRINTED[system]['FDTSMC13'])
+        return PRINTED[system]['FDTSMC13']  # NDTSMC reads FDTSMC13's gains
     return None
 
 
@@ -92,7 +87,7 @@ def recommended(system: str, law: str) -> tuple[str, Gains]:
     """
     if law == 'NDTSMC' and law not in TUNED[system]:
         label, g = recommended(system, 'FDTSMC13')
-        return label, ndtsmc_from(g)
+        return label, g
     if law in TUNED[system]:
         return 'tuned', TUNED[system][law]
     if law in PRINTED[system]:
