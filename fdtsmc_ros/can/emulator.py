@@ -62,7 +62,7 @@ import numpy as np
 from fdtsmc_ros.can import protocol as p
 from fdtsmc_ros.can.axis_monitor import wrap_int32
 from fdtsmc_ros.can.buses import open_bus
-from fdtsmc_ros.core.integrate import rk4_step
+from fdtsmc_ros.core.integrate import rk4_scalar
 from fdtsmc_ros.core.plants import CartPole
 
 FAULTS = ('encoder-stall', 'drive-error', 'bus-off')
@@ -146,7 +146,6 @@ class OdriveEmulator:
         if len(set(cfg.node_ids)) != 2:
             raise ValueError(f'need two distinct node ids, got {cfg.node_ids}')
         self.plant = CartPole(m_c=cfg.m_c, m_p=cfg.m_p, L=cfg.L, g=cfg.g)
-        self._deriv: Callable = self.plant.derivative
         self.x = np.array(cfg.initial_state, dtype=float)
         self.step_index = 0
         self._hb_every = self._every(cfg.heartbeat_period_s)
@@ -433,8 +432,9 @@ class OdriveEmulator:
             self.held = False
             self._event({'event': 'released', 'sim_t': self.t})
         if not self.held:
-            self.x = rk4_step(self._deriv, self.x, self.cart_force() if tau else 0.0,
-                              self.config.plant_dt_s)
+            self.x = np.array(rk4_scalar(self.plant.rates, tuple(self.x),
+                                         self.cart_force() if tau else 0.0, 0.0, 0.0,
+                                         self.config.plant_dt_s))
             self._hard_stops()
         self.step_index += 1
         self._checks()
