@@ -15,6 +15,7 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
+import rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -95,8 +96,13 @@ class ControllerNode(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, reliable_qos())
         # Depth 1: only the newest sample matters; a deeper queue would let a busy moment
         # turn into a backlog of stale samples (measured: 8 ms latency at 1 kHz with 10).
-        self.create_subscription(JointState, JOINT_STATES_TOPIC, self._on_joint_state,
-                                 sensor_qos(depth=1))
+        # The subscription sits on a hidden helper node that no executor spins: each tick
+        # takes the newest sample from it directly, so a sample costs a take (tens of us)
+        # instead of an executor wake-up (about 200 us of Python).
+        self._sensor_node = rclpy.create_node('_' + NODE_NAME + '_sensor', context=self.context,
+                                              start_parameter_services=False)
+        self._sensor_sub = self._sensor_node.create_subscription(
+            JointState, JOINT_STATES_TOPIC, self._on_joint_state, sensor_qos(depth=1))
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
         self._effort = Float64MultiArray()
@@ -173,7 +179,15 @@ class ControllerNode(Node):
         self._sample = (time.perf_counter(), stamp, pos[idx[1]], pos[idx[2]])
 
     # --- the loop -----------------------------------------------------------------------
+    def _take_samples(self) -> None:
+        """Take what the sensor subscription holds (depth 1: the newest) without an executor."""
+        handle = self._sensor_sub.handle
+        with handle:
+            while (taken := handle.take_message(JointState, False)) is not None:
+                self._on_joint_state(taken[0])
+
     def _tick(self, now: float) -> None:
+        self._take_samples()
         t0 = time.perf_counter()
         period = now - self._last_tick if self._last_tick is not None else 0.0
         self._last_tick = now
@@ -241,6 +255,7 @@ class ControllerNode(Node):
         """Stop the loop and leave a zero command behind."""
         self.loop.stop()
         self._zero()
+        self._sensor_node.destroy_node()
         timing = self.loop.stats.summary(1.0 / self.config.rate_hz)
         self.get_logger().info(
             f"stopped; period error p50 {timing['p50_us']:.0f} us, p99 {timing['p99_us']:.0f} "
