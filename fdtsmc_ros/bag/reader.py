@@ -164,6 +164,19 @@ def open_mcap(path: Path) -> FileScan:
     return scan
 
 
+def _definition(scan: FileScan, buf, opcode: int, pos: int, start: int, end: int) -> bool:
+    """Note a schema or channel record (summary and linear scan both meet them)."""
+    if opcode == rec.OP_SCHEMA:
+        info = rec.parse_schema(buf, start, end, pos)
+        scan.schemas[info.id] = info
+        return True
+    if opcode == rec.OP_CHANNEL:
+        channel = rec.parse_channel(buf, start, end, pos)
+        scan.channels[channel.id] = channel
+        return True
+    return False
+
+
 def _read_summary(scan: FileScan) -> bool:
     """Use the footer and summary if they are intact and complete; False means scan."""
     buf, size = scan.buf, scan.size
@@ -180,13 +193,9 @@ def _read_summary(scan: FileScan) -> bool:
                                      'summary CRC mismatch; scanned the file instead'))
         return False
     for opcode, pos, start, end in rec.iter_records(buf, summary_start, footer_at):
-        if opcode == rec.OP_SCHEMA:
-            info = rec.parse_schema(buf, start, end, pos)
-            scan.schemas[info.id] = info
-        elif opcode == rec.OP_CHANNEL:
-            channel = rec.parse_channel(buf, start, end, pos)
-            scan.channels[channel.id] = channel
-        elif opcode == rec.OP_STATISTICS:
+        if _definition(scan, buf, opcode, pos, start, end):
+            continue
+        if opcode == rec.OP_STATISTICS:
             scan.stats = rec.parse_statistics(buf, start, end, pos)
         elif opcode == rec.OP_CHUNK_INDEX:
             scan.chunks.append(rec.parse_chunk_index(buf, start, end, pos))
@@ -225,13 +234,9 @@ def _scan_linear(scan: FileScan) -> None:
     finished = False
     for opcode, pos, start, end in rec.iter_records(buf, 8, size):
         position = end
-        if opcode == rec.OP_SCHEMA:
-            info = rec.parse_schema(buf, start, end, pos)
-            scan.schemas[info.id] = info
-        elif opcode == rec.OP_CHANNEL:
-            channel = rec.parse_channel(buf, start, end, pos)
-            scan.channels[channel.id] = channel
-        elif opcode == rec.OP_CHUNK:
+        if _definition(scan, buf, opcode, pos, start, end):
+            continue
+        if opcode == rec.OP_CHUNK:
             head = rec.parse_chunk(buf, start, end, pos)
             scan.chunks.append(rec.ChunkInfo(head.start, head.end, pos, end - pos,
                                              compression=head.compression,
