@@ -78,3 +78,26 @@ def test_engage_disengage_track_and_stale(ros_node):
                  'left the disengage window +-0.500 rad', 'past the track limit +-0.350 m',
                  'engaged -> stale: joint states stale'):
         assert text in log, log
+
+
+def test_reliable_sensor_publisher_is_accepted_too(ros_node):
+    """A RELIABLE joint-state publisher is matched too (the subscription is best effort).
+
+    A ros2_control joint_state_broadcaster publishes that way.
+    """
+    status: list[list[float]] = []
+    ros_node.create_subscription(Float64MultiArray, '/fdtsmc_controller/status',
+                                 lambda m: status.append(list(m.data)), sensor_qos(100))
+    pub = ros_node.create_publisher(JointState, '/joint_states', reliable_qos())
+    msg = JointState()
+    msg.name = ['slider_to_cart', 'cart_to_pole']
+    with nodes((CONTROLLER, RIG)) as procs:
+        assert spin_until(ros_node, lambda: pub.get_subscription_count() > 0, 20), \
+            procs[0].output()
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end:
+            msg.header.stamp = ros_node.get_clock().now().to_msg()
+            msg.position = [0.0, 0.05]
+            pub.publish(msg)
+            spin_for(ros_node, 0.002)
+    assert any(s[F['engaged']] == 1.0 and s[F['x1']] != 0.0 for s in status), procs[0].output()
