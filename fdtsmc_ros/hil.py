@@ -33,7 +33,7 @@ import threading
 import time
 from typing import Any
 
-from fdtsmc_ros.can.bridge import wrap_angle
+from fdtsmc_ros.core.encoder import wrap_angle
 from fdtsmc_ros.procs import Child, raise_priority, start, start_node
 
 FAULTS = ('controller-crash', 'encoder-stall', 'drive-error', 'bus-off')

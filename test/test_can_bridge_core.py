@@ -17,9 +17,10 @@ import pytest
 from fdtsmc_ros.can import protocol as p
 from fdtsmc_ros.can.arming import ArmPhase
 from fdtsmc_ros.can.axis_monitor import wrap_int32
-from fdtsmc_ros.can.bridge import BridgeCore, BridgeRunner, wrap_angle
+from fdtsmc_ros.can.bridge import BridgeCore, BridgeRunner
 from fdtsmc_ros.can.bridge_config import BUS_LOAD_WARNING, bridge_config
 from fdtsmc_ros.can.emulator import EmulatorConfig, OdriveEmulator
+from fdtsmc_ros.core.encoder import wrap_angle
 from fdtsmc_ros.core.params import ParameterError
 
 

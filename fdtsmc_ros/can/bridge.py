@@ -37,14 +37,10 @@ from fdtsmc_ros.can.axis_monitor import AxisMonitor
 from fdtsmc_ros.can.bridge_config import BUS_LOAD_WARNING, BridgeConfig
 from fdtsmc_ros.can.buses import open_bus
 from fdtsmc_ros.can.rig_units import clamp_torque
+from fdtsmc_ros.core.encoder import wrap_angle
 
 _CAN_ERR_BUSOFF = 0x40
 _TWO_PI = 2.0 * math.pi
-
-
-def wrap_angle(a: float) -> float:
-    """Angle in [-pi, pi): the pole reads ~0 upright whichever way it was raised by hand."""
-    return (a + math.pi) % _TWO_PI - math.pi
 
 
 @dataclass(frozen=True)

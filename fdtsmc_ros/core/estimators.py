@@ -43,7 +43,3 @@ class VelocityEstimator:
             self._v += (raw - self._v) * (dt / (self.tau + dt))
         return self._v
 
-
-def state_estimator(kind: str = 'first_difference', tau: float = 0.02):
-    """A pair of estimators (pole, cart) sharing one configuration."""
-    return VelocityEstimator(kind, tau), VelocityEstimator(kind, tau)

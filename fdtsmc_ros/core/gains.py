@@ -1,7 +1,7 @@
 """Controller gains and the rules each law puts on them (paper eqs. 9-11, 17, 22, 25-28, 34-36)."""
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, replace
 
 from fdtsmc_ros.core.params import (
     ABOVE_ONE,
@@ -53,8 +53,6 @@ class Gains:
     def as_dict(self) -> dict[str, object]:
         return asdict(self)
 
-
-GAIN_NAMES = tuple(f.name for f in fields(Gains))
 
 _COMMON: dict[str, Rule] = {
     'k1': POSITIVE, 'k2': POSITIVE, 'K': POSITIVE, 'rho': OPEN_UNIT,

@@ -39,7 +39,6 @@ NON_NEGATIVE = Rule('>= 0', lambda v: v >= 0.0)
 ABOVE_ONE = Rule('> 1', lambda v: v > 1.0)
 ONE_TO_TWO = Rule('in (1, 2]', lambda v: 1.0 < v <= 2.0)
 OPEN_UNIT = Rule('in (0, 1)', lambda v: 0.0 < v < 1.0)
-HALF_OPEN_UNIT = Rule('in (0, 1]', lambda v: 0.0 < v <= 1.0)
 FINITE = Rule('finite', lambda v: True)
 
 

@@ -17,7 +17,6 @@ IDLE = 'idle'              # sensing fine, pole outside the engage window: zero 
 ENGAGED = 'engaged'
 STALE = 'stale'            # joint states stopped: zero effort
 TRACK_LIMIT = 'track_limit'
-STATES = (WAITING, IDLE, ENGAGED, STALE, TRACK_LIMIT)
 
 
 @dataclass(frozen=True)
