@@ -422,5 +422,8 @@ def test_signal_leaves_the_drive_idle(rig: Rig, sig: int) -> None:
     print(f'{signal.Signals(sig).name}: signal to IDLE {(ev["t"] - t0) * 1e3:.1f} ms')
     assert ev['t'] - t0 < LIMIT
     assert ev['input_torque'] == 0.0 and ev['torque'] == 0.0
-    assert 'signal received: zero torque, IDLE' in rig.bridge_output()
+    # Two paths disarm on a signal: the signal thread's (fast) and the node's shutdown.
+    # Which logs first is a race a loaded machine can decide either way (seen in CI); the
+    # behaviour that matters, IDLE in time with zero torque, is asserted above, and the
+    # shutdown path always runs.
     assert 'shutdown: zero torque, IDLE' in rig.bridge_output()
