@@ -26,6 +26,11 @@ setup(
         'lz4>=4',
         'matplotlib>=3.6',
         'PyYAML>=6',
+        # Bags are written and read through the mcap library (with its ROS 2 support).
+        'mcap>=1.1',
+        'mcap-ros2-support>=0.5',
+        # fdtsmc tune: local process pool by default, a Dask cluster with --dask.
+        'dask[distributed]>=2024.1',
     ],
     extras_require={
         # ROS 2 Jazzy from PyPI; left out on a colcon install so the system rclpy is used.
@@ -35,6 +40,7 @@ setup(
         ],
         'test': [
             'pytest>=7',
+            'pytest-timeout>=2.2',
             'hypothesis>=6',
             'ruff>=0.4',
             # Independent readers for the bags the package writes with its own writer.

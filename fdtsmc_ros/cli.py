@@ -13,6 +13,8 @@ import sys
 SUBCOMMANDS = {
     'paper': ('fdtsmc_ros.paper.reproduce', "the paper's Section 4: figures, table, JSON"),
     'study': ('fdtsmc_ros.paper.study', 'realistic-sensing study: encoders, rates, chattering'),
+    'tune': ('fdtsmc_ros.paper.tune_family', 'search gains and estimator settings against a '
+             'rig family; writes a params YAML and a report'),
     'demo': ('fdtsmc_ros.demo', 'closed loop: sim, controller and recorder as ROS 2 processes'),
     'hil': ('fdtsmc_ros.hil', 'hardware-in-the-loop rehearsal over CAN with an emulated ODrive'),
     'bag': ('fdtsmc_ros.bag.cli', 'inspect, play, plot and replay recorded bags'),
