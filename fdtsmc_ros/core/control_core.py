@@ -22,6 +22,10 @@ class ControlCore:
         self._stamp: float | None = None
         self.state = (0.0, 0.0, 0.0, 0.0)
         self._engaged = False
+        # One freshness rule for the core and the supervisor: a sample is fresh only if
+        # measure() took it (finite positions, a stamp after the last one taken).
+        self.fresh = False
+        self.rejected = {'non_finite': 0, 'stale_stamp': 0}
 
     def reconfigure(self, config: ControllerConfig) -> None:
         """Swap in a new law; z history and velocity estimates carry over, so no glitch."""
@@ -41,9 +45,19 @@ class ControlCore:
         """Positions as whole encoder counts, rates by the estimator over the stamp interval.
 
         A sample already seen (same stamp) changes nothing: the rate is a first difference
-        over the sample period, not over the control period.
+        over the sample period, not over the control period. A sample that is not a new
+        measurement (non-finite position or stamp, stamp 0, or not after the last one taken)
+        is dropped and counted in ``rejected``; ``fresh`` says whether this call took one.
         """
+        self.fresh = False
         if stamp == self._stamp:
+            return self.state
+        if not (math.isfinite(p1) and math.isfinite(p3) and abs(p1) < 1e9 and abs(p3) < 1e9):
+            self.rejected['non_finite'] += 1
+            return self.state
+        if not (math.isfinite(stamp) and stamp > 0.0) or (
+                self._stamp is not None and stamp < self._stamp):
+            self.rejected['stale_stamp'] += 1
             return self.state
         c = self.config
         if c.system == 'cartpole':
@@ -58,6 +72,7 @@ class ControlCore:
         e1, e3 = self.estimators
         self.state = (p1, e1.update(p1, dt), p3, e3.update(p3, dt))
         self._stamp = stamp
+        self.fresh = True
         return self.state
 
     def act(self, x: tuple[float, float, float, float], engaged: bool
