@@ -29,7 +29,7 @@ class Param:
 
 
 _G = Gains()
-TIMERS = ('deadline', 'rclpy')
+TIMERS = ('deadline', 'rclpy', 'sample')
 _GAIN_TEXT = {
     'lambda1': 'sigma1 coefficient lambda1 (> 0)',
     'lambda2': 'sigma1 coefficient lambda2 (> 0; TORA FDTSMC12: linear term, not printed)',
@@ -76,7 +76,8 @@ CONTROLLER_PARAMS: tuple[Param, ...] = (
     Param('spin_us', 0, 'busy-wait before each deadline, us (0: none; costs a core share, '
           'and callbacks wait while it spins)', 0, 5000),
     Param('timer', 'deadline', 'what drives the loop: deadline (absolute deadlines, callbacks '
-          'between ticks) or rclpy (create_timer, for comparison)'),
+          'between ticks), rclpy (create_timer, for comparison) or sample (each tick clocked '
+          'by a new joint state, the deadline as a timeout)'),
     Param('rt_priority', 0, 'SCHED_FIFO priority for the node (1-99; 0: normal scheduling); '
           'needs CAP_SYS_NICE, as on a rig', 0, 99),
 )
