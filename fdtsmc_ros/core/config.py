@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 from typing import Any
 
-from fdtsmc_ros.core.encoder import Encoder
+from fdtsmc_ros.core.encoder import TWO_PI, Encoder
 from fdtsmc_ros.core.estimators import ESTIMATORS, VelocityEstimator
 from fdtsmc_ros.core.gains import LAWS, SYSTEMS, Gains, validate
 from fdtsmc_ros.core.laws import Law, make_law
@@ -175,6 +175,17 @@ SIM_PARAMS: tuple[Param, ...] = (
     Param('hold_until_command', True, 'hold x0 until the first effort command arrives'),
     Param('wait_for_subscribers', 0, 'also hold x0 until /joint_states has this many '
           'subscribers (the demo: controller and recorder)', 0, 100),
+    # The rig's imperfections (read at start; 0 keeps the paper's ideal plant).
+    Param('cart_coulomb', 0.0, 'cart Coulomb friction, N', 0.0, 100.0),
+    Param('cart_viscous', 0.0, 'cart viscous friction, N s/m', 0.0, 1000.0),
+    Param('pole_damping', 0.0, 'pole pivot viscous damping, N m s', 0.0, 10.0),
+    Param('actuation_delay', 0.0, 'transport delay from command to force, s', 0.0, 1.0),
+    Param('actuation_lag', 0.0, 'first-order lag of the force after the delay, s', 0.0, 1.0),
+    Param('pole_zero_offset', 0.0, 'where the pole encoder zero lands, in counts (0-1: not '
+          'calibrated to a count edge or its middle)', -1.0, 1.0),
+    Param('cart_zero_offset', 0.0, 'where the cart encoder zero lands, in counts', -1.0, 1.0),
+    Param('force_limit', 200.0, 'largest force the actuator can apply, N (commands beyond it '
+          'are clamped with a warning)', 0.0, 1e6),
 )
 SIM_DEFAULTS = {p.name: p.default for p in SIM_PARAMS}
 
@@ -195,6 +206,12 @@ class SimConfig:
     track_limit: float
     hold_until_command: bool
     wait_for_subscribers: int
+    cart_coulomb: float = 0.0
+    cart_viscous: float = 0.0
+    pole_damping: float = 0.0
+    actuation_delay: float = 0.0
+    actuation_lag: float = 0.0
+    force_limit: float = 200.0
 
 
 def sim_config(values: dict[str, Any]) -> SimConfig:
@@ -214,16 +231,25 @@ def sim_config(values: dict[str, Any]) -> SimConfig:
         raise ParameterError('publish_rate_hz', f'a divisor of physics_rate_hz ({phys:g})', pub)
     pole = cart = None
     if v['quantize']:
-        pole = Encoder(cpr=v['pole_cpr'], centred=bool(v['centred']))
-        cart = Encoder(cpr=v['cart_cpr'], centred=bool(v['centred']),
-                       scale=POSITIVE.check('pulley_radius', v['pulley_radius']))
+        for name in ('pole_zero_offset', 'cart_zero_offset'):
+            if not (_finite(v[name]) and -1.0 <= v[name] <= 1.0):
+                raise ParameterError(name, 'within [-1, 1] counts', v[name])
+        radius = POSITIVE.check('pulley_radius', v['pulley_radius'])
+        pole = Encoder(cpr=v['pole_cpr'], centred=bool(v['centred']),
+                       zero_offset=v['pole_zero_offset'] * TWO_PI / v['pole_cpr'])
+        cart = Encoder(cpr=v['cart_cpr'], centred=bool(v['centred']), scale=radius,
+                       zero_offset=v['cart_zero_offset'] * TWO_PI * radius / v['cart_cpr'])
     return SimConfig(system, plant, x0, phys, every, pole, cart,
                      NON_NEGATIVE.check('disturbance_bound', v['disturbance_bound']),
                      int(v['disturbance_seed']),
                      POSITIVE.check('command_timeout', v['command_timeout']),
                      bool(v['publish_ground_truth']),
                      POSITIVE.check('track_limit', v['track_limit']),
-                     bool(v['hold_until_command']), int(v['wait_for_subscribers']))
+                     bool(v['hold_until_command']), int(v['wait_for_subscribers']),
+                     *(NON_NEGATIVE.check(n, v[n]) for n in ('cart_coulomb', 'cart_viscous',
+                                                             'pole_damping', 'actuation_delay',
+                                                             'actuation_lag')),
+                     POSITIVE.check('force_limit', v['force_limit']))
 
 
 def _finite(a: float) -> bool:
