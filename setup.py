@@ -12,10 +12,10 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),
-        ('share/' + PACKAGE + '/config', glob('config/*.yaml')),
+        ('share/' + PACKAGE + '/config', glob('config/*.yaml') + glob('config/*.json')),
         ('share/' + PACKAGE + '/launch', glob('launch/*.xml')),
     ],
-    package_data={PACKAGE: ['config/*.yaml']},
+    package_data={PACKAGE: ['config/*.yaml', 'config/*.json']},
     python_requires='>=3.10',
     install_requires=[
         'setuptools',
