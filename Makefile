@@ -5,7 +5,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.fdtsmc-installed
 
-.PHONY: demo test paper study bench setup clean
+.PHONY: demo test test-fast paper study bench setup clean
 
 setup: $(STAMP)
 
@@ -20,6 +20,10 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	scripts/netns $(PY) -m pytest -q test
+
+# The pure tests (no ROS 2 processes), in about 20 s.
+test-fast: $(STAMP)
+	scripts/netns $(PY) -m pytest -q -m "not ros" test
 
 paper: $(STAMP)
 	$(VENV)/bin/fdtsmc paper --out out/paper

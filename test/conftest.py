@@ -7,7 +7,38 @@ import random
 import pytest
 
 
+# Tiers, by module: `pytest -m "not ros"` (make test-fast) runs the pure tests in seconds;
+# the README's test command runs everything. A module not listed as pure counts as `ros`,
+# so a new test that starts ROS 2 can never slip into the fast tier by omission.
+PURE_MODULES = {
+    'test_bag_play_logic', 'test_can_arming', 'test_can_bridge_core', 'test_can_emulator',
+    'test_can_hub', 'test_encoder', 'test_gains', 'test_launch_files', 'test_laws',
+    'test_lint', 'test_paper', 'test_plants', 'test_readme', 'test_resources',
+    'test_simulate', 'test_timing',
+}
+SLOW_MODULES = {'test_hil', 'test_demo', 'test_study', 'test_paper', 'test_bench',
+                'test_bag_samples'}
+# Tests whose assertions depend on wall-clock timing on a shared machine.
+REALTIME_MODULES = {'test_timing', 'test_bag_play', 'test_nodes_loop', 'test_hil',
+                    'test_can_bridge', 'test_bench'}
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    for item in items:
+        module = item.module.__name__.rsplit('.', 1)[-1] if item.module else ''
+        if module not in PURE_MODULES:
+            item.add_marker(pytest.mark.ros)
+        if module in SLOW_MODULES:
+            item.add_marker(pytest.mark.slow)
+        if module in REALTIME_MODULES:
+            item.add_marker(pytest.mark.realtime)
+
+
 def pytest_configure(config: pytest.Config) -> None:
+    for name, text in (('ros', 'starts ROS 2 processes or contexts (run inside the namespace)'),
+                       ('slow', 'takes tens of seconds or more'),
+                       ('realtime', 'asserts wall-clock timing with margins')):
+        config.addinivalue_line('markers', f'{name}: {text}')
     # One domain per test session, so parallel sessions on one machine never meet.
     os.environ.setdefault('ROS_DOMAIN_ID', str(random.Random(os.getpid()).randint(1, 100)))
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
