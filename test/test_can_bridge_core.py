@@ -44,9 +44,10 @@ class SimRig:
     def step(self, effort: float | None = None) -> None:
         dt = self.core.config.period
         self.t += dt
+        frames = []
         if effort is not None:
-            self.core.set_effort(effort, self.t)
-        frames = self.core.tick(self.t)
+            frames += self.core.on_effort(effort, self.t)[1]
+        frames += self.core.tick(self.t)
         self.to_drive += frames
         self.send(frames)
         self.emu.run_to(self.t)

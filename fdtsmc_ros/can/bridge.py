@@ -3,14 +3,18 @@
 `BridgeCore` is pure logic with explicit time (frames in, frames out), so its watchdogs are
 tested without sleeping. `BridgeRunner` owns the bus in one thread: it ticks the core at
 the bridge rate on absolute deadlines, receives between ticks, logs frames, reopens the bus
-after errors and serves arm/disarm/e-stop requests queued from other threads. The ROS node
-(nodes/can_bridge_node.py) only moves messages between ROS and the runner.
+after errors and serves arm requests queued from other threads. Effort, disarm, e-stop and
+faults act in the caller's thread under the runner's lock, so none of them waits for a tick
+or for an arm in progress. The ROS node (nodes/can_bridge_node.py) only moves messages
+between ROS and the runner.
 
 Safety rules, all in `BridgeCore`:
 
 - Nothing energises on start; torque is sent only while `ArmingSequence.armed`.
 - Every period both axes are polled (RTR Get_Encoder_Count), which also feeds each axis's
-  own watchdog (any frame addressed to the axis feeds it in 0.5.x).
+  own watchdog (any frame addressed to the axis feeds it in 0.5.x). A joint sample goes out
+  as soon as both replies of a poll are in, and a torque goes out as soon as an effort
+  command arrives (no phase of the bridge's own grid in the loop's latency).
 - While armed, each of these faults at once: effort commands stale, count replies stale (or
   the drive silent altogether), heartbeat lost, axis error or the motor axis leaving closed
   loop (from the heartbeat), a send failure or bus-off error frame, the cart past the track
@@ -18,6 +22,12 @@ Safety rules, all in `BridgeCore`:
   next successful arm.
 - While disarmed, a heartbeat showing the motor axis in closed loop gets zero torque and
   IDLE again (a lost IDLE frame, or another host arming it).
+- Stall policy: a timeout accrued while the bridge itself was not running (its thread
+  descheduled, the process stopped) is not evidence against the drive or the controller.
+  Such intervals (`excuse`) are taken off the four timeout ages, at most `stall_ride_through`
+  per age, after the frames queued meanwhile have been read. Every fault seen in a frame
+  (heartbeat error or state, bus-off, track limit, send failure) trips at once regardless;
+  the drive's own watchdog bounds how long a stalled host leaves it unfed.
 """
 from __future__ import annotations
 
@@ -80,6 +90,8 @@ class BridgeCore:
         self._pending: set[int] = set()
         self._resent_at: float | None = None
         self.notices: list[tuple[str, str]] = []          # (level, text) for the log
+        self.stalls: list[tuple[float, float]] = []       # recent intervals the bridge slept
+        self.stalled_s = 0.0
 
     # ------------------------------------------------------------ inputs
 
@@ -90,6 +102,40 @@ class BridgeCore:
             return False
         self.effort = (now, float(force))
         return True
+
+    def on_effort(self, force: float, now: float) -> tuple[bool, list[can.Message]]:
+        """Store an effort command and, while armed, the torque frame for it now.
+
+        The watchdogs are checked first, so a command arriving into a fault condition
+        trips it instead of being forwarded.
+        """
+        if not self.set_effort(force, now):
+            return False, []
+        if not self.arming.armed:
+            return True, []
+        reason = self.watchdog(now)
+        if reason is not None:
+            return True, self._fault(now, reason)
+        c = self.config
+        self.torque = clamp_torque(c.cart.torque_for_force(force), c.torque_limit, c.kt,
+                                   c.current_limit)
+        return True, [p.set_input_torque(c.motor_node, self.torque)]
+
+    def excuse(self, start: float, end: float) -> None:
+        """The bridge did not run from `start` to `end` (see the stall policy above)."""
+        if end > start:
+            self.stalls.append((start, end))
+            self.stalled_s += end - start
+            cutoff = end - 2.0 * (self.config.stall_ride_through + self.config.heartbeat_timeout)
+            while self.stalls and self.stalls[0][1] < cutoff:
+                self.stalls.pop(0)
+
+    def age(self, at: float | None, now: float) -> float:
+        """Age of evidence from `at`, less the bridge's own stalls since (capped)."""
+        if at is None:
+            return math.inf
+        blind = sum(max(0.0, min(e, now) - max(s, at)) for s, e in self.stalls)
+        return now - at - min(blind, self.config.stall_ride_through)
 
     def on_frame(self, msg: can.Message, now: float) -> tuple[list[can.Message],
                                                                 JointSample | None]:
@@ -161,7 +207,7 @@ class BridgeCore:
     # ------------------------------------------------------------ the period
 
     def tick(self, now: float) -> list[can.Message]:
-        """Watchdogs, then this period's torque (armed only) and the two count polls."""
+        """Watchdogs (armed only), then the two count polls; torque goes out in on_effort."""
         c = self.config
         frames: list[can.Message] = []
         if self.arming.phase is ArmPhase.ARMING:
@@ -170,11 +216,6 @@ class BridgeCore:
             reason = self.watchdog(now)
             if reason is not None:
                 frames += self._fault(now, reason)
-            else:
-                _, force = self.effort  # watchdog guarantees a fresh one
-                self.torque = clamp_torque(c.cart.torque_for_force(force), c.torque_limit,
-                                           c.kt, c.current_limit)
-                frames.append(p.set_input_torque(c.motor_node, self.torque))
         self._pending = set(self._nodes)
         frames += [p.poll(p.Cmd.GET_ENCODER_COUNT, n) for n in c.nodes]
         return frames
@@ -184,21 +225,21 @@ class BridgeCore:
         c = self.config
         if not self.bus_up:
             return 'bus error: bus down'
-        rx_age = math.inf if self.last_rx_at is None else now - self.last_rx_at
+        rx_age = self.age(self.last_rx_at, now)
         if rx_age > c.encoder_timeout:
             return (f'drive silent: no frame from nodes {c.motor_node},{c.pole_node} for '
                     f'{rx_age * 1e3:.1f} ms (bus off, cable or drive power?)')
         for n, mon in self.monitors.items():
-            age = mon.count_age(now)
+            age = self.age(mon.count_at, now)
             if age > c.encoder_timeout:
                 return (f'encoder replies stale: node {n} last count {age * 1e3:.1f} ms ago '
                         f'(limit {c.encoder_timeout * 1e3:.0f} ms)')
         for n, mon in self.monitors.items():
-            age = mon.heartbeat_age(now)
+            age = self.age(mon.heartbeat_at, now)
             if age > c.heartbeat_timeout:
                 return (f'heartbeat lost: node {n} last heartbeat {age * 1e3:.0f} ms ago '
                         f'(limit {c.heartbeat_timeout * 1e3:.0f} ms)')
-        age = math.inf if self.effort is None else now - self.effort[0]
+        age = self.age(None if self.effort is None else self.effort[0], now)
         if age > c.effort_timeout:
             when = 'never received' if self.effort is None else f'last {age * 1e3:.1f} ms ago'
             return (f'effort commands stale: {when} (limit {c.effort_timeout * 1e3:.0f} ms); '
@@ -278,6 +319,10 @@ class BridgeCore:
         frames = self._fault(now, 'e-stop requested')
         return [*frames, *(p.estop(n) for n in c.nodes)]
 
+    def fault(self, now: float, reason: str) -> list[can.Message]:
+        """A fault found outside the core (e.g. a second effort publisher): zero torque, IDLE."""
+        return self._fault(now, reason)
+
     def on_bus_error(self, now: float, detail: str) -> list[can.Message]:
         """A send or receive failure: latch the fault; the frames are best effort."""
         self.bus_up = False
@@ -311,7 +356,15 @@ class Request:
 
 
 class BridgeRunner:
-    """The bus thread: ticks `BridgeCore` at the bridge rate and moves frames."""
+    """The bus thread: ticks `BridgeCore` at the bridge rate and moves frames.
+
+    One lock guards the core and the bus's send side. The bus thread takes it for a tick or
+    a received frame (never while waiting in recv); `set_effort`, `disarm`, `estop` and
+    `fault` take it in the caller's thread, so they act within a lock hold (tens of us),
+    not after a tick or a pending arm.
+    """
+
+    STALL_MARGIN = 0.002      # a loop gap beyond its expected wait by more than this: a stall
 
     def __init__(self, config: BridgeConfig,
                  on_sample: Callable[[JointSample], None] = lambda s: None,
@@ -325,12 +378,15 @@ class BridgeRunner:
         self._factory = bus_factory or (lambda c: open_bus(c.interface, c.channel, c.bitrate))
         self.clock = clock
         self.bus: can.BusABC | None = None
+        self.lock = threading.RLock()
         self.tx = 0
         self.send_errors = 0
         self.reconnects = 0
         self.open_failures = 0
         self.ticks = 0
         self.late_ticks = 0
+        self.stalls = 0
+        self.stall_max = 0.0
         self.samples = 0
         self.sample_gap_max = 0.0
         self.sample_gaps_over_5_periods = 0
@@ -365,29 +421,77 @@ class BridgeRunner:
         self._thread.start()
         return self
 
+    @property
+    def alive(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
     def submit(self, kind: str) -> Request:
+        """Queue an arm request for the bus thread (which confirms it from the heartbeat)."""
+        if kind != 'arm':
+            return self.act(kind)
         req = Request(kind)
-        if self._thread is None or not self._thread.is_alive():
+        if not self.alive:
             req.finish(False, 'bridge not running')
         else:
             self._requests.put(req)
         return req
 
+    def act(self, kind: str, reason: str = '') -> Request:
+        """Disarm, e-stop or fault now, in this thread: frames are on the bus when it returns.
+
+        Works whether or not the bus thread is alive (a dead thread's drive still gets its
+        zero torque and IDLE while the bus is open).
+        """
+        req = Request(kind)
+        with self.lock:
+            now = self.clock()
+            core = self.core
+            if kind == 'disarm':
+                frames, text = core.disarm(now), 'disarmed: zero torque, then IDLE sent'
+            elif kind == 'signal':
+                frames, text = core.disarm(now, 'signal received'), 'disarmed on a signal'
+            elif kind == 'estop':
+                frames = core.estop(now)
+                text = 'e-stop sent: zero torque, IDLE, Estop on both axes'
+            elif kind == 'fault':
+                frames, text = core.fault(now, reason), f'fault: {reason}'
+            else:
+                req.finish(False, f'unknown request {kind!r}')
+                return req
+            self._send(frames)
+            self._finish_arm()
+            notices = self._take_notices()
+        self._deliver(notices)
+        req.finish(True, text)
+        return req
+
     def set_effort(self, force: float) -> bool:
-        return self.core.set_effort(force, self.clock())
+        """An effort command: stored, and forwarded as a torque at once while armed."""
+        with self.lock:
+            ok, frames = self.core.on_effort(force, self.clock())
+            if frames:
+                self._send(frames)
+            notices = self._take_notices() if self.core.notices or \
+                self.core.faults != self._faults_seen else None
+        if notices:
+            self._deliver(notices)
+        return ok
 
     def stop(self, timeout: float = 2.0) -> None:
-        """Zero torque and IDLE (from the bus thread, after its last tick), then close."""
+        """Zero torque and IDLE (after the bus thread's last tick), then close."""
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout)
         if self._thread is None or not self._thread.is_alive():
-            self._send(self.core.disarm(self.clock(), 'shutdown'))
-            self._flush_notices()
-            self._close_bus()
-        if self._log_writer is not None:
-            self._log_writer.stop()
-            self._log_writer = None
+            with self.lock:
+                self._send(self.core.disarm(self.clock(), 'shutdown'))
+                notices = self._take_notices()
+                self._close_bus()
+            self._deliver(notices)
+        with self.lock:
+            if self._log_writer is not None:
+                self._log_writer.stop()
+                self._log_writer = None
 
     # ------------------------------------------------------------ the thread
 
@@ -397,44 +501,77 @@ class BridgeRunner:
         except BaseException as exc:  # a bug here must still leave the drive IDLE
             self.error = exc
             self.on_notice('error', f'bridge thread died: {exc!r}')
-            self._send(self.core.on_bus_error(self.clock(), f'bridge thread died: {exc!r}'))
+            with self.lock:
+                self._send(self.core.on_bus_error(self.clock(), f'bridge thread died: {exc!r}'))
+                notices = self._take_notices()
+            self._deliver(notices)
 
     def _loop(self) -> None:
         period = self.config.period
         next_tick = self.clock()
         next_reopen = 0.0
+        alive_at, allowed = self.clock(), period
         while not self._stop.is_set():
             now = self.clock()
+            if now - alive_at > allowed + self.STALL_MARGIN:
+                self._stalled(alive_at + allowed, now)
             if self.bus is None:
                 if now >= next_reopen:
                     next_reopen = now + self.config.reconnect_period
-                    self._reopen()
+                    with self.lock:
+                        self._reopen()
                 if self.bus is None:
-                    self._serve_requests(now)
-                    self._stop.wait(min(period, max(0.0, next_reopen - now)))
+                    with self.lock:
+                        self._serve_requests(now)
+                        notices = self._take_notices()
+                    self._deliver(notices)
+                    allowed = min(period, max(0.0, next_reopen - now))
+                    alive_at = self.clock()
+                    self._stop.wait(allowed)
                     continue
                 next_tick = now
-            self._serve_requests(now)
-            if now >= next_tick:
-                self.ticks += 1
-                self._send(self.core.tick(now))
-                next_tick += period
-                if next_tick < now:       # fell more than a period behind: resync
-                    self.late_ticks += 1
-                    next_tick = now + period
-            self._finish_arm()
-            self._flush_notices()
-            wait = max(0.0, next_tick - self.clock())
-            bus = self.bus
-            if bus is None:
-                continue
-            try:
-                msg = bus.recv(timeout=wait)
-            except (can.CanError, OSError, ValueError) as exc:
-                self._bus_failed(f'receive failed: {exc}')
-                continue
-            if msg is None:
-                continue
+            with self.lock:
+                self._serve_requests(now)
+                if now >= next_tick:
+                    self.ticks += 1
+                    self._send(self.core.tick(now))
+                    next_tick += period
+                    if next_tick < now:       # fell more than a period behind: resync
+                        self.late_ticks += 1
+                        next_tick = now + period
+                self._finish_arm()
+                notices = self._take_notices()
+            self._deliver(notices)
+            alive_at = self.clock()
+            allowed = max(0.0, next_tick - alive_at)
+            self._receive(allowed)
+
+    def _stalled(self, start: float, end: float) -> None:
+        """The thread did not run from start to end: read what queued up, then excuse it."""
+        self.stalls += 1
+        self.stall_max = max(self.stall_max, end - start)
+        with self.lock:
+            self.core.excuse(start, end)
+        while self.bus is not None and self._receive(0.0):
+            pass
+
+    def _receive(self, timeout: float) -> bool:
+        """One frame (waiting up to timeout, outside the lock) into the core; False if none."""
+        bus = self.bus
+        if bus is None:
+            return False
+        try:
+            msg = bus.recv(timeout=timeout)
+        except (can.CanError, OSError, ValueError) as exc:
+            with self.lock:
+                if bus is self.bus:        # not already closed by a send failure elsewhere
+                    self._bus_failed(f'receive failed: {exc}')
+                notices = self._take_notices()
+            self._deliver(notices)
+            return False
+        if msg is None:
+            return False
+        with self.lock:
             now = self.clock()
             if self._log_writer is not None:
                 self._log_writer.on_message_received(msg)
@@ -443,7 +580,14 @@ class BridgeRunner:
                 self._send(frames)
             if sample is not None:
                 self._count_sample(sample.received_at)
-                self.on_sample(sample)
+            self._finish_arm()
+            notices = self._take_notices() if self.core.notices or \
+                self.core.faults != self._faults_seen else None
+        if sample is not None:
+            self.on_sample(sample)
+        if notices:
+            self._deliver(notices)
+        return True
 
     def _count_sample(self, at: float) -> None:
         """Gaps between joint samples: what a controller's stale check will see, or worse."""
@@ -461,27 +605,14 @@ class BridgeRunner:
                 req = self._requests.get_nowait()
             except queue.Empty:
                 return
-            if req.kind == 'arm':
-                frames, refusal = self.core.request_arm(now)
-                self._send(frames)
-                if refusal is not None:
-                    req.finish(False, refusal)
-                elif self._arm_request is not None:
-                    self._arm_request.finish(False, 'superseded by a newer arm request')
-                    self._arm_request = req
-                else:
-                    self._arm_request = req
-            elif req.kind == 'disarm':
-                self._send(self.core.disarm(now))
-                req.finish(True, 'disarmed: zero torque, then IDLE sent')
-            elif req.kind == 'signal':
-                self._send(self.core.disarm(now, 'signal received'))
-                req.finish(True, 'disarmed on a signal')
-            elif req.kind == 'estop':
-                self._send(self.core.estop(now))
-                req.finish(True, 'e-stop sent: zero torque, IDLE, Estop on both axes')
+            frames, refusal = self.core.request_arm(now)
+            self._send(frames)
+            if refusal is not None:
+                req.finish(False, refusal)
             else:
-                req.finish(False, f'unknown request {req.kind!r}')
+                if self._arm_request is not None:
+                    self._arm_request.finish(False, 'superseded by a newer arm request')
+                self._arm_request = req
             self._finish_arm()
 
     def _finish_arm(self) -> None:
@@ -494,6 +625,7 @@ class BridgeRunner:
             req.finish(*result)
 
     def _send(self, frames: list[can.Message]) -> None:
+        """Send under the lock (held by every caller)."""
         bus = self.bus
         if bus is None or not frames:
             return
@@ -531,7 +663,6 @@ class BridgeRunner:
                 bus.shutdown()
             except (can.CanError, OSError, ValueError):
                 pass
-        self._flush_notices()
 
     def _reopen(self) -> None:
         try:
@@ -539,13 +670,13 @@ class BridgeRunner:
         except (can.CanError, OSError, ValueError) as exc:
             self.open_failures += 1
             if self.open_failures == 1 or self.open_failures % 20 == 0:
-                self.on_notice('warn', f'reopening the bus failed ({self.open_failures}x): '
-                                       f'{exc}')
+                self.core.notices.append(('warn', f'reopening the bus failed '
+                                                  f'({self.open_failures}x): {exc}'))
             return
         self.reconnects += 1
         self.core.bus_up = True
-        self.on_notice('info', f'bus reopened ({self.config.interface}:{self.config.channel}); '
-                               'still disarmed')
+        self.core.notices.append(('info', f'bus reopened ({self.config.interface}:'
+                                          f'{self.config.channel}); still disarmed'))
 
     def _close_bus(self) -> None:
         bus, self.bus = self.bus, None
@@ -555,11 +686,20 @@ class BridgeRunner:
             except (can.CanError, OSError, ValueError):
                 pass
 
-    def _flush_notices(self) -> None:
+    def _take_notices(self) -> tuple[list[tuple[str, str]], str | None]:
+        """Under the lock: the core's pending notices, and the new fault if one latched."""
         core = self.core
-        while core.notices:
-            level, text = core.notices.pop(0)
-            self.on_notice(level, text)
+        notices, core.notices[:] = list(core.notices), []
+        fault = None
         if core.faults != self._faults_seen:
             self._faults_seen = core.faults
-            self.on_fault(core.fault or '')
+            fault = core.fault or ''
+        return notices, fault
+
+    def _deliver(self, taken: tuple[list[tuple[str, str]], str | None]) -> None:
+        """Outside the lock: log the notices, then report a new fault."""
+        notices, fault = taken
+        for level, text in notices:
+            self.on_notice(level, text)
+        if fault is not None:
+            self.on_fault(fault)

@@ -45,6 +45,9 @@ BRIDGE_PARAMS: tuple[Param, ...] = (
     Param('encoder_timeout', 0.05, 'fault when an axis sends no count reply for this long, s'),
     Param('heartbeat_timeout', 0.25, 'fault when an axis sends no heartbeat for this long, s '
           '(the drive sends one every 100 ms)'),
+    Param('stall_ride_through', 0.1, 'at most this much of a stall of the bridge itself is '
+          'not counted against the drive or the controller, s (0: every stall counts)',
+          0.0, 1.0),
     Param('confirm_timeout', 0.5, 'refuse arming if CLOSED_LOOP_CONTROL is not confirmed '
           'within this, s'),
     Param('track_limit', 0.38, 'fault when |cart position| exceeds this while armed, m'),
@@ -75,6 +78,7 @@ class BridgeConfig:
     encoder_timeout: float
     heartbeat_timeout: float
     confirm_timeout: float
+    stall_ride_through: float
     track_limit: float
     reconnect_period: float
     can_log: str
@@ -143,6 +147,9 @@ def bridge_config(values: dict[str, Any]) -> BridgeConfig:
         'encoder_timeout', 'heartbeat_timeout', 'confirm_timeout', 'reconnect_period',
         'diagnostics_period', 'torque_limit', 'kt', 'current_limit', 'vel_limit',
         'track_limit')}
+    ride = v['stall_ride_through']
+    if isinstance(ride, bool) or not isinstance(ride, (int, float)) or not 0.0 <= ride <= 1.0:
+        raise ParameterError('stall_ride_through', 'a number of seconds in [0, 1]', ride)
     if timeouts['heartbeat_timeout'] <= 0.1:
         raise ParameterError('heartbeat_timeout', '> 0.1 (the drive beats every 100 ms)',
                              v['heartbeat_timeout'])
@@ -153,6 +160,7 @@ def bridge_config(values: dict[str, Any]) -> BridgeConfig:
         current_limit=timeouts['current_limit'], vel_limit=timeouts['vel_limit'],
         effort_timeout=effort_periods / rate, encoder_timeout=timeouts['encoder_timeout'],
         heartbeat_timeout=timeouts['heartbeat_timeout'],
-        confirm_timeout=timeouts['confirm_timeout'], track_limit=timeouts['track_limit'],
+        confirm_timeout=timeouts['confirm_timeout'], stall_ride_through=float(ride),
+        track_limit=timeouts['track_limit'],
         reconnect_period=timeouts['reconnect_period'], can_log=v['can_log'],
         diagnostics_period=timeouts['diagnostics_period'])

@@ -9,9 +9,16 @@ answers once the heartbeat confirms CLOSED_LOOP_CONTROL or the request is refuse
 torque, then IDLE; the reason goes to /diagnostics. The bus and its watchdogs run in a
 thread of their own (fdtsmc_ros.can.bridge); this node only moves messages.
 
-Effort commands are taken by a helper node (``can_bridge_effort``) spun by an executor in
-its own thread: the services block until the heartbeat answers (up to confirm_timeout),
-and the stale-effort watchdog must not see a blocked executor as a dead controller.
+Only the controller may drive the motor (fdtsmc_ros.can.command_gate): ``~/arm`` binds the
+effort stream to the one publisher on the topic and refuses while there are more; while
+armed, every message must come from that writer (one matched writer, its sequence numbers
+in order) and a second publisher on the graph faults the drive to zero torque and IDLE.
+Only the bound writer's messages feed the stale-effort watchdog.
+
+Threads: effort, ``~/disarm`` and ``~/estop`` live on a helper node (``can_bridge_cmd``)
+spun in a thread of its own, and act directly on the bus under the bridge's lock, so a
+disarm or e-stop never waits behind ``~/arm`` (which blocks the main executor until the
+heartbeat confirms closed loop) and a torque goes out the moment its effort arrives.
 
 SIGINT and SIGTERM disarm at once: `signal.set_wakeup_fd` makes the C-level handler write
 the signal number to a pipe that a watcher thread waits on, so the drive goes IDLE within a
@@ -30,6 +37,7 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import rclpy
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import (
     ExternalShutdownException,
     ShutdownException,
@@ -41,8 +49,10 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from fdtsmc_ros.can import protocol as p
+from fdtsmc_ros.can.arming import ArmPhase
 from fdtsmc_ros.can.bridge import BridgeRunner, JointSample
 from fdtsmc_ros.can.bridge_config import BRIDGE_PARAM_NAMES, BRIDGE_PARAMS, bridge_config
+from fdtsmc_ros.can.command_gate import CommandGate
 from fdtsmc_ros.core.joints import CART_JOINT, POLE_JOINT
 from fdtsmc_ros.core.params import ParameterError
 from fdtsmc_ros.nodes.common import (
@@ -59,6 +69,7 @@ from fdtsmc_ros.nodes.common import (
 )
 
 NODE_NAME = 'can_bridge'
+GRAPH_CHECK_PERIOD = 0.02   # s: a second publisher that never matches is still found
 
 
 class CanBridgeNode(Node):
@@ -85,22 +96,26 @@ class CanBridgeNode(Node):
         except Exception as exc:  # python-can raises many types for a missing device
             raise StartupError(f'{NODE_NAME}: cannot open {c.interface}:{c.channel}: '
                                f'{exc}') from exc
-        self._effort_node = rclpy.create_node(f'{NODE_NAME}_effort',
-                                              context=self.context)
-        self._effort_node.create_subscription(Float64MultiArray, EFFORT_TOPIC,
-                                              self._on_effort, reliable_qos())
-        self._effort_exec = SingleThreadedExecutor(context=self.context)
-        self._effort_exec.add_node(self._effort_node)
-        self._effort_stop = threading.Event()
-        self._effort_thread = threading.Thread(target=self._spin_effort, daemon=True,
-                                               name='can-bridge-effort')
+        self.gate = CommandGate(EFFORT_TOPIC)
+        self._gate_lock = threading.Lock()
+        self._cmd_node = rclpy.create_node(f'{NODE_NAME}_cmd', context=self.context)
+        self._effort_sub = self._cmd_node.create_subscription(
+            Float64MultiArray, EFFORT_TOPIC, self._on_effort, reliable_qos(),
+            event_callbacks=SubscriptionEventCallbacks(matched=self._on_matched))
+        base = self.get_fully_qualified_name()
+        self._cmd_node.create_service(Trigger, f'{base}/disarm', self._on_disarm)
+        self._cmd_node.create_service(Trigger, f'{base}/estop', self._on_estop)
+        self._cmd_node.create_timer(GRAPH_CHECK_PERIOD, self._check_graph)
+        self._cmd_exec = SingleThreadedExecutor(context=self.context)
+        self._cmd_exec.add_node(self._cmd_node)
+        self._cmd_stop = threading.Event()
+        self._cmd_thread = threading.Thread(target=self._spin_cmd, daemon=True,
+                                            name='can-bridge-cmd')
         self.create_service(Trigger, '~/arm', self._on_arm)
-        self.create_service(Trigger, '~/disarm', self._on_disarm)
-        self.create_service(Trigger, '~/estop', self._on_estop)
         self.create_timer(c.diagnostics_period, self.publish_diagnostics)
         self._closed = False
         self.runner.start()
-        self._effort_thread.start()
+        self._cmd_thread.start()
         self._watch_signals()
         self._log.info(f'{c.interface}:{c.channel} at {c.rate_hz:g} Hz, nodes motor '
                        f'{c.motor_node} pole {c.pole_node}; disarmed (call ~/arm)')
@@ -127,22 +142,67 @@ class CanBridgeNode(Node):
         threading.Thread(target=watch, daemon=True, name='can-bridge-signals').start()
 
     # --- ROS -> bridge -------------------------------------------------------------------
-    def _spin_effort(self) -> None:
+    def _spin_cmd(self) -> None:
         try:
-            while not self._effort_stop.is_set() and self.context.ok():
-                self._effort_exec.spin_once(timeout_sec=0.05)
+            while not self._cmd_stop.is_set() and self.context.ok():
+                self._cmd_exec.spin_once(timeout_sec=0.05)
         except (ExternalShutdownException, ShutdownException):
             pass
 
-    def _on_effort(self, msg: Float64MultiArray) -> None:
+    def _writers(self) -> tuple[list[bytes], int]:
+        """GIDs of every publisher the graph shows on the effort topic, and DDS matches."""
+        infos = self._cmd_node.get_publishers_info_by_topic(EFFORT_TOPIC)
+        return [bytes(i.endpoint_gid) for i in infos], self._effort_sub.get_publisher_count()
+
+    def _unbind_if_disarmed(self) -> None:
+        if self.gate.bound is not None and self.runner.core.arming.phase in (
+                ArmPhase.DISARMED, ArmPhase.REFUSED):
+            self.gate.unbind()
+
+    def _on_effort(self, msg: Float64MultiArray, info: dict) -> None:
+        with self._gate_lock:
+            self._unbind_if_disarmed()
+            verdict = self.gate.on_message(info.get('publication_sequence_number'),
+                                           self._effort_sub.get_publisher_count())
+        if verdict.fault is not None:
+            self.runner.act('fault', verdict.fault)
+            return
         if not msg.data or not self.runner.set_effort(float(msg.data[0])):
             self._log.warning(f'ignored effort command {list(msg.data)!r}',
                               throttle_duration_sec=2.0)
 
-    def _request(self, kind: str, response: Trigger.Response) -> Trigger.Response:
-        req = self.runner.submit(kind)
+    def _on_matched(self, status) -> None:
+        self._check_graph()
+
+    def _check_graph(self) -> None:
+        if self.gate.bound is None:
+            return
+        writers, matched = self._writers()
+        with self._gate_lock:
+            self._unbind_if_disarmed()
+            reason = self.gate.check_graph(writers, matched)
+        if reason is not None:
+            self.runner.act('fault', reason)
+
+    def _on_arm(self, request: Trigger.Request, response: Trigger.Response):
+        writers, matched = self._writers()
+        with self._gate_lock:
+            refusal = self.gate.bind(writers, matched)
+        if refusal is not None:
+            response.success, response.message = False, f'arming refused: {refusal}'
+            self._log.warning(f'~/arm: {response.message}')
+            self.runner.core.refusal = response.message
+            self.publish_diagnostics()
+            return response
+        req = self.runner.submit('arm')
         if not req.done.wait(self.config.confirm_timeout + 2.0):
             req.finish(False, 'bridge did not answer')
+        if not req.ok:
+            with self._gate_lock:
+                self.gate.unbind()
+        return self._answer('arm', req, response)
+
+    def _answer(self, kind: str, req, response: Trigger.Response) -> Trigger.Response:
         response.success, response.message = req.ok, req.message
         if req.ok:
             self._log.info(f'~/{kind}: {req.message}')
@@ -151,14 +211,15 @@ class CanBridgeNode(Node):
         self.publish_diagnostics()
         return response
 
-    def _on_arm(self, request: Trigger.Request, response: Trigger.Response):
-        return self._request('arm', response)
-
     def _on_disarm(self, request: Trigger.Request, response: Trigger.Response):
-        return self._request('disarm', response)
+        with self._gate_lock:
+            self.gate.unbind()
+        return self._answer('disarm', self.runner.act('disarm'), response)
 
     def _on_estop(self, request: Trigger.Request, response: Trigger.Response):
-        return self._request('estop', response)
+        with self._gate_lock:
+            self.gate.unbind()
+        return self._answer('estop', self.runner.act('estop'), response)
 
     # --- bridge -> ROS (called from the bus thread) -------------------------------------
     def _on_sample(self, s: JointSample) -> None:
@@ -219,7 +280,12 @@ class CanBridgeNode(Node):
                        'sample_gap_max_ms': f'{r.sample_gap_max * 1e3:.1f}',
                        'sample_gaps_over_5_periods': str(r.sample_gaps_over_5_periods),
                        'bus_load_pct': f'{c.bus_load() * 100:.1f}',
-                       'rejected_efforts': str(core.rejected_efforts)})
+                       'rejected_efforts': str(core.rejected_efforts),
+                       'effort_publishers_rejected': str(self.gate.rejected),
+                       'effort_bound_to': '' if self.gate.bound is None
+                       else self.gate.bound.hex(),
+                       'host_stalls': str(r.stalls),
+                       'host_stall_max_ms': f'{r.stall_max * 1e3:.1f}'})
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.status = [DiagnosticStatus(level=level, name=f'{NODE_NAME}: drive', message=message,
@@ -235,10 +301,10 @@ class CanBridgeNode(Node):
         """Zero torque, then IDLE, then close the bus (SIGINT, SIGTERM, or an error)."""
         t0 = time.perf_counter()
         self.runner.stop()
-        self._effort_stop.set()
-        self._effort_thread.join(1.0)
-        self._effort_exec.remove_node(self._effort_node)
-        self._effort_node.destroy_node()
+        self._cmd_stop.set()
+        self._cmd_thread.join(1.0)
+        self._cmd_exec.remove_node(self._cmd_node)
+        self._cmd_node.destroy_node()
         self.publish_diagnostics()
         self._closed = True
         self._log.info(f'stopped: zero torque and IDLE sent in '
