@@ -1,7 +1,8 @@
 """What every node here shares: QoS, parameter declaration, and a main() that fails clearly."""
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
+import difflib
 import signal
 import sys
 import threading
@@ -14,15 +15,25 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 import rclpy
+from rclpy.callback_groups import CallbackGroup
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
-EFFORT_TOPIC = '/effort_controller/commands'
-JOINT_STATES_TOPIC = '/joint_states'
-STATUS_TOPIC = '/fdtsmc_controller/status'
-DIAGNOSTICS_TOPIC = '/diagnostics'
+from fdtsmc_ros.core.names import (  # noqa: F401 - re-exported: nodes import them from here
+    DIAGNOSTICS_TOPIC,
+    EFFORT_TOPIC,
+    JOINT_STATES_TOPIC,
+    MARKER_FRAME,
+    MARKERS_TOPIC,
+    STATUS_TOPIC,
+)
+
+# Parameters every rclpy node declares by itself; accepted on every node of the package.
+ROS_OWN_PARAMS = ('use_sim_time', 'start_type_description_service')
 
 
 def sensor_qos(depth: int = 10) -> QoSProfile:
@@ -42,7 +53,14 @@ def reliable_qos(depth: int = 10) -> QoSProfile:
 def declare(node: Node, name: str, default: Any, description: str,
             low: float | None = None, high: float | None = None,
             read_only: bool = False) -> Any:
-    """Declare one parameter with a descriptor (and a fixed range where the rule is fixed)."""
+    """Declare one parameter with a descriptor (and a fixed range where the rule is fixed).
+
+    A whole number given for a double (``rate_hz: 1000`` in YAML) is taken as that double;
+    a value of the wrong type or out of range is a StartupError naming the rule, not
+    rclpy's exception text.
+    """
+    if not any(n is node for n in _NODES_DECLARING):
+        _NODES_DECLARING.append(node)
     desc = ParameterDescriptor(name=name, description=description, read_only=read_only)
     if low is not None and high is not None:
         if isinstance(default, bool):
@@ -52,7 +70,80 @@ def declare(node: Node, name: str, default: Any, description: str,
         elif isinstance(default, float):
             desc.floating_point_range = [FloatingPointRange(from_value=float(low),
                                                             to_value=float(high), step=0.0)]
-    return node.declare_parameter(name, default, desc).value
+    overrides = node._parameter_overrides   # rclpy's own table of params-file and -p values
+    given = overrides.get(name)
+    if (given is not None and isinstance(default, float)
+            and given.type_ == Parameter.Type.INTEGER):
+        overrides[name] = Parameter(name, value=float(given.value))
+    try:
+        return node.declare_parameter(name, default, desc).value
+    except InvalidParameterTypeException as exc:
+        value = overrides[name].value if name in overrides else None
+        raise StartupError(f'{node.get_name()}: bad parameter: {name} must be '
+                           f'{_kind(default)} (got {value!r})') from exc
+    except InvalidParameterValueException as exc:
+        value = overrides[name].value if name in overrides else None
+        rule = (f'in [{low:g}, {high:g}]' if low is not None and high is not None
+                else 'a valid value')
+        raise StartupError(f'{node.get_name()}: bad parameter: {name} must be {rule} '
+                           f'(got {value!r})') from exc
+
+
+def _kind(default: Any) -> str:
+    if isinstance(default, Parameter.Type):
+        return 'a ' + default.name.lower().replace('_', ' ')
+    if isinstance(default, bool):
+        return 'true or false'
+    if isinstance(default, int):
+        return 'an integer'
+    if isinstance(default, float):
+        return 'a number'
+    if isinstance(default, str):
+        return 'a string'
+    if isinstance(default, (list, tuple)):
+        inner = _kind(default[0]) if default else 'values'
+        return f'a list of {inner.removeprefix("a ").removeprefix("an ")}s'
+    return f'of type {type(default).__name__}'
+
+
+# Nodes that called declare() in this process: run() checks their overrides even when the
+# node's constructor failed part way (a misspelt name is often why a value is missing).
+_NODES_DECLARING: list[Node] = []
+_KNOWN: set[str] = set()     # the parameter table node_main was given (``--help`` lines)
+
+
+def unknown_parameters(node: Node, known: Iterable[str] = ()) -> list[str]:
+    """Names set for this node (params file, ``-p``) that it never declared."""
+    declared = set(node._parameters) | set(known) | set(ROS_OWN_PARAMS)
+    return sorted(set(node._parameter_overrides) - declared)
+
+
+def unknown_message(node: Node, names: list[str], known: Iterable[str] = ()) -> str:
+    """One line: the first unknown name and the closest known one."""
+    choices = sorted(set(node._parameters) | set(known))
+    close = difflib.get_close_matches(names[0], choices, n=1, cutoff=0.6)
+    hint = f"did you mean '{close[0]}'?" if close else 'see --help for the parameters'
+    more = f' (and {len(names) - 1} more: {", ".join(names[1:])})' if len(names) > 1 else ''
+    return f"{node.get_name()}: unknown parameter '{names[0]}' ({hint}){more}"
+
+
+class NeverSpun(CallbackGroup):
+    """A callback group no executor ever runs: its entities stay out of the wait set.
+
+    rclpy's executor builds its wait set from ``filter(self.can_execute, node.subscriptions)``
+    (rclpy 7, executors.py ``_wait_for_ready_callbacks``), so a subscription here is on the
+    node (``ros2 node info`` lists it) but costs no executor wake-up: the owner takes its
+    messages itself.
+    """
+
+    def can_execute(self, entity) -> bool:
+        return False
+
+    def beginning_execution(self, entity) -> bool:
+        return False
+
+    def ending_execution(self, entity) -> None:
+        pass
 
 
 def refuse(reason: str) -> SetParametersResult:
@@ -67,8 +158,9 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
     """rclpy.init, build the node, spin until SIGINT/SIGTERM, then the node's ``close()``.
 
     rclpy's own signal handlers are off: they would invalidate the context before
-    ``close()`` could publish its last zero command. A bad params file or a refused
-    parameter ends the process with one clear line and exit code 2, not a traceback.
+    ``close()`` could publish its last zero command. A bad params file, a refused
+    parameter or a parameter name the node does not have (params file or ``-p``) ends the
+    process with one clear line and exit code 2, not a traceback.
     """
     argv = sys.argv if args is None else args
     stop = threading.Event()
@@ -83,7 +175,12 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
     code = 0
     executor = SingleThreadedExecutor()
     try:
-        node = make_node()
+        try:
+            node = make_node()
+        except StartupError:
+            _refuse_unknown(_NODES_DECLARING[-1] if _NODES_DECLARING else None)
+            raise
+        _refuse_unknown(node)
         executor.add_node(node)
 
         def stopped() -> bool:
@@ -116,6 +213,10 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
                 close()
             executor.remove_node(node)
             node.destroy_node()
+        for partial in _NODES_DECLARING:
+            if partial is not node:
+                partial.destroy_node()
+        _NODES_DECLARING.clear()
         if rclpy.ok():
             rclpy.shutdown()
     return code
@@ -123,6 +224,15 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
 
 class StartupError(RuntimeError):
     """A configuration the node refuses to start with; the message says which and why."""
+
+
+def _refuse_unknown(node: Node | None) -> None:
+    """StartupError for a parameter name given to the node that it does not have."""
+    if node is None:
+        return
+    names = unknown_parameters(node, _KNOWN)
+    if names:
+        raise StartupError(unknown_message(node, names, _KNOWN))
 
 
 def wants_help(argv: list[str]) -> bool:
@@ -143,6 +253,8 @@ def node_main(executable: str, node_name: str, doc: str, help_lines: dict[str, s
     if wants_help(argv):
         print_help(executable, node_name, doc, help_lines)
         return 0
+    _KNOWN.clear()
+    _KNOWN.update(help_lines)
     return start(argv)
 
 

@@ -15,7 +15,6 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
-import rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -32,6 +31,7 @@ from fdtsmc_ros.nodes.common import (
     EFFORT_TOPIC,
     JOINT_STATES_TOPIC,
     STATUS_TOPIC,
+    NeverSpun,
     StartupError,
     accept,
     declare,
@@ -44,6 +44,9 @@ from fdtsmc_ros.nodes.common import (
 )
 
 NODE_NAME = 'fdtsmc_controller'
+USE_SIM_TIME = 'use_sim_time'
+SIM_TIME_REFUSED = ('use_sim_time true is refused: the control loop runs on the steady clock '
+                    '(absolute deadlines, sample ages), not on /clock')
 
 
 class RclpyTimerLoop:
@@ -77,6 +80,8 @@ class RclpyTimerLoop:
 class ControllerNode(Node):
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
+        if self.get_parameter(USE_SIM_TIME).value:
+            raise StartupError(f'{self.get_name()}: {SIM_TIME_REFUSED}')
         for p in CONTROLLER_PARAMS:
             declare(self, p.name, list(p.default) if isinstance(p.default, tuple) else p.default,
                     p.description, p.low, p.high)
@@ -96,13 +101,12 @@ class ControllerNode(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, reliable_qos())
         # Depth 1: only the newest sample matters; a deeper queue would let a busy moment
         # turn into a backlog of stale samples (measured: 8 ms latency at 1 kHz with 10).
-        # The subscription sits on a hidden helper node that no executor spins: each tick
-        # takes the newest sample from it directly, so a sample costs a take (tens of us)
-        # instead of an executor wake-up (about 200 us of Python).
-        self._sensor_node = rclpy.create_node('_' + NODE_NAME + '_sensor', context=self.context,
-                                              start_parameter_services=False)
-        self._sensor_sub = self._sensor_node.create_subscription(
-            JointState, JOINT_STATES_TOPIC, self._on_joint_state, sensor_qos(depth=1))
+        # The subscription is this node's own (``ros2 node info`` shows it), in a callback
+        # group no executor runs: each tick takes the newest sample from it directly, so a
+        # sample costs a take (tens of us) instead of an executor wake-up (about 200 us).
+        self._sensor_sub = self.create_subscription(
+            JointState, JOINT_STATES_TOPIC, self._on_joint_state, sensor_qos(depth=1),
+            callback_group=NeverSpun())
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
         self._effort = Float64MultiArray()
@@ -110,7 +114,7 @@ class ControllerNode(Node):
         self._status.layout.dim = [MultiArrayDimension(label=','.join(STATUS_FIELDS),
                                                        size=len(STATUS_FIELDS),
                                                        stride=len(STATUS_FIELDS))]
-        self._last_state = None
+        self._last_state = self.supervisor.state    # WAITING: the first change logs from it
         self.failed: str | None = None
         self.create_timer(1.0, self._publish_diagnostics)
         if self.config.rt_priority:
@@ -134,12 +138,21 @@ class ControllerNode(Node):
         return values
 
     def _validate(self, params: list[Parameter]) -> SetParametersResult:
-        """Refuse the whole set if any value breaks a rule, naming the rule."""
+        """Refuse the whole set if any value breaks a rule, naming the rule.
+
+        rclpy's own parameters pass through (a ``ros2 param dump`` loads back), except
+        ``use_sim_time: true``, which the steady-clock loop cannot honour.
+        """
         for p in params:
             if p.name in ('timer', 'rt_priority') and p.value != getattr(self.config, p.name):
                 return refuse(f'{p.name} is read at start; restart the node to change it')
+            if p.name == USE_SIM_TIME and p.value:
+                return refuse(SIM_TIME_REFUSED)
+        ours = {p.name: p.value for p in params if p.name in PARAM_NAMES}
+        if not ours:
+            return accept()
         try:
-            controller_config(self._values({p.name: p.value for p in params}))
+            controller_config(self._values(ours))
         except ParameterError as exc:
             self.get_logger().warning(f'refused parameter change: {exc}')
             return refuse(str(exc))
@@ -149,6 +162,8 @@ class ControllerNode(Node):
         return accept()
 
     def _apply(self, params: list[Parameter]) -> None:
+        if not any(p.name in PARAM_NAMES for p in params):
+            return
         old = self.config
         new = controller_config(self._values())
         self.core.reconfigure(new)
@@ -255,7 +270,6 @@ class ControllerNode(Node):
         """Stop the loop and leave a zero command behind."""
         self.loop.stop()
         self._zero()
-        self._sensor_node.destroy_node()
         timing = self.loop.stats.summary(1.0 / self.config.rate_hz)
         self.get_logger().info(
             f"stopped; period error p50 {timing['p50_us']:.0f} us, p99 {timing['p99_us']:.0f} "

@@ -1,0 +1,205 @@
+"""Standard ROS 2 parameter behaviour on every node, through the real parameter services.
+
+Launch starts each node with ``--ros-args -r __node:=NAME``; these tests pass the same
+arguments. ``ros2 param set`` is AsyncParameterClient.set_parameters, ``ros2 param dump``
+then ``load`` is list + get, then set of every value back.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+import time
+
+import pytest
+from rcl_interfaces.msg import ParameterValue
+from rclpy.parameter import Parameter, parameter_value_to_python
+from rclpy.parameter_client import AsyncParameterClient
+from rosproc import CONFIG, CONTROLLER, ROOT, SIM, NodeProcess, spin_for, spin_until
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from fdtsmc_ros.nodes.common import reliable_qos, sensor_qos
+
+SAMPLE = ROOT / 'bags' / 'cartpole_sim'
+RIG = ['--params-file', str(CONFIG / 'rig.yaml'), '-p', 'stale_periods:=25']
+READ_ONLY = 'Trying to set a read-only parameter'
+
+
+def call(node, future, timeout=10.0):
+    assert spin_until(node, future.done, timeout), 'parameter service did not answer'
+    return future.result()
+
+
+def node_args(kind: str, tmp: Path) -> tuple[str, str, list[str]]:
+    """(executable, node name, ros args) of one node of each kind, as launch starts it."""
+    return {
+        'sim': (SIM, 'cartpole_sim', ['--params-file', str(CONFIG / 'cartpole_sim.yaml')]),
+        'controller': (CONTROLLER, 'fdtsmc_controller',
+                       ['--params-file', str(CONFIG / 'cartpole_sim.yaml')]),
+        'recorder': ('recorder_node', 'mcap_recorder', ['-p', f'output:={tmp / "bag"}']),
+        'player': ('player_node', 'bag_player', ['-p', f'path:={SAMPLE}', '-p', 'loop:=true']),
+        'bridge': ('can_bridge_node', 'can_bridge',
+                   ['-p', 'interface:=virtual', '-p', f'channel:=std-params-{id(tmp)}']),
+    }[kind]
+
+
+def _python(value: ParameterValue):
+    v = parameter_value_to_python(value)
+    return list(v) if isinstance(v, (list, tuple)) or hasattr(v, 'tolist') else v
+
+
+@pytest.mark.parametrize('kind', ['sim', 'controller', 'recorder', 'player', 'bridge'])
+def test_dump_then_load_round_trip(ros_node, tmp_path, kind):
+    """Every parameter read back and set again: writable ones accepted, use_sim_time too."""
+    exe, name, args = node_args(kind, tmp_path)
+    proc = NodeProcess(exe, ['-r', f'__node:={name}', *args])
+    try:
+        client = AsyncParameterClient(ros_node, name)
+        assert spin_until(ros_node, client.services_are_ready, 20), proc.output()
+        assert spin_until(ros_node, lambda: (name, '/') in
+                          ros_node.get_node_names_and_namespaces(), 10)
+        spin_for(ros_node, 0.5)
+        graph = ros_node.get_node_names_and_namespaces()
+        assert graph.count((name, '/')) == 1, graph     # unique under launch's __node remap
+        names = call(ros_node, client.list_parameters([], 0)).result.names
+        assert 'use_sim_time' in names
+        values = call(ros_node, client.get_parameters(names)).values
+        dumped = [Parameter(n, value=_python(v)) for n, v in zip(names, values)]
+        descs = call(ros_node, client.describe_parameters(names)).descriptors
+        results = call(ros_node, client.set_parameters(dumped)).results
+        for param, desc, res in zip(dumped, descs, results):
+            if desc.read_only:      # rclpy refuses any set of a read-only one, as ros2 param
+                assert not res.successful and READ_ONLY in res.reason   # load reports it
+            else:
+                assert res.successful, (param.name, res.reason)
+        writable = [p.name for p, d in zip(dumped, descs) if not d.read_only]
+        assert 'use_sim_time' in writable
+        again = call(ros_node, client.get_parameters(names)).values
+        assert [_python(v) for v in again] == [_python(v) for v in values]
+        assert proc.alive(), proc.output()
+    finally:
+        code = proc.stop()
+    assert code == 0, proc.output()
+
+
+def test_controller_refuses_sim_time_with_the_reason(ros_node):
+    proc = NodeProcess(CONTROLLER, ['-r', '__node:=fdtsmc_controller', *RIG])
+    try:
+        client = AsyncParameterClient(ros_node, 'fdtsmc_controller')
+        assert spin_until(ros_node, client.services_are_ready, 20), proc.output()
+        res = call(ros_node, client.set_parameters([Parameter('use_sim_time', value=True)]))
+        assert not res.results[0].successful
+        assert 'steady clock' in res.results[0].reason
+        res = call(ros_node, client.set_parameters([Parameter('use_sim_time', value=False)]))
+        assert res.results[0].successful
+    finally:
+        proc.stop()
+    start = NodeProcess(CONTROLLER, ['-p', 'use_sim_time:=true'])
+    assert start.proc.wait(20) == 2
+    assert 'use_sim_time true is refused' in start.output()
+
+
+@pytest.mark.parametrize('remap', [['-r', '__node:=fdtsmc_controller'],
+                                   ['-r', '__node:=ctl_b', '-r', '__ns:=/rig2']])
+def test_remapped_controller_is_one_node_and_live_tuning_reaches_the_loop(ros_node, remap):
+    """Launch's ``__node`` remap (and ``__ns``): one node, its input visible, set takes effect."""
+    name = remap[1].split(':=')[1]
+    ns = remap[3].split(':=')[1] if len(remap) > 2 else '/'
+    full = (ns.rstrip('/') + '/' + name)
+    efforts: list[float] = []
+    ros_node.create_subscription(Float64MultiArray, '/effort_controller/commands',
+                                 lambda m: efforts.append(m.data[0]), reliable_qos(100))
+    pub = ros_node.create_publisher(JointState, '/joint_states', sensor_qos())
+    msg = JointState()
+    msg.name = ['slider_to_cart', 'cart_to_pole']
+    args = [*remap, '--params-file', str(CONFIG / 'rig.yaml'), '-p', 'stale_periods:=25']
+    if name != 'fdtsmc_controller':   # the file's section is keyed by the launch name
+        args = [*remap, '-p', 'stale_periods:=25', '-p', 'engage_angle:=0.1',
+                '-p', 'disengage_angle:=0.5']
+    proc = NodeProcess(CONTROLLER, args)
+
+    def hold(seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            msg.header.stamp = ros_node.get_clock().now().to_msg()
+            msg.position = [0.0, 0.05]
+            pub.publish(msg)
+            spin_for(ros_node, 0.004)
+    try:
+        client = AsyncParameterClient(ros_node, full)
+        assert spin_until(ros_node, client.services_are_ready, 20), proc.output()
+        assert spin_until(ros_node, lambda: (name, ns) in
+                          ros_node.get_node_names_and_namespaces(), 10)
+        spin_for(ros_node, 0.5)   # a second node of that name would be discovered by now
+        graph = ros_node.get_node_names_and_namespaces()
+        same = [(n, s) for n, s in graph if n == name]
+        assert same == [(name, ns)], graph                   # exactly one, no hidden helper
+        assert not [n for n, _ in graph if 'sensor' in n], graph
+        assert spin_until(ros_node, lambda: ros_node.get_subscriptions_info_by_topic(
+            '/joint_states'), 10)
+        subs = dict(ros_node.get_subscriber_names_and_types_by_node(name, ns))
+        assert subs.get('/joint_states') == ['sensor_msgs/msg/JointState']   # ros2 node info
+        infos = ros_node.get_subscriptions_info_by_topic('/joint_states')     # topic info -v
+        assert [(i.node_name, i.node_namespace) for i in infos] == [(name, ns)]
+        hold(1.0)
+        assert max(abs(u) for u in efforts[-50:]) > 0.3, proc.output()   # engaged and acting
+        res = call(ros_node, client.set_parameters([Parameter('u_max', value=0.2)]))
+        assert res.results[0].successful, res.results[0].reason
+        got = call(ros_node, client.get_parameters(['u_max'])).values[0].double_value
+        assert got == 0.2
+        n = len(efforts)
+        hold(1.0)
+        after = efforts[n + 10:]
+        assert len(after) > 50 and max(abs(u) for u in after) <= 0.2 + 1e-12
+        assert max(abs(u) for u in after) > 0.1
+    finally:
+        proc.stop()
+    assert 'parameter u_max set to 0.2' in proc.output()
+
+
+CASES = {
+    'sim': (SIM, [], 'physics_rate_hz', 'physics_rate_hzz', 'abc', 0.0, 'in [10, 20000]'),
+    'controller': (CONTROLLER, [], 'rate_hz', 'lamda1', 'abc', 0, 'in [1, 5000]'),
+    'recorder': ('recorder_node', ['-p', 'output:=/nonexistent/x'], 'queue_depth', 'queue_dept',
+                 'abc', None, None),
+    'player': ('player_node', ['-p', f'path:={SAMPLE}'], 'rate', 'rat', 'abc', None, None),
+    'bridge': ('can_bridge_node', ['-p', 'interface:=virtual'], 'rate_hz', 'rate_hzz', 'abc',
+               0.5, 'in ['),
+}
+
+
+@pytest.mark.parametrize('kind', sorted(CASES))
+def test_unknown_type_and_range_errors_exit_2_with_one_line(kind):
+    exe, base, good, typo, wrong_type, out_of_range, rule = CASES[kind]
+    p = NodeProcess(exe, [*base, '-p', f'{typo}:=1.0'])
+    assert p.proc.wait(20) == 2, p.output()
+    err = [ln for ln in p.output().splitlines() if ln.startswith('error:')]
+    assert len(err) == 1 and f"unknown parameter '{typo}'" in err[0], p.output()
+    close = 'lambda1' if typo == 'lamda1' else good
+    assert f"did you mean '{close}'?" in err[0], err
+    p = NodeProcess(exe, [*base, '-p', f'{good}:={wrong_type}'])
+    assert p.proc.wait(20) == 2, p.output()
+    assert f'bad parameter: {good} must be ' in p.output(), p.output()
+    assert 'Trying to set' not in p.output() and 'Traceback' not in p.output()
+    if out_of_range is not None:
+        p = NodeProcess(exe, [*base, '-p', f'{good}:={out_of_range}'])
+        assert p.proc.wait(20) == 2, p.output()
+        assert f'bad parameter: {good} must be {rule}' in p.output(), p.output()
+
+
+def test_unknown_name_in_a_params_file_is_refused(tmp_path):
+    f = tmp_path / 'p.yaml'
+    f.write_text('fdtsmc_controller:\n  ros__parameters:\n    lamda1: 4.0\n')
+    p = NodeProcess(CONTROLLER, ['--params-file', str(f)])
+    assert p.proc.wait(20) == 2
+    assert "unknown parameter 'lamda1' (did you mean 'lambda1'?)" in p.output()
+
+
+def test_whole_number_for_a_double_is_taken(ros_node):
+    p = NodeProcess(CONTROLLER, ['-p', 'rate_hz:=250'])
+    try:
+        client = AsyncParameterClient(ros_node, 'fdtsmc_controller')
+        assert spin_until(ros_node, client.services_are_ready, 20), p.output()
+        v = call(ros_node, client.get_parameters(['rate_hz'])).values[0]
+        assert v.double_value == 250.0
+    finally:
+        assert p.stop() == 0, p.output()
