@@ -60,6 +60,15 @@ CONTROLLER_PARAMS: tuple[Param, ...] = (
     Param('rate_hz', 500.0, 'control rate, Hz', 1.0, 5000.0),
     Param('estimator', 'first_difference', 'velocity estimator: ' + ', '.join(ESTIMATORS)),
     Param('velocity_tau', 0.02, 'low-pass time constant of the lowpass estimator, s', 0.0, 1.0),
+    Param('observer_force', 2.0, 'observer estimator: rms force the nominal model misses '
+          '(friction, model error, delay), N; sets its Kalman gain', 0.001, 1000.0),
+    Param('friction_coulomb', 0.0, 'Coulomb friction compensation added to the effort, '
+          'N (x tanh(cart rate / friction_velocity); 0: none)', 0.0, 20.0),
+    Param('friction_viscous', 0.0, 'viscous friction compensation, N s/m (0: none)', 0.0, 50.0),
+    Param('friction_velocity', 0.02, 'cart rate at which Coulomb compensation reaches '
+          '76 % (tanh width), m/s', 0.0001, 1.0),
+    Param('cart_integral', 0.0, 'integral action on the cart: the law sees x3 + '
+          'cart_integral * integral(x3 dt), 1/s (0: none)', 0.0, 100.0),
     Param('m_c', 1.0, 'cart mass used by the law, kg'),
     Param('m_p', 0.05, 'pole mass used by the law, kg'),
     Param('L', 0.5, 'pole half-length used by the law, m'),
@@ -83,6 +92,18 @@ CONTROLLER_PARAMS: tuple[Param, ...] = (
 )
 PARAM_NAMES = tuple(p.name for p in CONTROLLER_PARAMS)
 DEFAULTS = {p.name: p.default for p in CONTROLLER_PARAMS}
+# Remedies for a real rig (docs/rig_robustness.md), checked against their Param range.
+EXTRA_NAMES = ('observer_force', 'friction_coulomb', 'friction_viscous', 'friction_velocity',
+               'cart_integral')
+_BY_NAME = {p.name: p for p in CONTROLLER_PARAMS}
+
+
+def _ranged(name: str, value: object) -> float:
+    p = _BY_NAME[name]
+    v = NON_NEGATIVE.check(name, value)
+    if not (p.low <= v <= p.high):
+        raise ParameterError(name, f'in [{p.low:g}, {p.high:g}]', value)
+    return v
 
 
 @dataclass(frozen=True)
@@ -94,6 +115,11 @@ class ControllerConfig:
     rate_hz: float
     estimator: str
     velocity_tau: float
+    observer_force: float
+    friction_coulomb: float
+    friction_viscous: float
+    friction_velocity: float
+    cart_integral: float
     pole_encoder: Encoder
     cart_encoder: Encoder
     safety: SafetyConfig
@@ -105,8 +131,25 @@ class ControllerConfig:
         return make_law(self.plant, self.law_name, self.gains)
 
     def make_estimators(self) -> tuple[VelocityEstimator, VelocityEstimator]:
-        return (VelocityEstimator(self.estimator, self.velocity_tau),
-                VelocityEstimator(self.estimator, self.velocity_tau))
+        """Rate estimators; with the observer, low-pass ones that seed it and carry over."""
+        kind = 'lowpass' if self.estimator == 'observer' else self.estimator
+        return (VelocityEstimator(kind, self.velocity_tau),
+                VelocityEstimator(kind, self.velocity_tau))
+
+    def make_observer(self):
+        """The state observer on the law's nominal plant (cart-pole only), else None."""
+        if self.estimator != 'observer':
+            return None
+        from fdtsmc_ros.core.observer import StateObserver
+        return StateObserver(self.observer_plant(), 1.0 / self.rate_hz,
+                             self.pole_encoder.step, self.cart_encoder.step, self.observer_force)
+
+    def observer_plant(self) -> CartPole:
+        """The law's model plus the friction the controller compensates (same belief)."""
+        p = self.plant
+        return CartPole(m_c=p.m_c, m_p=p.m_p, L=p.L, g=p.g, cart_coulomb=self.friction_coulomb,
+                        cart_viscous=self.friction_viscous,
+                        coulomb_velocity=self.friction_velocity)
 
 
 def _choice(name: str, value: object, options: tuple[str, ...]) -> str:
@@ -134,7 +177,10 @@ def controller_config(values: dict[str, Any]) -> ControllerConfig:
     gains = validate(system, law, Gains(**gain_values))
     rate = POSITIVE.check('rate_hz', v['rate_hz'])
     estimator = _choice('estimator', v['estimator'], ESTIMATORS)
-    VelocityEstimator(estimator, v['velocity_tau'])
+    if estimator == 'observer' and system != 'cartpole':
+        raise ParameterError('estimator', 'not observer for tora (cart-pole only)', estimator)
+    VelocityEstimator('lowpass', v['velocity_tau'])
+    extra = {name: _ranged(name, v[name]) for name in EXTRA_NAMES}
     pole = Encoder(cpr=v['pole_cpr'])
     cart = Encoder(cpr=v['cart_cpr'], scale=POSITIVE.check('pulley_radius', v['pulley_radius']))
     stale_periods = v['stale_periods']
@@ -146,7 +192,8 @@ def controller_config(values: dict[str, Any]) -> ControllerConfig:
     if isinstance(spin, bool) or not isinstance(spin, int) or spin < 0:
         raise ParameterError('spin_us', 'an integer >= 0', spin)
     return ControllerConfig(system, law, plant, gains, rate, estimator,
-                            float(v['velocity_tau']), pole, cart, safety, spin * 1e-6,
+                            float(v['velocity_tau']), *(extra[n] for n in EXTRA_NAMES),
+                            pole, cart, safety, spin * 1e-6,
                             _choice('timer', v['timer'], TIMERS),
                             int(v['rt_priority']))
 

@@ -2,7 +2,10 @@
 
 The node calls it every period; ``fdtsmc bag replay-controller`` calls the same code over a
 recorded sensor stream, which is why a replay with the same parameters reproduces the
-recorded effort bit for bit.
+recorded effort bit for bit. The rig remedies (docs/rig_robustness.md) live here too, each
+off by default: the state observer (``estimator: observer``), friction compensation
+(``friction_coulomb``, ``friction_viscous``) and integral action on the cart
+(``cart_integral``).
 """
 from __future__ import annotations
 
@@ -12,6 +15,8 @@ from fdtsmc_ros.core.config import ControllerConfig
 from fdtsmc_ros.core.integrate import saturate
 
 ZERO_DIAG = {'sigma1': 0.0, 'sigma2': 0.0, 'z': 0.0}
+# Anti-windup: the cart integral never shifts the law's cart position by more than this (m).
+INTEGRAL_LIMIT = 0.1
 
 
 class ControlCore:
@@ -19,6 +24,9 @@ class ControlCore:
         self.config = config
         self.law = config.make_law()
         self.estimators = config.make_estimators()
+        self.observer = config.make_observer()
+        self._u = 0.0          # the effort act() returned last: what the observer is fed
+        self._integral = 0.0   # integral of the cart position while engaged, m s
         self._stamp: float | None = None
         self.state = (0.0, 0.0, 0.0, 0.0)
         self._engaged = False
@@ -38,6 +46,18 @@ class ControlCore:
             for new_e, old_e in zip(est, self.estimators):
                 new_e._prev, new_e._v = old_e._prev, old_e._v
             self.estimators = est
+        obs_key = (config.estimator, config.rate_hz, config.observer_force,
+                   config.friction_coulomb, config.friction_viscous, config.friction_velocity,
+                   config.plant, config.pole_encoder, config.cart_encoder)
+        old_key = (self.config.estimator, self.config.rate_hz, self.config.observer_force,
+                   self.config.friction_coulomb, self.config.friction_viscous,
+                   self.config.friction_velocity, self.config.plant, self.config.pole_encoder,
+                   self.config.cart_encoder)
+        if obs_key != old_key:
+            observer = config.make_observer()
+            if observer is not None and self.observer is not None:
+                observer.x = self.observer.x  # the estimate carries over
+            self.observer = observer
         self.law = law
         self.config = config
 
@@ -70,7 +90,17 @@ class ControlCore:
             if dt <= 0.0:
                 dt = 1.0 / c.rate_hz
         e1, e3 = self.estimators
-        self.state = (p1, e1.update(p1, dt), p3, e3.update(p3, dt))
+        v1, v3 = e1.update(p1, dt), e3.update(p3, dt)
+        obs = self.observer
+        if obs is None:
+            self.state = (p1, v1, p3, v3)
+        else:
+            if obs.x is None:  # start from the counts and the low-pass rates
+                obs.x = (p1, v1, p3, v3)
+                x = obs.x
+            else:
+                x = obs.update(p1, p3, self._u, dt)
+            self.state = (p1, x[1], p3, x[3])
         self._stamp = stamp
         self.fresh = True
         return self.state
@@ -82,10 +112,24 @@ class ControlCore:
             if self._engaged:
                 self.law.reset()
             self._engaged = False
+            self._integral = 0.0
+            self._u = 0.0
             return 0.0, ZERO_DIAG
         self._engaged = True
-        u, diag = self.law.step(x, 1.0 / self.config.rate_hz)
-        u = saturate(u, self.config.gains.u_max)
+        c = self.config
+        dt = 1.0 / c.rate_hz
+        if c.cart_integral:
+            ki = c.cart_integral
+            lim = INTEGRAL_LIMIT / ki
+            i = self._integral + x[2] * dt
+            self._integral = lim if i > lim else (-lim if i < -lim else i)
+            x = (x[0], x[1], x[2] + ki * self._integral, x[3])
+        u, diag = self.law.step(x, dt)
+        if c.friction_coulomb or c.friction_viscous:
+            u = u + (c.friction_coulomb * math.tanh(x[3] / c.friction_velocity)
+                     + c.friction_viscous * x[3])
+        u = saturate(u, c.gains.u_max)
         if not math.isfinite(u):
             u = 0.0
+        self._u = u
         return u, diag

@@ -2,7 +2,8 @@
 
 ``first_difference`` is the paper's (rates by first-order difference, no filtering).
 ``lowpass`` passes that difference through a first-order low-pass with time constant tau;
-README "Realistic sensing" shows why it is the recommended default on the rig.
+``observer`` (core.observer, run by ControlCore) estimates the whole state from counts and
+the applied effort on the law's nominal model; docs/rig_robustness.md measures all three.
 """
 from __future__ import annotations
 
@@ -10,7 +11,8 @@ from dataclasses import dataclass, field
 
 from fdtsmc_ros.core.params import NON_NEGATIVE, ParameterError
 
-ESTIMATORS = ('first_difference', 'lowpass')
+ESTIMATORS = ('first_difference', 'lowpass', 'observer')
+RATE_ESTIMATORS = ('first_difference', 'lowpass')
 
 
 @dataclass
@@ -23,8 +25,8 @@ class VelocityEstimator:
     _v: float = field(default=0.0, init=False)
 
     def __post_init__(self) -> None:
-        if self.kind not in ESTIMATORS:
-            raise ParameterError('estimator', 'one of ' + ', '.join(ESTIMATORS), self.kind)
+        if self.kind not in RATE_ESTIMATORS:
+            raise ParameterError('estimator', 'one of ' + ', '.join(RATE_ESTIMATORS), self.kind)
         NON_NEGATIVE.check('velocity_tau', self.tau)
 
     def reset(self) -> None:

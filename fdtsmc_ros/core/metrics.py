@@ -61,3 +61,31 @@ def metrics(run: Run, band: float = SETTLE_BAND) -> Metrics:
         final_state=final,
         converged=ts is not None and bool(np.all(np.isfinite(run.x[-1]))),
     )
+
+
+# --- the rig goal (issue 9) -----------------------------------------------------------------
+
+RIG_GOAL = {'pole_counts': 2.0, 'cart_m': 0.03, 'tv_per_s': 50.0, 'window_s': 30.0,
+            'fell_rad': 0.5, 'track_m': 0.35}
+
+
+def rig_verdict(run: Run, pole_step: float, goal: dict = RIG_GOAL) -> dict:
+    """Survived (never past fell_rad or the track), and tight over the last window_s.
+
+    Tight: true pole within pole_counts counts, cart within cart_m, and sum |du| over the
+    window divided by its length within tv_per_s. A run shorter than twice the window is
+    judged over its second half.
+    """
+    t, x, u = run.t, run.x, run.u
+    window = min(goal['window_s'], 0.5 * float(t[-1] - t[0]))
+    survived = bool(np.all(np.abs(x[:, 0]) <= goal['fell_rad'])
+                    and np.all(np.abs(x[:, 2]) <= goal['track_m']))
+    tail = t >= t[-1] - window - 1e-9
+    pole = float(np.max(np.abs(x[tail, 0]))) / pole_step
+    cart = float(np.max(np.abs(x[tail, 2])))
+    ut = u[tail]
+    tv = float(np.sum(np.abs(np.diff(ut)))) / window
+    tight = (survived and pole <= goal['pole_counts'] and cart <= goal['cart_m']
+             and tv <= goal['tv_per_s'])
+    return {'survived': survived, 'tight': bool(tight), 'pole_counts': pole, 'cart_m': cart,
+            'tv_per_s': tv}

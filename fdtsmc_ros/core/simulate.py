@@ -111,3 +111,53 @@ def simulate(plant: Plant, law: Law, x0: Sequence[float], duration: float,
     return Run(np.asarray(ts), np.asarray(xs), np.asarray(ms), np.asarray(us), np.asarray(s1s),
                np.asarray(s2s), np.asarray(zs), period,
                {'law': law.law, 'control_rate': control_rate, 'physics_dt': h})
+
+
+# --- a rig as the node runs it: ControlCore, encoders with off-centre zeros, actuator --------
+
+def simulate_rig(case, config, duration: float, physics_dt: float = 1e-3,
+                 track_limit: float = 0.35, fell: float = 0.5) -> Run:
+    """Run ``ControlCore(config)`` exactly as the node does on one RigCase (core.family).
+
+    Each control tick: the encoders' counts of the true state (zeros where the case puts
+    them) go through ``measure(stamp, p1, p3)``, then ``act(x, engaged)``; the effort
+    passes the case's actuator and the friction plant is stepped by RK4 at physics_dt. The
+    law engages at t = 0 (the pole starts inside the engage window) and lets go, for good,
+    once the pole is past ``fell`` rad or the cart past ``track_limit``: as the rig's
+    supervisor does. ``meta['survived']`` says whether that never happened.
+    """
+    from fdtsmc_ros.core.control_core import ControlCore
+    core = ControlCore(config)
+    plant = case.plant
+    enc_pole = Encoder(cpr=config.pole_encoder.cpr, zero_phase=case.pole_zero_offset)
+    enc_cart = Encoder(cpr=config.cart_encoder.cpr, scale=config.cart_encoder.scale,
+                       zero_phase=case.cart_zero_offset)
+    act = case.actuator()
+    period = 1.0 / config.rate_hz
+    substeps = max(1, round(period / physics_dt))
+    h = period / substeps
+    n = int(round(duration * config.rate_hz)) + 1
+    rates = plant.rates
+    x = tuple(float(v) for v in case.x0)
+    engaged = True
+    ts, xs, ms, us = [], [], [], []
+    for k in range(n):
+        t = k * period
+        if engaged and (abs(x[0]) > fell or abs(x[2]) > track_limit):
+            engaged = False
+        meas = core.measure(t + period, enc_pole.measure(x[0]), enc_cart.measure(x[2]))
+        u, _ = core.act(meas, engaged)
+        ts.append(t)
+        xs.append(x)
+        ms.append(meas)
+        us.append(u)
+        if k == n - 1:
+            break
+        for j in range(substeps):
+            x = rk4_scalar(rates, x, act.step(t + j * h, u, h), 0.0, 0.0, h)
+        if not math.isfinite(x[0] + x[1] + x[2] + x[3]):
+            raise FloatingPointError(f'state diverged at t = {t:.3f} s')
+    z = np.zeros(len(ts))
+    return Run(np.asarray(ts), np.asarray(xs), np.asarray(ms), np.asarray(us), z, z, z,
+               period, {'law': config.law_name, 'control_rate': config.rate_hz,
+                        'physics_dt': h, 'survived': engaged, 'case': case.describe()})

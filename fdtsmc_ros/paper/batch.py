@@ -115,3 +115,168 @@ def batch_sampler(disturbance, n: int):
         v = bound * np.sum(amp * np.sin(w * t + phi), axis=-1)
         return v[:, 0], v[:, 1]
     return d
+
+
+# --- rigs: the controller as ControlCore runs it, on a batch of family plants ---------------
+
+def rig_rollout(cases: Sequence, configs: Sequence, duration: float, physics_dt: float = 1e-3,
+                track_limit: float = 0.35, fell: float = 0.5,
+                window: float | None = None, record: bool = False) -> dict[str, np.ndarray]:
+    """``core.simulate.simulate_rig`` for N (case, config) pairs at once, scored online.
+
+    Run i is ``configs[i]`` (a core.config.ControllerConfig) on ``cases[i]`` (a
+    core.family.RigCase). The configs must share law, rate, estimator kind, nominal plant and
+    encoders; gains, velocity_tau, observer_force, friction compensation and cart_integral
+    may differ per run. Every step is ControlCore's arithmetic in the same order, on arrays
+    (a test holds it to the scalar path), so the tuner's score is the study's check.
+    Returns core.metrics.rig_verdict's fields as arrays (N,); ``record`` adds the true
+    state 'x' (steps, N, 4) and effort 'u' (steps, N) at the control instants.
+    """
+    from fdtsmc_ros.core.actuator import Actuator
+    from fdtsmc_ros.core.control_core import INTEGRAL_LIMIT
+    from fdtsmc_ros.core.laws import LQR
+    from fdtsmc_ros.core.metrics import RIG_GOAL
+    from fdtsmc_ros.core.plants import CartPole
+
+    n = len(cases)
+    if len(configs) != n:
+        raise ValueError('one config per case')
+    c0 = configs[0]
+    for c in configs:
+        if (c.law_name, c.rate_hz, c.estimator, c.plant, c.pole_encoder, c.cart_encoder) != (
+                c0.law_name, c0.rate_hz, c0.estimator, c0.plant, c0.pole_encoder,
+                c0.cart_encoder):
+            raise ValueError('a batch shares law, rate, estimator, nominal plant and encoders')
+
+    def arr(name):
+        return np.array([getattr(c, name) for c in configs], dtype=float)
+
+    rate = c0.rate_hz
+    period = 1.0 / rate
+    substeps = max(1, round(period / physics_dt))
+    h = period / substeps
+    steps = int(round(duration * rate)) + 1
+    qp, qc = c0.pole_encoder.step, c0.cart_encoder.step
+    fp = np.array([cs.pole_zero_offset for cs in cases])
+    fc = np.array([cs.cart_zero_offset for cs in cases])
+    plant = CartPole.stack([cs.plant for cs in cases])
+    rates = plant.rates
+    act = Actuator(np.array([cs.delay for cs in cases]), np.array([cs.lag for cs in cases]))
+    x = [np.array([cs.x0[i] for cs in cases], dtype=float) for i in range(4)]
+    u_max = np.array([c.gains.u_max for c in configs])
+    xs: list = []
+    us: list = []
+    if c0.law_name == 'LQR':
+        kk = np.array([LQR(c.plant, c.gains).k for c in configs])
+        k0, k1, k2, k3 = kk[:, 0], kk[:, 1], kk[:, 2], kk[:, 3]
+        core = None
+    else:
+        core = make_core(NUMPY_OPS, c0.plant, c0.law_name, stack_gains([c.gains for c in configs]))
+    tau = arr('velocity_tau')
+    first_diff = c0.estimator == 'first_difference'
+    f_coul, f_visc = arr('friction_coulomb'), arr('friction_viscous')
+    f_vel = arr('friction_velocity')
+    ki = arr('cart_integral')
+    with np.errstate(divide='ignore'):
+        lim = np.where(ki > 0.0, INTEGRAL_LIMIT / np.where(ki > 0.0, ki, 1.0), np.inf)
+    obs = obs_x = None
+    if c0.estimator == 'observer':
+        keys = {(c.observer_force, c.friction_coulomb, c.friction_viscous, c.friction_velocity)
+                for c in configs}
+        one = configs[0].make_observer()
+        if len(keys) == 1:
+            obs = one
+        else:
+            each = [c.make_observer() for c in configs]
+            obs = one
+            obs.plant = CartPole.stack([o.plant for o in each])
+            obs._k = tuple(np.array([o._k[j] for o in each]) for j in range(8))
+    window = min(RIG_GOAL['window_s'] if window is None else window, 0.5 * (steps - 1) * period)
+    t_end = (steps - 1) * period
+    engaged = np.ones(n, dtype=bool)
+    survived = np.ones(n, dtype=bool)
+    z = np.zeros(n)
+    integral = np.zeros(n)
+    u_last = np.zeros(n)      # ControlCore._u
+    prev1 = prev3 = None
+    v1 = np.zeros(n)
+    v3 = np.zeros(n)
+    stamp_prev = None
+    pole = np.zeros(n)
+    cart = np.zeros(n)
+    tv = np.zeros(n)
+    u_tail_prev = None
+    sin, cos = np.sin, np.cos
+    with np.errstate(all='ignore'):
+        for k in range(steps):
+            t = k * period
+            out = (np.abs(x[0]) > fell) | (np.abs(x[2]) > track_limit)
+            survived &= ~out
+            newly = engaged & out
+            engaged &= ~out
+            # measure(): counts, stamp interval, estimators, observer
+            p1 = np.floor(x[0] / qp + fp) * qp
+            p3 = np.floor(x[2] / qc + fc) * qc
+            stamp = t + period
+            dt = 0.0 if stamp_prev is None else stamp - stamp_prev
+            if dt <= 0.0 and stamp_prev is not None:
+                dt = period
+            stamp_prev = stamp
+            if prev1 is not None and dt > 0.0:
+                raw1, raw3 = (p1 - prev1) / dt, (p3 - prev3) / dt
+                if first_diff:
+                    v1, v3 = raw1, raw3
+                else:
+                    a = dt / (tau + dt)
+                    v1 = np.where(tau == 0.0, raw1, v1 + (raw1 - v1) * a)
+                    v3 = np.where(tau == 0.0, raw3, v3 + (raw3 - v3) * a)
+            prev1, prev3 = p1, p3
+            if obs is not None:
+                if obs_x is None:
+                    obs_x = (p1, v1, p3, v3)
+                else:
+                    obs.x = obs_x
+                    obs_x = obs.update(p1, p3, u_last, dt, sin, cos)
+                m = (p1, obs_x[1], p3, obs_x[3])
+            else:
+                m = (p1, v1, p3, v3)
+            # act(): integral, law, friction compensation, saturation
+            if np.any(newly):
+                z = np.where(newly, 0.0, z)
+                integral = np.where(newly, 0.0, integral)
+            i = np.clip(integral + m[2] * period, -lim, lim)
+            integral = np.where(engaged, i, 0.0)
+            x3 = m[2] + ki * integral
+            if core is None:
+                u = -(k0 * m[0] + k1 * m[1] + k2 * x3 + k3 * m[3])
+                u = np.clip(u, -u_max, u_max)
+            else:
+                u, _, _, z_new = core(m[0], m[1], x3, m[3], z, period)
+                z = np.where(engaged, z_new, 0.0)
+            u = u + (f_coul * np.tanh(m[3] / f_vel) + f_visc * m[3])
+            u = np.clip(np.nan_to_num(u, nan=0.0, posinf=0.0, neginf=0.0), -u_max, u_max)
+            u = np.where(engaged, u, 0.0)
+            u_last = u
+            if record:
+                xs.append(np.stack(x, axis=-1))
+                us.append(u)
+            if t >= t_end - window - 1e-9:
+                pole = np.maximum(pole, np.abs(x[0]))
+                cart = np.maximum(cart, np.abs(x[2]))
+                if u_tail_prev is not None:
+                    tv += np.abs(u - u_tail_prev)
+                u_tail_prev = u
+            if k == steps - 1:
+                break
+            for j in range(substeps):
+                x = rk4_scalar(rates, x, act.step(t + j * h, u, h), 0.0, 0.0, h, sin, cos)
+                x = [np.where(np.isfinite(v), v, 1e3) for v in x]
+    pole = pole / qp
+    tv = tv / window
+    tight = (survived & (pole <= RIG_GOAL['pole_counts']) & (cart <= RIG_GOAL['cart_m'])
+             & (tv <= RIG_GOAL['tv_per_s']))
+    res = {'survived': survived, 'tight': tight, 'pole_counts': pole, 'cart_m': cart,
+           'tv_per_s': tv}
+    if record:
+        res['x'], res['u'] = np.array(xs), np.array(us)
+    return res
