@@ -1,14 +1,18 @@
 """``sim_node`` (node ``cartpole_sim``): the plant in real time, seen through the rig's encoders.
 
-RK4 at ``physics_rate_hz`` on absolute deadlines; every ``publish_every`` steps a
+The rig's mechanics (``rig_physics``: the core plant with cart friction and pivot damping,
+driven through the core actuator model's delay and lag, between hard stops) stepped by RK4
+at ``physics_rate_hz`` on absolute deadlines; every ``publish_every`` steps a
 ``sensor_msgs/JointState`` on /joint_states whose positions are whole encoder counts
 (core.encoder), stamped with the sample time. The latest effort from
 /effort_controller/commands is held (zero-order hold); none yet, or none for
-``command_timeout``: zero force. ``~/reset`` (std_srvs/Trigger) restarts from x0.
+``command_timeout``: zero force. A command of the wrong length or not finite is ignored,
+one past ``force_limit`` is clamped, and several publishers at once are reported
+(``sim_input``), each with a warning. ``~/reset`` (std_srvs/Trigger) restarts from x0.
 """
 from __future__ import annotations
 
-import math
+from dataclasses import replace
 import sys
 import time
 
@@ -16,12 +20,15 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
+from visualization_msgs.msg import MarkerArray
 
-from fdtsmc_ros.core.config import SIM_PARAMS, sim_config
+from fdtsmc_ros.core.actuator import Actuator
+from fdtsmc_ros.core.config import SIM_PARAMS, SimConfig, sim_config
 from fdtsmc_ros.core.disturbance import Disturbance
-from fdtsmc_ros.core.integrate import rk4_scalar
 from fdtsmc_ros.core.joints import ACTUATED_JOINT, PUBLISHED_JOINTS, STATE_JOINTS
+from fdtsmc_ros.core.names import MARKERS_TOPIC
 from fdtsmc_ros.core.params import ParameterError
+from fdtsmc_ros.core.plants import CartPole, Plant
 from fdtsmc_ros.core.timing import FixedRateLoop
 from fdtsmc_ros.nodes.common import (
     EFFORT_TOPIC,
@@ -34,8 +41,26 @@ from fdtsmc_ros.nodes.common import (
     run,
     sensor_qos,
 )
+from fdtsmc_ros.nodes.markers import make_marker_array
+from fdtsmc_ros.rig_physics import RigPhysics, finite
+from fdtsmc_ros.sim_input import InterleaveWatch, KindThrottle, check_effort, publishers_message
 
 NODE_NAME = 'cartpole_sim'
+FRICTION = ('cart_coulomb', 'cart_viscous', 'pole_damping')
+PUBLISHER_CHECK_S = 0.5     # how often the effort topic's publishers are counted
+MARKERS_RATE_HZ = 30.0      # the rig as a MarkerArray: enough for a live view, cheap
+
+
+def sim_plant(c: SimConfig) -> Plant:
+    """The configured plant with the configured friction (the cart-pole's only)."""
+    friction = {n: getattr(c, n) for n in FRICTION}
+    if isinstance(c.plant, CartPole):
+        return replace(c.plant, **friction)
+    for name, value in friction.items():
+        if value:
+            raise ParameterError(name, '0 for system tora (friction of the cart-pole only)',
+                                 value)
+    return c.plant
 
 
 class SimNode(Node):
@@ -46,12 +71,20 @@ class SimNode(Node):
                   for p in SIM_PARAMS}
         try:
             self.config = c = sim_config(values)
+            plant = sim_plant(c)
+            actuator = Actuator(c.actuation_delay, c.actuation_lag)
         except ParameterError as exc:
             raise StartupError(f'{NODE_NAME}: bad parameter: {exc}') from exc
-        self._disturb = Disturbance(c.disturbance_bound, c.disturbance_seed).sampler()
+        disturb = Disturbance(c.disturbance_bound, c.disturbance_seed).sampler()
         self._h = 1.0 / c.physics_rate_hz
+        self.physics = RigPhysics(plant, self._h, c.x0, actuator, c.track_limit, disturb)
+        self._unit = 'N' if c.system == 'cartpole' else '(normalised torque)'
         self._command = None  # (perf time received, force)
         self._timed_out = False
+        self._throttle = KindThrottle(2.0)
+        self._interleave = InterleaveWatch()
+        self._many_publishers: list[str] = []
+        self._diverged_seen = 0
         self._reset_state()
         names = PUBLISHED_JOINTS[c.system]
         j1, j3 = STATE_JOINTS[c.system]
@@ -68,20 +101,48 @@ class SimNode(Node):
         self.create_subscription(Float64MultiArray, EFFORT_TOPIC, self._on_command,
                                  reliable_qos())
         self.create_service(Trigger, '~/reset', self._on_reset)
+        self.create_timer(PUBLISHER_CHECK_S, self._check_publishers)
+        self.markers_pub = None
+        if c.system == 'cartpole':
+            self.markers_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, 1)
+            self.create_timer(1.0 / MARKERS_RATE_HZ, self._publish_markers)
         self.loop = FixedRateLoop(c.physics_rate_hz, self._tick, spin_s=0.0,
                                   name='cartpole-physics')
         sensing = f'encoders {c.pole_encoder.cpr} count/rev' if c.pole_encoder else 'ideal'
         self.get_logger().info(
             f'{c.system} from x0 = {list(c.x0)}; physics {c.physics_rate_hz:g} Hz, joint states '
-            f'{c.physics_rate_hz / c.publish_every:g} Hz, {sensing} sensing')
+            f'{c.physics_rate_hz / c.publish_every:g} Hz, {sensing} sensing; '
+            f'{self.describe_plant()}')
+
+    def describe_plant(self) -> str:
+        c = self.config
+        p = self.physics.plant
+        if not isinstance(p, CartPole):
+            return f'TORA eps {p.eps:g}, force limit {c.force_limit:g}'
+        return (f'plant m_c {p.m_c:g} kg, m_p {p.m_p:g} kg, L {p.L:g} m, cart Coulomb '
+                f'{p.cart_coulomb:g} N, viscous {p.cart_viscous:g} N s/m, pivot '
+                f'{p.pole_damping:g} N m s; actuator delay {c.actuation_delay * 1e3:g} ms, '
+                f'lag {c.actuation_lag * 1e3:g} ms, force limit {c.force_limit:g} N')
+
+    def _warn(self, kind: str, message: str) -> None:
+        """A warning of its kind, at most one per 2 s; other kinds are not held back."""
+        held = self._throttle(kind, time.monotonic())
+        if held is None:
+            return
+        self.get_logger().warning(message + (f' ({held} more like it since the last)'
+                                             if held else ''))
 
     def _reset_state(self) -> None:
-        self.x = self.config.x0
+        self.physics.reset(self.config.x0)
         self.t = 0.0
         self.k = 0
         self._ticks = 0
         self._command = None
         self._holding = True
+
+    @property
+    def x(self) -> tuple[float, float, float, float]:
+        return self.physics.x
 
     def _on_reset(self, request, response):
         self._reset_state()
@@ -90,13 +151,28 @@ class SimNode(Node):
         self.get_logger().info(response.message)
         return response
 
-    def _on_command(self, msg: Float64MultiArray) -> None:
-        if len(msg.data) < 1 or not math.isfinite(msg.data[0]):
-            self.get_logger().warning(f'ignored effort command {list(msg.data)!r}',
-                                      throttle_duration_sec=2.0)
+    def _on_command(self, msg: Float64MultiArray, info: dict) -> None:
+        now = time.perf_counter()
+        seq = info.get('publication_sequence_number')
+        # Two writers interleave their sequence numbers; without them, the graph decides.
+        interleaved = self._interleave.seen(seq, now) if seq is not None else True
+        if interleaved and len(self._many_publishers) > 1:
+            self._warn('publishers', publishers_message(self._many_publishers, EFFORT_TOPIC))
+        verdict = check_effort(msg.data, self.config.force_limit, self._unit)
+        if verdict.kind is not None:
+            self._warn(verdict.kind, verdict.message)
+        if verdict.force is None:
             return
-        self._command = (time.perf_counter(), float(msg.data[0]))
+        self._command = (now, verdict.force)
         self._timed_out = False
+
+    def _check_publishers(self) -> None:
+        """Who publishes effort: more than one at once is warned about (``_on_command``)."""
+        infos = self.get_publishers_info_by_topic(EFFORT_TOPIC)
+        names = sorted(f'{i.node_namespace.rstrip("/")}/{i.node_name}' for i in infos)
+        if len(names) <= 1 and len(self._many_publishers) > 1:
+            self.get_logger().info(f'one effort publisher again on {EFFORT_TOPIC}')
+        self._many_publishers = names
 
     def _force(self, now: float) -> float:
         cmd = self._command
@@ -111,26 +187,28 @@ class SimNode(Node):
         c = self.config
         self._ticks += 1
         if self._ticks % c.publish_every == 1 or c.publish_every == 1:
-            self._publish(self._force(now))
+            self._publish(self.physics.applied)
         if self._holding:
             if (c.hold_until_command and self._command is None) or \
                     self.pub.get_subscription_count() < c.wait_for_subscribers:
                 return  # x0 held, still published, until a controller (and all) listen
             self._holding = False
             self.get_logger().info('released from x0')
-        u = self._force(now)
-        d1, d2 = self._disturb(self.t)
-        x = rk4_scalar(c.plant.rates, self.x, u, d1, d2, self._h)
-        if c.system == 'cartpole' and abs(x[2]) > c.track_limit:
-            x = (x[0], x[1], math.copysign(c.track_limit, x[2]), 0.0)
-        self.x = x
+        self.physics.step(self.t, self._force(now))
+        if self.physics.diverged != self._diverged_seen:
+            self._diverged_seen = self.physics.diverged
+            self._warn('diverged', f'the plant state became non-finite at t = {self.t:.3f} s: '
+                       'kept the last finite pose at rest (~/reset restarts from x0)')
         self.k += 1
         self.t = self.k * self._h
 
     def _publish(self, u: float) -> None:
         c = self.config
+        x = self.physics.x
+        if not finite(x):   # never: RigPhysics keeps the last finite state; a last guard
+            self._warn('nonfinite_state', f'not publishing a non-finite state {list(x)}')
+            return
         stamp = self.get_clock().now().to_msg()
-        x = self.x
         enc = {0: c.pole_encoder, 2: c.cart_encoder} if c.system == 'cartpole' else {}
         positions = []
         for _, i in self._order:
@@ -148,6 +226,13 @@ class SimNode(Node):
             self._truth.velocity = [x[i + 1] for _, i in self._order]
             self._truth.effort = effort  # non-empty: some readers reject a trailing empty array
             self.truth_pub.publish(self._truth)
+
+    def _publish_markers(self) -> None:
+        x = self.physics.x
+        if finite(x):
+            self.markers_pub.publish(make_marker_array(
+                x[0], x[2], self.physics.applied, self.get_clock().now().to_msg(),
+                self.physics.plant.L, self.config.track_limit))
 
     def close(self) -> None:
         self.loop.stop()
