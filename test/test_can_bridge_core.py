@@ -329,3 +329,324 @@ def test_runner_send_failure_faults_and_reconnects(tmp_path) -> None:
     assert any(f.is_remote_frame and f.arbitration_id == 0x00A for f in frames)
     assert any(f.arbitration_id == 0x001 and f.is_rx for f in frames)
     assert any(f.arbitration_id == 0x007 and not f.is_rx for f in frames)
+
+
+# ---------------------------------------------------------------- every path to zero/IDLE
+
+def _torques(frames) -> list[float]:
+    return [p.decode(f).torque_nm for f in frames
+            if f.arbitration_id & 0x1F == p.Cmd.SET_INPUT_TORQUE]
+
+
+def _is_disarm(frames) -> bool:
+    """Zero torque, then IDLE, in that order (arming.disarm_frames)."""
+    ids = [(f.arbitration_id, bytes(f.data)) for f in frames]
+    zero = (p.set_input_torque(0, 0.0).arbitration_id, bytes(p.set_input_torque(0, 0.0).data))
+    idle = (p.set_axis_state(0, p.AxisState.IDLE).arbitration_id,
+            bytes(p.set_axis_state(0, p.AxisState.IDLE).data))
+    return zero in ids and idle in ids and ids.index(zero) < ids.index(idle)
+
+
+def test_torque_goes_out_with_the_effort_not_on_the_tick() -> None:
+    rig = SimRig()
+    rig.arm(effort=0.5)
+    ok, frames = rig.core.on_effort(2.0, rig.t + 0.0001)
+    assert ok and _torques(frames) == pytest.approx([2.0 * 0.0125])
+    assert _torques(rig.core.tick(rig.t + 0.0002)) == []          # the tick only polls
+    ok, frames = BridgeCore(bridge_config({})).on_effort(2.0, 0.0)
+    assert ok and frames == []                                       # disarmed: nothing
+
+
+def test_nan_effort_rejected_and_the_watchdog_then_trips() -> None:
+    rig = SimRig()
+    rig.arm(effort=0.1)
+    for bad in (math.nan, math.inf, -math.inf):
+        ok, frames = rig.core.on_effort(bad, rig.t)
+        assert not ok and frames == []
+    assert rig.core.rejected_efforts == 3
+    t0 = rig.t
+    for _ in range(40):                      # only NaNs from here on: stale after 50 ms
+        rig.core.on_effort(math.nan, rig.t)
+        rig.step()
+        if rig.core.fault:
+            break
+    assert 'effort commands stale' in rig.core.fault
+    assert 0.048 <= rig.t - t0 <= 0.054
+    assert rig.emu.cart.state == p.AxisState.IDLE and rig.emu.cart.input_torque == 0.0
+
+
+def test_bus_off_error_frame_faults_other_error_frames_only_count() -> None:
+    rig = SimRig()
+    rig.arm(effort=0.1)
+    other = can.Message(arbitration_id=0x004, is_error_frame=True, dlc=8, data=bytes(8))
+    assert rig.core.on_frame(other, rig.t) == ([], None)
+    assert rig.core.arming.armed and rig.core.error_frames == 1
+    busoff = can.Message(arbitration_id=0x040, is_error_frame=True, dlc=8, data=bytes(8))
+    frames, sample = rig.core.on_frame(busoff, rig.t)
+    assert sample is None and _is_disarm(frames)
+    assert rig.core.fault == 'bus error: CAN controller bus-off (error frame)'
+    assert not rig.core.arming.armed and rig.core.torque == 0.0
+
+
+def test_heartbeat_lost_faults_after_its_timeout() -> None:
+    rig = SimRig()
+    rig.arm(effort=0.1)
+    last_hb = max(m.heartbeat_at for m in rig.core.monitors.values())
+    rig.emu._hb_every = 0                    # the drive keeps answering polls, no heartbeat
+    rig.run(0.4, effort=0.1)
+    assert rig.core.fault.startswith('heartbeat lost: node ')
+    assert 0.25 < rig.core.fault_at - last_hb <= 0.25 + 2 * rig.core.config.period
+    assert rig.emu.cart.state == p.AxisState.IDLE
+
+
+def test_closed_loop_while_disarmed_gets_zero_torque_and_idle() -> None:
+    rig = SimRig()
+    rig.run(0.2, effort=0.0)
+    # another host (or a lost IDLE frame) leaves the motor in closed loop, pushing
+    rig.emu.handle(p.set_controller_mode(0, p.ControlMode.TORQUE_CONTROL,
+                                         p.InputMode.PASSTHROUGH))
+    rig.emu.handle(p.set_axis_state(0, p.AxisState.CLOSED_LOOP_CONTROL))
+    rig.emu.handle(p.set_input_torque(0, 0.1))
+    assert rig.emu.cart.state == p.AxisState.CLOSED_LOOP_CONTROL
+    rig.run(0.15, effort=0.0)                # one heartbeat (100 ms) shows it
+    assert rig.emu.cart.state == p.AxisState.IDLE and rig.emu.cart.input_torque == 0.0
+    assert any('closed loop while disarmed' in t for _, t in rig.core.notices)
+    assert rig.core.fault is None            # not a fault: nothing of ours was armed
+
+
+def test_drive_leaving_closed_loop_while_armed_faults() -> None:
+    rig = SimRig()
+    rig.arm(effort=0.1)
+    rig.emu.handle(p.set_axis_state(0, p.AxisState.IDLE))      # e.g. someone else's IDLE
+    rig.run(0.15, effort=0.1)
+    assert rig.core.fault.startswith('drive left closed loop: state IDLE')
+    assert not rig.core.arming.armed
+
+
+def test_effort_is_not_forwarded_while_the_bus_thread_is_not_ticking() -> None:
+    rig = SimRig()
+    rig.arm(effort=0.1)
+    t = rig.core.loop_at + 0.051             # no tick for 51 ms: the bus thread is stuck
+    ok, frames = rig.core.on_effort(3.0, t)
+    assert ok and frames == []               # stored, but no torque feeds the drive's watchdog
+    assert rig.core.fault is None            # judged by the next tick, after any excuse
+    assert _is_disarm(rig.core.tick(t)) and rig.core.fault.startswith('drive silent')
+
+
+def test_bus_down_and_track_limit_refuse_arming() -> None:
+    rig = SimRig()
+    rig.run(0.2, effort=0.0)
+    rig.emu.cart.count_offset += round(0.4 / (2 * math.pi * 0.0125 / 500))
+    rig.run(0.02, effort=0.0)
+    frames, refusal = rig.core.request_arm(rig.t)
+    assert frames == [] and 'outside the track limit' in refusal
+    rig.core.on_bus_error(rig.t, 'adapter gone')
+    frames, refusal = rig.core.request_arm(rig.t)
+    assert frames == [] and refusal == 'arming refused: bus down'
+    assert rig.core.watchdog(rig.t) == 'bus error: bus down'
+
+
+def test_estop_disarm_and_external_fault_frames() -> None:
+    rig = SimRig()
+    rig.arm(effort=0.1)
+    frames = rig.core.external_fault(rig.t, 'second publisher on /effort_controller/commands')
+    assert _is_disarm(frames) and 'second publisher' in rig.core.fault
+    rig.arm(effort=0.1)
+    frames = rig.core.estop(rig.t)
+    assert _is_disarm(frames)
+    assert [f.arbitration_id for f in frames][-2:] == [p.arbitration_id(n, p.Cmd.ESTOP)
+                                                       for n in (0, 1)]
+    assert rig.core.fault == 'e-stop requested'
+    assert _is_disarm(rig.core.disarm(rig.t))
+
+
+# ---------------------------------------------------------------- stall policy
+
+def _stall(rig: SimRig, seconds: float, excuse: bool) -> None:
+    """The bridge does not run for `seconds`; the drive does, and its frames queue up."""
+    t0 = rig.t
+    rig.emu.run_to(t0 + seconds)
+    rig.t = t0 + seconds
+    if excuse:
+        rig.core.excuse(t0, rig.t)
+    sent, rig.emu.sent[:] = list(rig.emu.sent), []
+    for _, msg in sent:                      # the backlog is read before anything is judged
+        rig.core.on_frame(msg, rig.t)
+
+
+@pytest.mark.parametrize('stall, excuse, trips', [
+    (0.078, True, None),                     # the 78 ms stall of the issue rides through
+    (0.078, False, 'encoder replies stale'),  # every stall counted (ride-through 0)
+    (0.150, True, 'encoder replies stale'),   # beyond stall_ride_through (0.1 s)
+])
+def test_a_stall_of_the_bridge_itself(stall: float, excuse: bool, trips: str | None) -> None:
+    rig = SimRig()
+    rig.arm(effort=0.1)
+    rig.run(0.05, effort=0.1)
+    _stall(rig, stall, excuse)
+    rig.step(0.1)
+    if trips is None:
+        assert rig.core.fault is None and rig.core.arming.armed
+        rig.run(0.2, effort=0.1)             # and the watchdogs work again afterwards
+        assert rig.core.arming.armed
+        rig.run(0.1)                         # no effort: stale after 50 ms, as ever
+        assert 'effort commands stale' in rig.core.fault
+    else:
+        assert trips in rig.core.fault
+
+
+def test_a_stall_never_hides_a_fault_seen_in_a_frame() -> None:
+    rig = SimRig()
+    rig.arm(effort=0.1)
+    rig.emu.inject('drive-error')
+    _stall(rig, 0.078, excuse=True)
+    assert 'drive error: node 0: MOTOR_FAILED' in rig.core.fault
+
+
+def test_excused_time_is_capped_per_age() -> None:
+    core = BridgeCore(bridge_config({'stall_ride_through': 0.05}))
+    core.excuse(1.0, 1.03)
+    core.excuse(1.05, 1.09)                  # 70 ms excused in all, capped at 50
+    assert core.age(0.99, 1.10) == pytest.approx(0.11 - 0.05)
+    assert core.age(1.04, 1.10) == pytest.approx(0.06 - 0.04)
+    assert core.age(None, 1.0) == math.inf
+    assert BridgeCore(bridge_config({'stall_ride_through': 0.0})).age(0.5, 1.0) == 0.5
+
+
+# ---------------------------------------------------------------- the runner's threads
+
+def _virtual_rig(channel: str, **params):
+    cfg = bridge_config({'interface': 'virtual', 'channel': channel, **params})
+    drive_bus = can.Bus(interface='virtual', channel=channel)
+    emu = OdriveEmulator(drive_bus, replace(EmulatorConfig(), watchdog_enabled=True,
+                                            watchdog_timeout_s=0.06))
+    stop = threading.Event()
+    th = threading.Thread(target=emu.run, args=(stop,), daemon=True)
+    th.start()
+    return cfg, emu, stop, th, drive_bus
+
+
+def _feed(runner, stop: threading.Event) -> None:
+    while not stop.is_set():
+        runner.set_effort(0.2)
+        time.sleep(0.002)
+
+
+def test_runner_thread_dying_leaves_the_drive_idle() -> None:
+    channel = f'die-{time.monotonic_ns()}'
+    cfg, emu, stop, th, drive_bus = _virtual_rig(channel)
+    faults = []
+    runner = BridgeRunner(cfg, on_fault=faults.append).start()
+    feeding = threading.Event()
+    threading.Thread(target=_feed, args=(runner, feeding), daemon=True).start()
+    try:
+        time.sleep(0.3)
+        req = runner.submit('arm')
+        assert req.done.wait(2.0) and req.ok, req.message
+        time.sleep(0.05)
+        assert emu.cart.state == p.AxisState.CLOSED_LOOP_CONTROL and emu.cart.input_torque > 0
+
+        def broken(now):
+            raise RuntimeError('a bug in the tick')
+        runner.core.tick = broken
+        deadline = time.monotonic() + 1.0
+        while runner.alive and time.monotonic() < deadline:
+            time.sleep(0.001)
+        assert not runner.alive and isinstance(runner.error, RuntimeError)
+        time.sleep(0.02)
+        assert emu.cart.state == p.AxisState.IDLE and emu.cart.input_torque == 0.0
+        assert faults and 'bridge thread died' in faults[-1]
+        assert runner.submit('arm').message == 'bridge not running'
+        assert not runner.set_effort(math.nan)
+    finally:
+        feeding.set()
+        runner.stop()
+        stop.set()
+        th.join(2.0)
+        drive_bus.shutdown()
+
+
+def test_disarm_acts_in_the_callers_thread_even_while_arming() -> None:
+    channel = f'act-{time.monotonic_ns()}'
+    cfg, emu, stop, th, drive_bus = _virtual_rig(channel)
+    runner = BridgeRunner(cfg).start()
+    feeding = threading.Event()
+    threading.Thread(target=_feed, args=(runner, feeding), daemon=True).start()
+    try:
+        time.sleep(0.3)
+        for kind in ('disarm', 'estop'):
+            arm = runner.submit('arm')
+            deadline = time.monotonic() + 1.0
+            while (emu.cart.state != p.AxisState.CLOSED_LOOP_CONTROL
+                   and time.monotonic() < deadline):
+                time.sleep(0.0005)
+            assert runner.core.arming.phase is ArmPhase.ARMING   # not yet confirmed
+            t0 = time.monotonic()
+            req = runner.act(kind)
+            took = time.monotonic() - t0
+            assert req.ok and took < 0.005, took                 # no tick was waited for
+            assert arm.done.wait(1.0) and not arm.ok and kind.replace('estop', 'e-stop') \
+                in arm.message
+            deadline = time.monotonic() + 0.05
+            while emu.cart.state != p.AxisState.IDLE and time.monotonic() < deadline:
+                time.sleep(0.0005)
+            assert emu.cart.state == p.AxisState.IDLE
+            emu.recover()
+            time.sleep(0.3)
+    finally:
+        feeding.set()
+        runner.stop()
+        stop.set()
+        th.join(2.0)
+        drive_bus.shutdown()
+
+
+def test_runner_excuses_its_own_stall() -> None:
+    """A clock that jumps 78 ms stands for the thread not running; nothing trips."""
+    offset = [0.0]
+    channel = f'stall-{time.monotonic_ns()}'
+    cfg, emu, stop, th, drive_bus = _virtual_rig(channel, stall_ride_through=0.1)
+    runner = BridgeRunner(cfg, clock=lambda: time.monotonic() + offset[0]).start()
+    feeding = threading.Event()
+    threading.Thread(target=_feed, args=(runner, feeding), daemon=True).start()
+    try:
+        time.sleep(0.3)
+        req = runner.submit('arm')
+        assert req.done.wait(2.0) and req.ok, req.message
+        time.sleep(0.05)
+        with runner.lock:                    # the bus thread is between two iterations
+            offset[0] += 0.078
+        time.sleep(0.1)
+        assert runner.core.fault is None and runner.core.arming.armed
+        assert runner.stalls >= 1 and 0.07 < runner.stall_max < 0.09
+    finally:
+        feeding.set()
+        runner.stop()
+        stop.set()
+        th.join(2.0)
+        drive_bus.shutdown()
+
+
+# ---------------------------------------------------------------- one publisher only
+
+def test_command_gate_binds_one_writer_and_refuses_otherwise() -> None:
+    from fdtsmc_ros.can.command_gate import CommandGate
+    a, b = bytes(range(16)), bytes(range(1, 17))
+    gate = CommandGate('/effort_controller/commands')
+    assert gate.on_message(7, 3).accept                     # unbound: nothing is forwarded
+    for writers, matched in (([], 0), ([a, b], 2), ([a], 2), ([a, b], 1)):
+        reason = gate.bind(writers, matched)
+        assert reason is not None and 'exactly one' in reason and gate.bound is None
+    assert gate.bind([a], 1) is None and gate.bound == a
+    assert gate.on_message(10, 1).accept and gate.on_message(12, 1).accept   # gaps are fine
+    v = gate.on_message(3, 1)                               # another writer's numbering
+    assert not v.accept and 'out of sequence (3 after 12)' in v.fault and gate.bound is None
+    assert gate.bind([a], 1) is None
+    v = gate.on_message(13, 2)
+    assert not v.accept and '2 publishers matched' in v.fault
+    assert gate.bind([a], 1) is None
+    assert gate.check_graph([a], 1) is None and gate.check_graph([], 0) is None
+    reason = gate.check_graph([a, b], 1)
+    assert 'second publisher' in reason and b.hex() in reason and gate.bound is None
+    assert gate.check_graph([a, b], 2) is None              # unbound: arming refuses instead
+    assert gate.violations == 3

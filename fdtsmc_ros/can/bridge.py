@@ -92,6 +92,7 @@ class BridgeCore:
         self.notices: list[tuple[str, str]] = []          # (level, text) for the log
         self.stalls: list[tuple[float, float]] = []       # recent intervals the bridge slept
         self.stalled_s = 0.0
+        self.loop_at: float | None = None                 # the bus thread's last tick
 
     # ------------------------------------------------------------ inputs
 
@@ -106,17 +107,18 @@ class BridgeCore:
     def on_effort(self, force: float, now: float) -> tuple[bool, list[can.Message]]:
         """Store an effort command and, while armed, the torque frame for it now.
 
-        The watchdogs are checked first, so a command arriving into a fault condition
-        trips it instead of being forwarded.
+        The timeouts are judged by `tick` alone (every period, after a stall has been
+        excused), never here: a command arriving first after the process was stopped must
+        not read the stall as a fault. A torque goes out only while the bus thread is
+        running (`loop_at` within encoder_timeout), so a stuck bus thread cannot keep the
+        drive's own watchdog fed with torque frames alone.
         """
         if not self.set_effort(force, now):
             return False, []
-        if not self.arming.armed:
-            return True, []
-        reason = self.watchdog(now)
-        if reason is not None:
-            return True, self._fault(now, reason)
         c = self.config
+        if not self.arming.armed or not self.bus_up or (
+                self.loop_at is not None and now - self.loop_at > c.encoder_timeout):
+            return True, []
         self.torque = clamp_torque(c.cart.torque_for_force(force), c.torque_limit, c.kt,
                                    c.current_limit)
         return True, [p.set_input_torque(c.motor_node, self.torque)]
@@ -209,6 +211,7 @@ class BridgeCore:
     def tick(self, now: float) -> list[can.Message]:
         """Watchdogs (armed only), then the two count polls; torque goes out in on_effort."""
         c = self.config
+        self.loop_at = now
         frames: list[can.Message] = []
         if self.arming.phase is ArmPhase.ARMING:
             frames += self._after_step(self._update_arming(now), now)
@@ -319,7 +322,7 @@ class BridgeCore:
         frames = self._fault(now, 'e-stop requested')
         return [*frames, *(p.estop(n) for n in c.nodes)]
 
-    def fault(self, now: float, reason: str) -> list[can.Message]:
+    def external_fault(self, now: float, reason: str) -> list[can.Message]:
         """A fault found outside the core (e.g. a second effort publisher): zero torque, IDLE."""
         return self._fault(now, reason)
 
@@ -454,7 +457,7 @@ class BridgeRunner:
                 frames = core.estop(now)
                 text = 'e-stop sent: zero torque, IDLE, Estop on both axes'
             elif kind == 'fault':
-                frames, text = core.fault(now, reason), f'fault: {reason}'
+                frames, text = core.external_fault(now, reason), f'fault: {reason}'
             else:
                 req.finish(False, f'unknown request {kind!r}')
                 return req
