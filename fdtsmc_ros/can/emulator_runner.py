@@ -4,7 +4,8 @@ For measuring reaction times across processes, the runner reports events through
 ``emu.on_event`` (the CLI's ``--events`` prints them as JSON lines): every change of an
 axis's state or error, every injected fault, and with ``plant_event_period_s`` the true
 pole angle and cart position, stamped with the run clock (CLOCK_MONOTONIC, which all
-processes on the machine share).
+processes on the machine share), and ``force_tv``: the commanded cart force's total variation
+so far (sum of |change| at every plant step, N).
 """
 from __future__ import annotations
 
@@ -65,7 +66,7 @@ def run_realtime(emu: OdriveEmulator, stop_event: threading.Event,
                 x = emu.physics.x
                 emu.on_event({'event': 'plant', 't': wall, 'pole': float(x[0]),
                               'cart': float(x[2]), 'torque': emu.cart.torque,
-                              'state': p.state_name(emu.cart.state)})
+                              'force_tv': emu.force_tv, 'state': p.state_name(emu.cart.state)})
 
 
 def run(bus: can.BusABC, stop_event: threading.Event, config: EmulatorConfig | None = None,

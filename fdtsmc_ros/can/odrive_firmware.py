@@ -109,6 +109,9 @@ class OdriveEmulator:
                                   Actuator(cfg.actuation_delay, cfg.actuation_lag),
                                   cfg.track_half_length_m)
         self.step_index = 0
+        #: Sum of |change| of the commanded cart force so far, N (the effort's total variation).
+        self.force_tv = 0.0
+        self._last_force = 0.0
         self._hb_every = self._every(cfg.heartbeat_period_s)
         self._est_every = self._every(cfg.estimates_period_s)
         self.silent = False
@@ -408,7 +411,10 @@ class OdriveEmulator:
         if not self.held:
             if not powered:
                 self.physics.release()      # PWM off: no force in flight
-            self.physics.step(self.t, self.cart_force() if self.cart.torque else 0.0)
+            force = self.cart_force() if self.cart.torque else 0.0
+            self.force_tv += abs(force - self._last_force)
+            self._last_force = force
+            self.physics.step(self.t, force)
         self.step_index += 1
         self._checks()
         k = self.step_index

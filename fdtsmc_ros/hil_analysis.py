@@ -1,0 +1,129 @@
+"""``fdtsmc hil``'s verdict: what the emulator's events and /diagnostics say about a run.
+
+Pure functions over what the run collected (no rclpy, no processes), so that each threshold
+is named once and tested on its own: the emulator's JSON events (``plant`` samples of the
+true state at 100 Hz, ``state`` changes of each axis, ``fault`` injections), and the
+bridge's /diagnostics as (t, level, message). All times are CLOCK_MONOTONIC.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+import math
+from typing import Any
+
+from fdtsmc_ros.core.encoder import TWO_PI, wrap_angle
+
+ERROR = 2   # diagnostic_msgs/DiagnosticStatus.ERROR
+
+
+@dataclass(frozen=True)
+class Thresholds:
+    """Every limit the verdict uses, by name (the tests and docs/hil.md quote these)."""
+
+    #: A fault must bring the motor axis to IDLE within this, s.
+    fault_to_idle_s: float = 0.100
+    #: Balanced: the pole never further than this from upright while armed, rad.
+    pole_fallen_rad: float = 0.5
+    #: After arming, the axis gets this long to report closed loop in the samples, s.
+    closed_loop_grace_s: float = 0.05
+    #: The summary's "last seconds": the window of the tight figures, s.
+    tail_s: float = 3.0
+    #: Tight (issue 9): pole within this many encoder counts over the tail ...
+    tight_pole_counts: float = 2.0
+    #: ... and the cart within this, m.
+    tight_cart_m: float = 0.03
+    #: ... and the effort's total variation at most this, N/s (chattering).
+    tight_effort_tv_n_per_s: float = 50.0
+    #: Encoder counts per revolution of the pole (what a count is).
+    pole_cpr: int = 500
+
+
+DEFAULT = Thresholds()
+
+
+def plant_samples(events: Sequence[dict], t0: float, t1: float) -> list[tuple[float, float, float]]:
+    """(t, cart m, pole rad from upright) of the true state between t0 and t1."""
+    return [(ev['t'], ev['cart'], wrap_angle(ev['pole'])) for ev in events
+            if ev.get('event') == 'plant' and t0 <= ev['t'] <= t1]
+
+
+def armed_throughout(events: Sequence[dict], diags: Sequence[tuple[float, int, str]],
+                     t0: float, t1: float, th: Thresholds = DEFAULT) -> bool:
+    """No ERROR on /diagnostics and the motor axis in closed loop from t0 to t1."""
+    if any(lvl == ERROR and t0 < t < t1 for t, lvl, _ in diags):
+        return False
+    return all(ev['state'] == 'CLOSED_LOOP_CONTROL' for ev in events
+               if ev.get('event') == 'plant' and t0 + th.closed_loop_grace_s <= ev['t'] < t1)
+
+
+def balance(events: Sequence[dict], diags: Sequence[tuple[float, int, str]], t_arm: float,
+            upto: float, th: Thresholds = DEFAULT) -> dict[str, Any]:
+    """How well the pole was held from arming to ``upto`` (the end, or the fault)."""
+    s: dict[str, Any] = {}
+    armed = plant_samples(events, t_arm, upto)
+    if armed:
+        s['samples'] = len(armed)
+        s['pole_max_abs_rad'] = max(abs(th_) for _, _, th_ in armed)
+        s['pole_rms_rad'] = math.sqrt(sum(a * a for _, _, a in armed) / len(armed))
+        s['cart_max_abs_m'] = max(abs(x) for _, x, _ in armed)
+        last = [a for t, _, a in armed if t >= upto - 1.0]
+        s['pole_last_s_max_abs_rad'] = max(abs(a) for a in last) if last else math.nan
+        tail = [(x, a) for t, x, a in armed if t >= upto - th.tail_s]
+        if tail and upto - t_arm >= th.tail_s:
+            count = TWO_PI / th.pole_cpr
+            s['tail_s'] = th.tail_s
+            s['tail_pole_max_counts'] = max(abs(a) for _, a in tail) / count
+            s['tail_cart_max_abs_m'] = max(abs(x) for x, _ in tail)
+            tv = [(ev['t'], ev['force_tv']) for ev in events if ev.get('event') == 'plant'
+                  and 'force_tv' in ev and upto - th.tail_s <= ev['t'] <= upto]
+            s['tail_effort_tv_n_per_s'] = ((tv[-1][1] - tv[0][1]) / (tv[-1][0] - tv[0][0])
+                                           if len(tv) > 1 else math.nan)
+            s['tight'] = (s['tail_pole_max_counts'] <= th.tight_pole_counts
+                          and s['tail_cart_max_abs_m'] <= th.tight_cart_m
+                          and s['tail_effort_tv_n_per_s'] <= th.tight_effort_tv_n_per_s)
+    s['balanced_s'] = upto - t_arm
+    s['balanced'] = bool(armed) and s['pole_max_abs_rad'] < th.pole_fallen_rad and \
+        armed_throughout(events, diags, t_arm, upto, th)
+    return s
+
+
+def fault_handling(events: Sequence[dict], diags: Sequence[tuple[float, int, str]],
+                   fault_wall: float, th: Thresholds = DEFAULT) -> dict[str, Any]:
+    """From the fault to the motor axis in IDLE at zero torque, and the bridge's reason."""
+    s: dict[str, Any] = {}
+    idle = [ev for ev in events if ev.get('event') == 'state' and ev.get('node') == 0
+            and ev.get('to') == 'IDLE' and ev['t'] >= fault_wall - 0.5]
+    if idle:
+        ev = idle[0]
+        s['fault_to_idle_ms'] = (ev['t'] - fault_wall) * 1e3
+        s['idle_error'] = ev['error']
+        s['idle_torque_nm'] = ev['torque']
+        s['idle_input_torque_nm'] = ev['input_torque']
+    else:
+        s['fault_to_idle_ms'] = math.inf
+    reasons = [(t, m) for t, lvl, m in diags if lvl == ERROR and t >= fault_wall]
+    if reasons:
+        s['diagnostics_reason'] = reasons[0][1]
+        s['fault_to_diagnostics_ms'] = (reasons[0][0] - fault_wall) * 1e3
+    s['fault_handled'] = (s['fault_to_idle_ms'] < th.fault_to_idle_s * 1e3 and bool(reasons)
+                          and s.get('idle_torque_nm', 1.0) == 0.0)
+    return s
+
+
+def faults_seen(diags: Sequence[tuple[float, int, str]], t_arm: float) -> list[str]:
+    """Every distinct ERROR the bridge reported after arming."""
+    return sorted({m for t, lvl, m in diags if lvl == ERROR and t >= t_arm})
+
+
+def final_state(events: Sequence[dict]) -> dict[str, Any]:
+    """The motor axis's last reported state and input torque."""
+    states = [ev for ev in events if ev.get('event') == 'state' and ev.get('node') == 0]
+    return {'drive_final_state': states[-1]['to'] if states else 'unknown',
+            'drive_final_input_torque_nm': states[-1]['input_torque'] if states else math.nan}
+
+
+def passed(summary: dict[str, Any], injected: bool) -> bool:
+    """The exit code's rule: balanced (or the fault handled), and the drive left IDLE."""
+    ok = summary.get('fault_handled') if injected else summary.get('balanced')
+    return bool(ok) and summary.get('drive_final_state') == 'IDLE'
