@@ -15,7 +15,7 @@ from fdtsmc_ros.core.params import POSITIVE, ParameterError
 WAITING = 'waiting'        # no joint state yet
 IDLE = 'idle'              # sensing fine, pole outside the engage window: zero effort
 ENGAGED = 'engaged'
-STALE = 'stale'            # joint states stopped: zero effort
+STALE = 'stale'            # no fresh joint state (stopped, frozen or invalid): zero effort
 TRACK_LIMIT = 'track_limit'
 
 
@@ -35,7 +35,12 @@ class SafetyConfig:
 
 
 class Supervisor:
-    """``update(now, last_sample_time, angle, cart) -> state``; effort allowed only when ENGAGED."""
+    """``update(now, last_fresh_sample_time, angle, cart) -> state``; effort only when ENGAGED.
+
+    The sample time is that of the last sample the core took as a new measurement
+    (``ControlCore.fresh``), so a stream that keeps arriving but is frozen, repeats its
+    stamp or is not finite goes stale like a silent one.
+    """
 
     def __init__(self, config: SafetyConfig) -> None:
         self.config = config
@@ -48,7 +53,8 @@ class Supervisor:
             return self._set(WAITING, 'no joint state received yet')
         age = now - sample_time
         if age > c.stale_timeout:
-            return self._set(STALE, f'joint states stale: last one {age * 1e3:.1f} ms ago')
+            return self._set(STALE, f'joint states stale: last fresh one {age * 1e3:.1f} ms '
+                                    f'ago (timeout {c.stale_timeout * 1e3:.1f} ms)')
         if not (math.isfinite(angle) and math.isfinite(cart)):
             return self._set(STALE, 'joint state not finite')
         if abs(cart) > c.track_limit:

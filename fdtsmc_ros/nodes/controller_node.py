@@ -24,7 +24,7 @@ from fdtsmc_ros.core.config import CONTROLLER_PARAMS, PARAM_NAMES, controller_co
 from fdtsmc_ros.core.control_core import ControlCore
 from fdtsmc_ros.core.joints import STATE_JOINTS, STATUS_FIELDS
 from fdtsmc_ros.core.params import ParameterError
-from fdtsmc_ros.core.supervisor import ENGAGED, Supervisor
+from fdtsmc_ros.core.supervisor import ENGAGED, STALE, Supervisor
 from fdtsmc_ros.core.timing import FixedRateLoop, PeriodStats
 from fdtsmc_ros.nodes.common import (
     DIAGNOSTICS_TOPIC,
@@ -92,7 +92,10 @@ class ControllerNode(Node):
             raise StartupError(f'{NODE_NAME}: bad parameter: {exc}') from exc
         self.core = ControlCore(self.config)
         self.supervisor = Supervisor(self.config.safety)
-        self._sample = None       # (receive perf time, stamp s, x1 position, x3 position)
+        self._sample = None       # newest taken: (receive perf time, stamp s, x1, x3)
+        self._new_sample = False  # taken since the last step
+        self._fresh = None        # the last sample measure() accepted (same layout)
+        self._pending = None      # a validated configuration for the loop to swap in
         self._index = None        # cached (names tuple, i1, i3)
         self._last_tick = None
         self._compute = 0.0
@@ -162,20 +165,27 @@ class ControllerNode(Node):
         return accept()
 
     def _apply(self, params: list[Parameter]) -> None:
+        """Validated already: build the new configuration; the loop swaps it in at a tick."""
         if not any(p.name in PARAM_NAMES for p in params):
             return
+        self._pending = controller_config(self._values())
+        for p in params:
+            self.get_logger().info(f'parameter {p.name} set to {p.value!r}')
+
+    def _swap_config(self) -> None:
+        """At the start of a tick, in the loop's thread: never half a change in one step."""
+        new, self._pending = self._pending, None
+        if new is None:
+            return
         old = self.config
-        new = controller_config(self._values())
         self.core.reconfigure(new)
         self.config = new
         self.supervisor.config = new.safety
         if new.rate_hz != old.rate_hz:
             self.loop.set_rate(new.rate_hz)
-        for p in params:
-            self.get_logger().info(f'parameter {p.name} set to {p.value!r}')
 
     # --- sensing ------------------------------------------------------------------------
-    def _on_joint_state(self, msg: JointState) -> None:
+    def _on_joint_state(self, msg: JointState, received: float) -> None:
         names = tuple(msg.name)
         idx = self._index
         if idx is None or idx[0] != names:
@@ -189,9 +199,12 @@ class ControllerNode(Node):
             self._index = idx
         pos = msg.position
         if len(pos) <= max(idx[1], idx[2]):
+            self.get_logger().error(f'joint state has {len(pos)} positions for {len(names)} '
+                                    'names; dropped', throttle_duration_sec=5.0)
             return
         stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-        self._sample = (time.perf_counter(), stamp, pos[idx[1]], pos[idx[2]])
+        self._sample = (received, stamp, pos[idx[1]], pos[idx[2]])
+        self._new_sample = True
 
     # --- the loop -----------------------------------------------------------------------
     def _take_samples(self) -> None:
@@ -199,23 +212,45 @@ class ControllerNode(Node):
         handle = self._sensor_sub.handle
         with handle:
             while (taken := handle.take_message(JointState, False)) is not None:
-                self._on_joint_state(taken[0])
+                self._on_joint_state(taken[0], time.perf_counter())
 
     def _tick(self, now: float) -> None:
+        """Deadline and rclpy-timer modes: take the newest sample, then step."""
         self._take_samples()
+        self._step(now)
+
+    def _step(self, now: float) -> None:
+        """One control period: measure a new sample, supervise, act, publish.
+
+        Freshness is the core's rule: only a sample ``measure`` took (finite, a new stamp)
+        renews the supervisor's sample time, so a NaN, frozen or repeated-stamp stream
+        goes stale (zero effort) within stale_timeout, and good samples bring it back.
+        """
+        self._swap_config()
         t0 = time.perf_counter()
         period = now - self._last_tick if self._last_tick is not None else 0.0
         self._last_tick = now
         sample = self._sample
         core = self.core
-        if sample is None:
-            state = self.supervisor.update(now, None, 0.0, 0.0)
-            x = core.state
-            sample_stamp = float('nan')
+        if self._new_sample:
+            self._new_sample = False
+            behind = core.rejected['stale_stamp']
+            x = core.measure(sample[1], sample[2], sample[3])
+            if (not core.fresh and core.rejected['stale_stamp'] > behind and sample[1] > 0.0
+                    and self.supervisor.state == STALE):
+                core = self._restart_core()
+                x = core.measure(sample[1], sample[2], sample[3])
+            if core.fresh:
+                self._fresh = sample
         else:
-            _, sample_stamp, p1, p3 = sample
-            x = core.measure(sample_stamp, p1, p3)
-            state = self.supervisor.update(now, sample[0], x[0], x[2])
+            x = core.state
+        fresh = self._fresh
+        if fresh is None:
+            state = self.supervisor.update(now, None, 0.0, 0.0)
+            sample_stamp = age = float('nan')
+        else:
+            state = self.supervisor.update(now, fresh[0], x[0], x[2])
+            sample_stamp, age = fresh[1], now - fresh[0]
         u, d = core.act(x, state == ENGAGED)
         if state != self._last_state:
             self.get_logger().info(f'state {self._last_state} -> {state}: '
@@ -226,11 +261,23 @@ class ControllerNode(Node):
         compute = time.perf_counter() - t0
         self._compute = compute
         stamp = self.get_clock().now().nanoseconds * 1e-9
-        age = (now - sample[0]) if sample is not None else float('nan')
         self._status.data = [stamp, sample_stamp, x[0], x[1], x[2], x[3], u, d['sigma1'],
                              d['sigma2'], d['z'], 1.0 if state == ENGAGED else 0.0, period,
                              compute, age]
         self.status_pub.publish(self._status)
+
+    def _restart_core(self) -> ControlCore:
+        """Take a stream up afresh whose stamps went back, once it has gone stale.
+
+        A sensor restart or one far-future stamp would otherwise lock every later sample
+        out: zero effort for stale_timeout, then the next sample is a first one.
+        """
+        core = ControlCore(self.config)
+        core.rejected = self.core.rejected
+        self.core = core
+        self.get_logger().warning('joint state stamps went back while stale; taking the '
+                                  'stream up afresh', throttle_duration_sec=5.0)
+        return core
 
     def _realtime(self, priority: int) -> None:
         """SCHED_FIFO for this process where permitted; say so either way."""
@@ -252,7 +299,8 @@ class ControllerNode(Node):
                   'period_err_p99_us': f"{timing['p99_us']:.1f}",
                   'period_err_max_us': f"{timing['max_us']:.1f}",
                   'overruns': str(timing.get('overruns', 0)),
-                  'compute_us': f'{self._compute * 1e6:.1f}'}
+                  'compute_us': f'{self._compute * 1e6:.1f}',
+                  **{f'rejected_{k}': str(v) for k, v in self.core.rejected.items()}}
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.status = [DiagnosticStatus(level=level, name=f'{NODE_NAME}: loop',

@@ -1,0 +1,191 @@
+"""Bad sensor input into controller_node over real DDS: no crash, zero within stale_timeout.
+
+The controller never dies, never publishes a non-finite or unbounded effort, goes to zero
+within the stale timeout and recovers when good samples return.
+
+The rig parameters (200 Hz, engage 0.1 rad, u_max 10 N) with stale after 25 periods
+(125 ms), so that a busy test machine's publishing gaps are not a dead sensor.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+from rosproc import CONFIG, CONTROLLER, nodes, spin_for, spin_until
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from fdtsmc_ros.core.joints import STATUS_FIELDS
+from fdtsmc_ros.nodes.common import reliable_qos, sensor_qos
+
+F = {name: i for i, name in enumerate(STATUS_FIELDS)}
+STALE_S = 25 / 200.0
+U_MAX = 10.0
+SLACK_S = 0.06        # effort messages in flight and one scheduling hiccup of the test
+JOINTS = ['slider_to_cart', 'cart_to_pole']
+
+
+class Probe:
+    """Publishes joint states from the test; records each effort with its arrival time."""
+
+    def __init__(self, node, timer: str = 'deadline'):
+        self.node = node
+        self.pub = node.create_publisher(JointState, '/joint_states', sensor_qos())
+        self.efforts: list[tuple[float, float]] = []
+        self.status: list[list[float]] = []
+        node.create_subscription(Float64MultiArray, '/effort_controller/commands',
+                                 lambda m: self.efforts.append((time.monotonic(), m.data[0])),
+                                 reliable_qos(1000))
+        node.create_subscription(Float64MultiArray, '/fdtsmc_controller/status',
+                                 lambda m: self.status.append(list(m.data)), sensor_qos(1000))
+        self.args = ['--params-file', str(CONFIG / 'rig.yaml'), '-p', 'stale_periods:=25',
+                     '-p', 'rt_priority:=0', '-p', f'timer:={timer}']
+        self.k = 0
+
+    def send(self, pole: float, cart: float = 0.0, stamp: float | None = None,
+             names: list[str] | None = None) -> None:
+        msg = JointState()
+        msg.name = JOINTS if names is None else names
+        if stamp is None:
+            msg.header.stamp = self.node.get_clock().now().to_msg()
+        else:
+            msg.header.stamp.sec = int(stamp)
+            msg.header.stamp.nanosec = int(round((stamp - int(stamp)) * 1e9)) % 1000000000
+        msg.position = [cart, pole]
+        self.pub.publish(msg)
+
+    def hold(self, seconds: float, rate: float = 500.0, **kw) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.send(**kw)
+            spin_for(self.node, 1.0 / rate)
+
+    def efforts_since(self, t: float) -> list[float]:
+        return [u for at, u in self.efforts if at >= t]
+
+    def check_bounded(self) -> None:
+        u = np.array([e[1] for e in self.efforts])
+        assert u.size > 0 and np.all(np.isfinite(u)) and np.max(np.abs(u)) <= U_MAX + 1e-9
+
+
+def engage(probe: Probe, proc) -> None:
+    assert spin_until(probe.node, lambda: len(probe.status) > 5, 20), proc.output()
+    probe.hold(0.5, pole=0.05)
+    recent = probe.efforts_since(time.monotonic() - 0.2)
+    assert recent and all(abs(u) > 0.1 for u in recent), proc.output()
+
+
+def expect_zero_within_stale(probe: Probe, bad_from: float, proc) -> None:
+    later = probe.efforts_since(bad_from + STALE_S + SLACK_S)
+    assert len(later) > 20, proc.output()
+    assert all(u == 0.0 for u in later), (later[:20], proc.output()[-3000:])
+
+
+def expect_recovery(probe: Probe, proc) -> None:
+    probe.hold(0.5, pole=0.05)
+    recent = probe.efforts_since(time.monotonic() - 0.2)
+    assert recent and all(abs(u) > 0.1 for u in recent), proc.output()[-3000:]
+
+
+@pytest.mark.parametrize('timer', ['deadline', 'sample'])
+@pytest.mark.parametrize('bad', [math.nan, math.inf, -math.inf, 1e308])
+def test_non_finite_or_absurd_position_goes_stale_and_recovers(ros_node, bad, timer):
+    probe = Probe(ros_node, timer)
+    with nodes((CONTROLLER, probe.args)) as procs:
+        engage(probe, procs[0])
+        t_bad = time.monotonic()
+        probe.hold(0.5, pole=bad)
+        expect_zero_within_stale(probe, t_bad, procs[0])
+        expect_recovery(probe, procs[0])
+        assert procs[0].alive(), procs[0].output()
+    probe.check_bounded()
+    assert procs[0].returncode == 0, procs[0].output()
+    assert 'engaged -> stale: joint states stale' in procs[0].output()
+
+
+@pytest.mark.parametrize('timer', ['deadline', 'sample'])
+def test_frozen_stamp_goes_stale_while_messages_keep_coming(ros_node, timer):
+    """The probe of issue 10: a stream repeating one stamp is not fresh sensing."""
+    probe = Probe(ros_node, timer)
+    with nodes((CONTROLLER, probe.args)) as procs:
+        engage(probe, procs[0])
+        frozen = time.time()
+        t_bad = time.monotonic()
+        probe.hold(0.5, pole=0.05, stamp=frozen)            # same stamp, pole "still"
+        expect_zero_within_stale(probe, t_bad, procs[0])
+        expect_recovery(probe, procs[0])
+        t_bad = time.monotonic()
+        probe.hold(0.5, pole=0.05, stamp=0.0)               # stamp 0
+        expect_zero_within_stale(probe, t_bad, procs[0])
+        expect_recovery(probe, procs[0])
+    probe.check_bounded()
+    assert procs[0].returncode == 0, procs[0].output()
+
+
+def test_fuzzed_joint_states_never_kill_the_controller(ros_node):
+    """10,000 random JointState messages: names, lengths, values, stamps."""
+    rng = np.random.default_rng(10)
+    probe = Probe(ros_node)
+    specials = [math.nan, math.inf, -math.inf, 1e308, -1e308, 0.0, 5e-324, 1e9, -0.05]
+    with nodes((CONTROLLER, probe.args)) as procs:
+        assert spin_until(ros_node, lambda: len(probe.status) > 5, 20), procs[0].output()
+        for k in range(10000):
+            msg = JointState()
+            n = int(rng.integers(0, 4))
+            pool = [*JOINTS, 'other', '', 'cart_to_pole']
+            msg.name = [pool[i] for i in rng.integers(0, len(pool), n)] if rng.random() < 0.3 \
+                else list(JOINTS)
+            m = int(rng.integers(0, 4)) if rng.random() < 0.3 else 2
+            msg.position = [float(specials[rng.integers(0, len(specials))])
+                            if rng.random() < 0.3 else float(rng.normal(0, 0.05))
+                            for _ in range(m)]
+            if rng.random() < 0.2:
+                msg.velocity = [float(rng.normal())] * int(rng.integers(0, 3))
+            r = rng.random()
+            if r < 0.1:
+                msg.header.stamp.sec = 0
+            elif r < 0.2:
+                msg.header.stamp.sec = int(rng.integers(0, 2**31 - 1))
+                msg.header.stamp.nanosec = int(rng.integers(0, 10**9))
+            else:
+                msg.header.stamp = ros_node.get_clock().now().to_msg()
+            probe.pub.publish(msg)
+            if k % 4 == 0:
+                spin_for(ros_node, 0.001)
+        t_end = time.monotonic()
+        spin_for(ros_node, STALE_S + 0.3)
+        assert procs[0].alive(), procs[0].output()[-3000:]
+        expect_zero_within_stale(probe, t_end, procs[0])
+        expect_recovery(probe, procs[0])
+    probe.check_bounded()
+    s = np.array(probe.status)
+    assert np.all(np.isfinite(s[:, [F['u'], F['x1'], F['x2'], F['x3'], F['x4']]]))
+    assert procs[0].returncode == 0, procs[0].output()[-3000:]
+
+
+def test_live_rate_change_retimes_the_loop_and_the_stale_timeout(ros_node):
+    """rate_hz 200 -> 100 over the parameter service: periods of 10 ms, stale after 25 of them."""
+    probe = Probe(ros_node)
+    with nodes((CONTROLLER, probe.args)) as procs:
+        engage(probe, procs[0])
+        client = AsyncParameterClient(ros_node, 'fdtsmc_controller')
+        assert spin_until(ros_node, client.services_are_ready, 20)
+        future = client.set_parameters([Parameter('rate_hz', value=100.0)])
+        assert spin_until(ros_node, future.done, 10)
+        assert future.result().results[0].successful
+        n = len(probe.status)
+        probe.hold(1.0, pole=0.05)
+        periods = np.array([s[F['period_s']] for s in probe.status[n + 5:]])
+        assert periods.size > 50
+        assert abs(np.median(periods) - 0.01) < 0.001, np.median(periods)
+        # stale now after 25 periods of 10 ms: still acting 150 ms after the sensor stops
+        t_stop = time.monotonic()
+        spin_for(ros_node, 0.6)
+        acting = [u for at, u in probe.efforts if t_stop + 0.01 <= at <= t_stop + 0.2]
+        assert acting and all(u != 0.0 for u in acting), acting
+        assert all(u == 0.0 for u in probe.efforts_since(t_stop + 0.25 + SLACK_S))
+    assert 'parameter rate_hz set to 100.0' in procs[0].output()
