@@ -18,7 +18,8 @@ from fdtsmc_ros.bag.errors import (
     UnsupportedEncodingError,
 )
 from fdtsmc_ros.bag.msgdef import full_definition
-from fdtsmc_ros.bag.reader import BagReader, info_text
+from fdtsmc_ros.bag.info import info_text
+from fdtsmc_ros.bag.reader import BagReader
 from fdtsmc_ros.bag.writer import BagWriter, qos_profile, qos_profiles_yaml
 
 T0 = 1_700_000_000_000_000_000
@@ -234,7 +235,7 @@ def test_missing_metadata_yaml_and_missing_split_file(tmp_path: Path) -> None:
     files = sorted(bag.glob('*.mcap'))
     assert len(files) >= 3
     with BagReader(bag) as reader:
-        per_file = [s.stats.message_count for s in reader.scans]
+        per_file = [s.message_count for s in reader.scans]
     removed = bag / 'b_1.mcap'
     removed.unlink()
     with BagReader(bag) as reader:

@@ -295,7 +295,7 @@ def test_killed_writer_leaves_closed_chunks_readable(tmp_path: Path) -> None:
         bag.add_topic(JS, 'sensor_msgs/msg/JointState', BEST_EFFORT)
         for i in range(2500):
             bag.write(JS, joint_state(i), T0 + i * 1_000_000)
-        pending = sum(len(t) for t, _ in bag._file._index.values())
+        pending = bag.pending_messages
         print(2500 - pending, flush=True)
         os._exit(1)   # no close(): as if killed
         """)
@@ -341,7 +341,7 @@ def test_disk_full_is_a_clear_error_and_file_stays_recoverable(tmp_path: Path) -
         bag.write(JS, joint_state(i), T0 + i * 1_000_000)
     bag.flush()
     # From now on every write hits a device that reports ENOSPC.
-    bag._file._file = open('/dev/full', 'wb')  # noqa: SIM115
+    bag._file._sink.raw = open('/dev/full', 'wb', buffering=0)  # noqa: SIM115
     with pytest.raises(DiskFullError, match='disk full'):
         for i in range(200, 5000):
             bag.write(JS, joint_state(i), T0 + i * 1_000_000)

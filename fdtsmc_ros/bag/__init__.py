@@ -1,6 +1,9 @@
-"""rosbag2-compatible MCAP recording and reading, without rclpy.
+"""rosbag2-compatible MCAP recording and reading through the mcap library, without rclpy.
 
-The recorder node, ``fdtsmc bag info/play/replay-controller`` and the tests use this API.
+The recorder node, ``fdtsmc bag info/play/replay-controller/plot/recover/animate`` and the
+tests use this API. Modules: ``writer`` (mcap Writer, chunks closed by size and time),
+``rosbag2`` (metadata.yaml, QoS profiles), ``scan`` (one file, damage found and counted),
+``reader`` (the bag across files), ``info``, ``recover``, ``msgdef`` (schema text).
 """
 from fdtsmc_ros.bag.errors import (
     BagError,
@@ -12,10 +15,13 @@ from fdtsmc_ros.bag.errors import (
     MissingTopicError,
     UnsupportedEncodingError,
 )
+from fdtsmc_ros.bag.info import info_text
 from fdtsmc_ros.bag.msgdef import MessageDefinitionError, full_definition, type_hash
-from fdtsmc_ros.bag.reader import BagMessage, BagReader, Problem, TopicSummary, info_text
+from fdtsmc_ros.bag.reader import BagMessage, BagReader, TopicSummary
 from fdtsmc_ros.bag.recover import RecoveryReport, recover
-from fdtsmc_ros.bag.writer import BagWriter, qos_profile, qos_profiles_yaml
+from fdtsmc_ros.bag.rosbag2 import qos_profile, qos_profiles_yaml
+from fdtsmc_ros.bag.scan import Problem
+from fdtsmc_ros.bag.writer import BagWriter
 
 __all__ = [
     'BagError', 'BagExistsError', 'BagMessage', 'BagPathError', 'BagReader', 'BagWriteError',

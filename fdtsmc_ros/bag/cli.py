@@ -14,7 +14,7 @@ from pathlib import Path
 import sys
 
 from fdtsmc_ros.bag.errors import BagError
-from fdtsmc_ros.bag.reader import Problem
+from fdtsmc_ros.bag.scan import Problem
 
 DEFAULT_PARAMS = 'cartpole_sim'
 
@@ -101,15 +101,13 @@ def _guarded(fn: Callable[[argparse.Namespace], int]) -> Callable[[argparse.Name
 
 @_guarded
 def cmd_info(args: argparse.Namespace) -> int:
-    from fdtsmc_ros.bag.reader import BagReader, info_text
-    # Unlike `ros2 bag info`, read every chunk: a damaged chunk is invisible in the summary.
-    print(info_text(args.path, verify=not args.no_verify), end='')
-    with BagReader(args.path) as bag:
-        if not args.no_verify:
-            for _message in bag.messages(skip_unreadable=True):
-                pass
-        return _damaged(args.path, bag.problems, f'the figures above cover the readable '
-                        f'part ({bag.message_count} messages)')
+    from fdtsmc_ros.bag.info import describe
+    # Unlike `ros2 bag info`, read every chunk: a damaged chunk is invisible in the summary,
+    # and the counts printed are those of the messages actually read.
+    info = describe(args.path, verify=not args.no_verify)
+    print(info.text, end='')
+    return _damaged(args.path, info.problems, f'the figures above cover the readable '
+                    f'part ({info.readable} messages)')
 
 
 @_guarded

@@ -18,9 +18,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from fdtsmc_ros.bag.errors import BagError
 from fdtsmc_ros.bag.reader import BagMessage, BagReader, TopicSummary
-from fdtsmc_ros.bag.writer import parse_qos_profiles
+from fdtsmc_ros.bag.rosbag2 import QosError, parse_qos_profiles
 
 PREFETCH = 2048  # messages read ahead by a thread, so reading a chunk never delays a deadline
 # Busy-wait this long before a deadline. 0: a timed wait overshoots by ~0.1 ms, which is
@@ -70,7 +69,7 @@ def playback_qos(offered_qos_profiles: str) -> PlayQos:
     """
     try:
         offers = parse_qos_profiles(offered_qos_profiles)
-    except BagError:
+    except QosError:
         offers = []
     if not offers:
         return PlayQos()

@@ -1,10 +1,13 @@
-"""Make a crashed recording whole again: rewrite truncated MCAP files, regenerate metadata.yaml.
+"""Make a crashed recording whole again: rewrite unfinished MCAP files, regenerate metadata.yaml.
 
 A recorder killed by SIGKILL, a power cut or a full disk leaves its last file without a
-summary, usually cut inside a chunk. Every chunk before the cut is complete and carries its
-own CRC, so recovery copies those chunks verbatim (no recompression, no deserialisation),
-rebuilds message indexes, statistics and the summary, and drops only the incomplete tail.
-Files that already have a valid summary are left alone. No rclpy import.
+summary, sometimes cut inside a chunk. Every chunk before the cut is complete and carries
+its own CRC: recovery reads those (``fdtsmc_ros.bag.scan``) and writes their messages into a
+new file through the mcap library, which adds the indexes and the summary; only the
+incomplete tail is dropped. The report says what was lost: the bytes dropped, damaged chunks
+with their message counts, and the writer's open chunk, which never reached the disk (at
+most the writer's chunk duration, recorded in the file). Files that already have a valid
+summary are left alone. No rclpy import.
 """
 from __future__ import annotations
 
@@ -12,18 +15,19 @@ from dataclasses import dataclass, field
 import os
 from pathlib import Path
 
-import yaml
-
-from fdtsmc_ros.bag import mcap_records as rec
 from fdtsmc_ros.bag.errors import BagError, BagPathError
-from fdtsmc_ros.bag.reader import FileScan, _natural_key, open_mcap, read_chunk
-from fdtsmc_ros.bag.writer import (
-    LIBRARY,
+from fdtsmc_ros.bag.rosbag2 import (
     FileStats,
-    McapFileWriter,
+    TopicRecord,
     build_metadata,
+    natural_key,
+    read_metadata_yaml,
     write_metadata_yaml,
 )
+from fdtsmc_ros.bag.scan import FileScan, open_mcap
+from fdtsmc_ros.bag.writer import LIBRARY, WRITER_METADATA, McapFile, io_error
+
+NO_DURATION_LIMIT = 1 << 62   # recovery chunks by size only
 
 
 @dataclass
@@ -37,6 +41,8 @@ class FileRecovery:
     chunks_dropped: int = 0
     bytes_dropped: int = 0
     messages_lost_at_least: int = 0
+    last_kept_ns: int | None = None
+    open_chunk_s: float | None = None     # the writer's chunk duration: what it could lose
     backup: Path | None = None
 
     def __str__(self) -> str:
@@ -48,6 +54,11 @@ class FileRecovery:
             text += f' and {self.chunks_dropped} damaged chunks'
         if self.messages_lost_at_least:
             text += f' (at least {self.messages_lost_at_least} messages lost)'
+        if self.open_chunk_s is not None:
+            after = '' if self.last_kept_ns is None else \
+                f', after log time {self.last_kept_ns / 1e9:.3f}'
+            text += (f"; lost: the writer's open chunk, never written (up to "
+                     f'{self.open_chunk_s:g} s of messages{after})')
         if self.backup is not None:
             text += f'; original kept as {self.backup.name}'
         return text
@@ -70,27 +81,12 @@ class RecoveryReport:
         return '\n'.join(lines)
 
 
-def _chunk_index(raw: bytes) -> dict[int, tuple[list[int], list[int]]]:
-    """Per-channel (log times, offsets) of the messages in decompressed chunk records."""
-    view = memoryview(raw)
-    index: dict[int, tuple[list[int], list[int]]] = {}
-    for opcode, pos, start, _end in rec.iter_records(view):
-        if opcode == rec.OP_MESSAGE:
-            cid = int.from_bytes(view[start:start + 2], 'little')
-            log_time = int.from_bytes(view[start + 6:start + 14], 'little')
-            times, offsets = index.setdefault(cid, ([], []))
-            times.append(log_time)
-            offsets.append(pos)
-    return index
-
-
 def recover_file(path: Path, *, keep_backup: bool = True) -> FileRecovery:
     """Rewrite ``path`` in place if it has no valid summary; report what was kept and lost."""
     scan = open_mcap(path)
     try:
         if scan.indexed:
-            count = scan.stats.message_count if scan.stats else 0
-            return FileRecovery(path, True, count)
+            return FileRecovery(path, True, scan.message_count)
         return _rewrite(scan, keep_backup)
     finally:
         scan.close()
@@ -98,44 +94,43 @@ def recover_file(path: Path, *, keep_backup: bool = True) -> FileRecovery:
 
 def _rewrite(scan: FileScan, keep_backup: bool) -> FileRecovery:
     path = scan.path
-    lost = 0
-    for problem in scan.problems:
-        lost += problem.messages_lost or 0
-    good: list[tuple[rec.ChunkInfo, dict[int, tuple[list[int], list[int]]]]] = []
-    dropped = 0
-    for info in scan.chunks:
-        try:
-            _messages, raw = read_chunk(scan, info)
-        except ValueError:
-            dropped += 1
-            continue
-        good.append((info, _chunk_index(raw)))
+    damaged = [p for p in scan.problems if p.message.startswith('chunk skipped')]
+    lost = sum(p.messages_lost or 0 for p in scan.problems)
     tmp = path.with_name(path.name + '.recovering')
-    if tmp.exists():
-        tmp.unlink()
-    writer = McapFileWriter(tmp, compression='none', library=scan.library or LIBRARY)
+    tmp.unlink(missing_ok=True)
+    out = McapFile(tmp, chunk_duration_ns=NO_DURATION_LIMIT, library=scan.library or LIBRARY)
     try:
+        schema_ids = {0: 0}
         for schema in sorted(scan.schemas.values(), key=lambda s: s.id):
-            writer.add_schema(schema.id, schema.name, schema.encoding, schema.data)
-        for channel in sorted(scan.channels.values(), key=lambda c: c.id):
-            writer.add_channel(channel.id, channel.schema_id, channel.topic,
-                               channel.message_encoding, channel.metadata)
-        for info, index in good:
-            start = info.chunk_start_offset
-            record = bytes(scan.buf[start:start + info.chunk_length])
-            writer.add_raw_chunk(record, info.message_start_time, info.message_end_time,
-                                 info.compression, info.compressed_size,
-                                 info.uncompressed_size, index, count=True)
+            schema_ids[schema.id] = out.add_schema(schema.name, schema.encoding, schema.data)
+        channel_ids: dict[int, int] = {}
+
+        def channel(cid: int) -> int:
+            if cid not in channel_ids:
+                c = scan.channels[cid]
+                channel_ids[cid] = out.add_channel(c.topic, c.message_encoding,
+                                                   schema_ids.get(c.schema_id, 0),
+                                                   dict(c.metadata))
+            return channel_ids[cid]
+
+        for ref in sorted(scan.chunks, key=lambda c: c.offset):
+            for log_time, cid, pub, data in scan.read_chunk(ref):
+                out.add_message(channel(cid), log_time, data, pub)
         for log_time, cid, pub, data in sorted(scan.loose, key=lambda m: m[0]):
-            writer.add_message(cid, 0, log_time, pub, data)
+            out.add_message(channel(cid), log_time, data, pub)
+        for cid in sorted(scan.channels):     # channels without messages stay declared
+            channel(cid)
         for name, values in scan.metadata.items():
-            writer.add_metadata(name, values)
-        writer.finish()
+            if name != WRITER_METADATA:
+                out.add_metadata(name, values)
+        out.finish()
     except BaseException:
-        writer.abandon()
+        out.abandon()
         tmp.unlink(missing_ok=True)
         raise
-    kept = writer.stats.message_count
+    limits = scan.metadata.get(WRITER_METADATA, {})
+    open_chunk = int(limits['chunk_duration_ns']) / 1e9 if 'chunk_duration_ns' in limits \
+        else None
     backup = None
     try:
         if keep_backup:
@@ -144,15 +139,9 @@ def _rewrite(scan: FileScan, keep_backup: bool) -> FileRecovery:
         os.replace(tmp, path)
     except OSError as exc:
         raise BagPathError(f'cannot replace {path} with its recovered copy: {exc}') from None
-    return FileRecovery(path, False, kept, len(good), dropped, scan.size - scan.readable_end,
-                        lost, backup)
-
-
-def _file_stats(path: Path) -> tuple[FileStats, FileScan]:
-    scan = open_mcap(path)
-    stats = scan.stats or rec.Statistics()
-    return FileStats(path.name, stats.message_count, stats.message_start_time,
-                     stats.message_end_time, dict(stats.channel_message_counts)), scan
+    return FileRecovery(path, False, out.stats.message_count, len(scan.chunks), len(damaged),
+                        scan.size - scan.readable_end, lost,
+                        out.stats.end if out.stats.message_count else None, open_chunk, backup)
 
 
 def recover(path: str | os.PathLike[str], *, keep_backup: bool = True) -> RecoveryReport:
@@ -167,38 +156,36 @@ def recover(path: str | os.PathLike[str], *, keep_backup: bool = True) -> Recove
         return report
     if not root.is_dir():
         raise BagPathError(f'{root} does not exist')
-    listed: list[str] = []
-    custom: dict[str, str] | None = None
-    try:
-        old = yaml.safe_load((root / 'metadata.yaml').read_text(encoding='utf-8'))
-        info = old['rosbag2_bagfile_information']
-        listed = [Path(p).name for p in info.get('relative_file_paths', [])]
-        custom = info.get('custom_data') or None
-    except (OSError, yaml.YAMLError, KeyError, TypeError, AttributeError):
-        pass
+    old, _reason = read_metadata_yaml(root / 'metadata.yaml')
+    listed = [Path(str(p)).name for p in old.get('relative_file_paths', [])]
+    custom = old.get('custom_data') if isinstance(old.get('custom_data'), dict) else None
     names = [n for n in listed if (root / n).is_file()]
-    names += [p.name for p in sorted(root.glob('*.mcap'), key=_natural_key)
+    names += [p.name for p in sorted(root.glob('*.mcap'), key=natural_key)
               if p.name not in names]
     if not names:
         raise BagError(f'{root}: no .mcap files to recover')
     for name in names:
         report.files.append(recover_file(root / name, keep_backup=keep_backup))
-    topics: dict[str, list] = {}
+    topics: dict[str, TopicRecord] = {}
     files: list[FileStats] = []
     for name in names:
-        stats, scan = _file_stats(root / name)
+        scan = open_mcap(root / name)
         try:
-            files.append(stats)
+            files.append(FileStats(name, scan.message_count, scan.start, scan.end,
+                                   dict(scan.counts)))
             for channel in scan.channels.values():
                 schema = scan.schemas.get(channel.schema_id)
-                entry = topics.setdefault(channel.topic, [
+                entry = topics.setdefault(channel.topic, TopicRecord(
                     channel.topic, schema.name if schema else '',
                     channel.metadata.get('offered_qos_profiles', ''),
-                    channel.metadata.get('topic_type_hash', ''), 0])
-                entry[4] += stats.channel_counts.get(channel.id, 0)
+                    channel.metadata.get('topic_type_hash', ''), 0))
+                entry.message_count += scan.counts.get(channel.id, 0)
         finally:
             scan.close()
-    write_metadata_yaml(root, build_metadata(root, [tuple(t) for t in topics.values()], files,
-                                             custom_data=custom))
+    try:
+        write_metadata_yaml(root, build_metadata(list(topics.values()), files,
+                                                 custom_data=custom))
+    except OSError as exc:
+        raise io_error(exc, f'writing {root / "metadata.yaml"}') from None
     report.metadata_written = True
     return report

@@ -75,7 +75,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    from fdtsmc_ros.bag.reader import info_text
+    from fdtsmc_ros.bag.info import info_text
     for name, (params, seconds) in SAMPLES.items():
         if args.only and name != args.only:
             continue

@@ -1,33 +1,38 @@
-"""rosbag2-compatible bag writer: a directory with ``metadata.yaml`` (version 9) and MCAP files.
+"""rosbag2 bag writer: ``mcap.writer.Writer`` files plus ``metadata.yaml``, closed on time too.
 
 What ``ros2 bag record -s mcap`` on Jazzy writes, so that ``ros2 bag info/play``, Foxglove,
-rosbags and mcap_ros2 read our recordings: profile ``ros2``; one ``ros2msg`` schema per type
-with all dependent definitions; channels with ``cdr`` encoding and ``offered_qos_profiles`` /
-``topic_type_hash`` metadata; chunked messages with message indexes; a ``rosbag2`` metadata
-record; a summary with statistics and chunk indexes. Serialized CDR goes to disk as given:
-the recorder never deserializes.
+rosbags and mcap_ros2 read our recordings: profile ``ros2``, one ``ros2msg`` schema per type
+with all dependent definitions, ``cdr`` channels with ``offered_qos_profiles`` and
+``topic_type_hash`` metadata, a ``rosbag2`` metadata record, zstd chunks with message
+indexes and a summary (all of that is the mcap library's). Serialized CDR goes to disk as
+given: the recorder never deserializes.
 
-Crash safety: schemas and channels are written before any chunk, each chunk is handed to the
-OS as soon as it is closed (by size or by ``chunk_duration_ns`` of log time), so a killed
-recorder leaves every closed chunk readable; :func:`fdtsmc_ros.bag.recover.recover` adds the
-missing summary. ``metadata.yaml`` is rewritten atomically at open, at every split and at close.
+What this module adds to the library:
+
+* Bounded loss on a crash. A chunk closes when it reaches ``chunk_size`` bytes or spans
+  ``chunk_duration_ns`` of log time (default 0.1 s; :meth:`BagWriter.close_stale_chunk`
+  closes an idle one from a timer), and the library writes into an unbuffered file, so
+  every closed chunk is with the OS at once: a SIGKILL loses only the open chunk, i.e. at
+  most ``chunk_duration_ns`` of messages. ``fdtsmc bag recover`` adds the missing summary.
+* The bag directory: file naming ``<bag>_<i>.mcap``, splits by size or duration, and
+  ``metadata.yaml`` rewritten atomically at open, at every split and at close.
+* Errors a user can act on (disk full, not writable, exists) instead of an OSError.
 No rclpy import.
 """
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Mapping
+from dataclasses import dataclass
 import errno
 import os
 from pathlib import Path
 import threading
 from types import TracebackType
-from typing import Any, BinaryIO
-import zlib
 
+from mcap.writer import CompressionType, Writer
+from mcap.writer import __version__ as MCAP_VERSION
 import yaml
 
-from fdtsmc_ros.bag import mcap_records as rec
 from fdtsmc_ros.bag.errors import (
     BagError,
     BagExistsError,
@@ -36,60 +41,28 @@ from fdtsmc_ros.bag.errors import (
     DiskFullError,
 )
 from fdtsmc_ros.bag.msgdef import full_definition, normalize_type_name, type_hash
+from fdtsmc_ros.bag.rosbag2 import (
+    FileStats,
+    QosError,
+    TopicRecord,
+    build_metadata,
+    parse_qos_profiles,
+    qos_profile,
+    qos_profiles_yaml,
+    write_metadata_yaml,
+)
 
-LIBRARY = 'fdtsmc_ros-bag/0.1'
-ROS_DISTRO = 'jazzy'
-METADATA_VERSION = 9
-COMPRESSIONS = ('zstd', 'lz4', 'none')
-# RMW_DURATION_INFINITE as rosbag2 on Jazzy writes it.
-INFINITE = {'sec': 9223372036, 'nsec': 854775807}
+LIBRARY = f'fdtsmc_ros-bag/0.2 (mcap-python/{MCAP_VERSION})'
+COMPRESSIONS = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
+                'none': CompressionType.NONE}
+CHUNK_SIZE = 256 * 1024
+CHUNK_DURATION_NS = 100_000_000    # a crash loses at most this much of the recording
+WRITER_METADATA = 'fdtsmc_writer'  # MCAP metadata record: the chunk limits, for recovery
 
-
-# --------------------------------------------------------------------------- QoS
-
-def qos_profile(reliability: str = 'reliable', durability: str = 'volatile',
-                history: str = 'keep_last', depth: int = 10,
-                deadline: Mapping[str, int] = INFINITE, lifespan: Mapping[str, int] = INFINITE,
-                liveliness: str = 'automatic',
-                liveliness_lease_duration: Mapping[str, int] = INFINITE,
-                avoid_ros_namespace_conventions: bool = False) -> dict[str, Any]:
-    """One offered QoS profile in rosbag2's version-9 form (policy names, not enum numbers)."""
-    return {
-        'history': history, 'depth': int(depth), 'reliability': reliability,
-        'durability': durability,
-        'deadline': {'sec': int(deadline['sec']), 'nsec': int(deadline['nsec'])},
-        'lifespan': {'sec': int(lifespan['sec']), 'nsec': int(lifespan['nsec'])},
-        'liveliness': liveliness,
-        'liveliness_lease_duration': {'sec': int(liveliness_lease_duration['sec']),
-                                      'nsec': int(liveliness_lease_duration['nsec'])},
-        'avoid_ros_namespace_conventions': bool(avoid_ros_namespace_conventions),
-    }
+__all__ = ['BagWriter', 'McapFile', 'parse_qos_profiles', 'qos_profile', 'qos_profiles_yaml']
 
 
-def qos_profiles_yaml(profiles: Sequence[Mapping[str, Any]]) -> str:
-    """The YAML string rosbag2 stores in the channel's ``offered_qos_profiles`` metadata."""
-    if not profiles:
-        return ''
-    return yaml.safe_dump([dict(p) for p in profiles], sort_keys=False,
-                          default_flow_style=False).rstrip('\n')
-
-
-def parse_qos_profiles(text: str) -> list[dict[str, Any]]:
-    """Inverse of :func:`qos_profiles_yaml`; BagWriteError if it is not a list of mappings."""
-    if not text or not text.strip():
-        return []
-    try:
-        value = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise BagWriteError(f'offered_qos_profiles is not valid YAML: {exc}') from None
-    if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
-        raise BagWriteError('offered_qos_profiles must be a YAML list of QoS mappings')
-    return value
-
-
-# --------------------------------------------------------------------------- one MCAP file
-
-def _io_error(exc: OSError, what: str) -> BagError:
+def io_error(exc: OSError, what: str) -> BagError:
     """Map an OSError to the bag error a user can act on."""
     reason = exc.strerror or str(exc)
     if exc.errno in (errno.ENOSPC, errno.EDQUOT):
@@ -102,243 +75,143 @@ def _io_error(exc: OSError, what: str) -> BagError:
     return BagWriteError(f'I/O error while {what}: {reason}')
 
 
-@dataclass
-class FileStats:
-    """What ``metadata.yaml`` says about one split file."""
+class _UnbufferedSink:
+    """The stream mcap's Writer writes to: every write goes to the OS before it returns.
 
-    path: str
-    message_count: int = 0
-    start: int = 0
-    end: int = 0
-    channel_counts: dict[int, int] = field(default_factory=dict)
+    (Given a raw file, the library would wrap it in a BufferedWriter, and a closed chunk
+    could then sit in a Python buffer when the process is killed.)
+    """
+
+    def __init__(self, path: Path, fsync: bool) -> None:
+        self.raw = open(path, 'xb', buffering=0)  # noqa: SIM115 - closed in close()
+        self.position = 0
+        self.fsync = fsync
+
+    def write(self, data: bytes) -> int:
+        view = memoryview(data)
+        while view:
+            written = self.raw.write(view)
+            view = view[written:]
+        self.position += len(data)
+        return len(data)
+
+    def tell(self) -> int:
+        return self.position
+
+    def flush(self) -> None:
+        if self.fsync:
+            os.fsync(self.raw.fileno())
+
+    def close(self) -> None:
+        self.raw.close()
 
 
-class McapFileWriter:
-    """Writes one complete MCAP file; used by :class:`BagWriter` and by recovery."""
+class McapFile:
+    """One MCAP file through the mcap library, with chunks closed by size or by duration."""
 
-    def __init__(self, path: Path, *, compression: str = 'zstd', chunk_size: int = 256 * 1024,
-                 chunk_duration_ns: int = 1_000_000_000, fsync: bool = False,
+    def __init__(self, path: Path, *, compression: str = 'zstd', chunk_size: int = CHUNK_SIZE,
+                 chunk_duration_ns: int = CHUNK_DURATION_NS, fsync: bool = False,
                  library: str = LIBRARY) -> None:
         if compression not in COMPRESSIONS:
-            raise BagWriteError(f'compression must be one of {COMPRESSIONS}, not {compression!r}')
+            raise BagWriteError(f'compression must be one of {tuple(COMPRESSIONS)}, '
+                                f'not {compression!r}')
         self.path = path
-        self.compression = compression
-        self.chunk_size = max(1024, int(chunk_size))
         self.chunk_duration_ns = int(chunk_duration_ns)
-        self.fsync = fsync
         self.stats = FileStats(path.name)
-        self._schemas: list[bytes] = []
-        self._channels: list[bytes] = []
-        self._chunk_indexes: list[rec.ChunkInfo] = []
-        self._metadata_indexes: list[bytes] = []
-        self._metadata_count = 0
-        self._buf = bytearray()
-        self._index: dict[int, tuple[list[int], list[int]]] = {}
-        self._chunk_start = 0
-        self._chunk_end = 0
-        self._pos = 0
-        self._crc = 0
-        self._compress = _compressor(compression)
+        self.pending = 0                 # messages in the open chunk: lost if killed now
+        self._chunk_first = 0
         try:
-            self._file: BinaryIO = open(path, 'xb')  # noqa: SIM115 - closed in finish()
+            self._sink = _UnbufferedSink(path, fsync)
         except FileExistsError:
             raise BagExistsError(f'{path} exists already; not overwriting it') from None
         except OSError as exc:
-            raise _io_error(exc, f'creating {path}') from None
-        self._emit(rec.MAGIC)
-        self._emit(rec.header('ros2', library))
+            raise io_error(exc, f'creating {path}') from None
+        self._mcap = Writer(self._sink, chunk_size=max(1024, int(chunk_size)),
+                            compression=COMPRESSIONS[compression])
+        self._guard(self._mcap.start, 'ros2', library)
+        self.add_metadata(WRITER_METADATA, {'chunk_size': str(int(chunk_size)),
+                                            'chunk_duration_ns': str(self.chunk_duration_ns)})
+
+    def _guard(self, fn, *args):  # noqa: ANN001, ANN202 - any library call
+        try:
+            return fn(*args)
+        except OSError as exc:
+            raise io_error(exc, f'writing {self.path}') from None
 
     @property
     def size(self) -> int:
-        """Bytes on disk plus the open chunk (uncompressed): the split criterion."""
-        return self._pos + len(self._buf)
+        """Bytes handed to the OS (the open chunk is not counted): the split criterion."""
+        return self._sink.position
 
-    def _emit(self, data: bytes | bytearray) -> None:
+    def add_schema(self, name: str, encoding: str, data: bytes) -> int:
+        return self._guard(self._mcap.register_schema, name, encoding, data)
+
+    def add_channel(self, topic: str, encoding: str, schema_id: int,
+                    metadata: dict[str, str]) -> int:
+        return self._guard(self._mcap.register_channel, topic, encoding, schema_id, metadata)
+
+    def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int,
+                    sequence: int = 0) -> None:
+        """Append one message; the library closes the chunk when full, this when it is old."""
+        before = self._sink.position
         try:
-            self._file.write(data)
+            self._mcap.add_message(channel_id, log_time, data, publish_time, sequence)
         except OSError as exc:
-            raise _io_error(exc, f'writing {self.path}') from None
-        self._pos += len(data)
-        self._crc = zlib.crc32(data, self._crc)
+            raise io_error(exc, f'writing {self.path}') from None
+        self.stats.add(channel_id, log_time)
+        if self._sink.position != before:          # the library closed a chunk (by size)
+            self.pending = 0
+        elif self.pending == 0:
+            self._chunk_first = log_time
+            self.pending = 1
+        else:
+            self.pending += 1
+            if abs(log_time - self._chunk_first) >= self.chunk_duration_ns:
+                self.close_chunk()
 
-    def add_schema(self, schema_id: int, name: str, encoding: str, data: bytes) -> None:
-        record = rec.schema(schema_id, name, encoding, data)
-        self._schemas.append(record)
-        self._emit(record)
-
-    def add_channel(self, channel_id: int, schema_id: int, topic: str, encoding: str,
-                    metadata: dict[str, str]) -> None:
-        record = rec.channel(channel_id, schema_id, topic, encoding, metadata)
-        self._channels.append(record)
-        self._emit(record)
-
-    def add_message(self, channel_id: int, sequence: int, log_time: int, publish_time: int,
-                    data: bytes | bytearray | memoryview) -> None:
-        """Append one message to the open chunk; close the chunk when it is full or old."""
-        buf = self._buf
-        offset = len(buf)
-        if offset == 0:
-            self._chunk_start = self._chunk_end = log_time
-        elif log_time < self._chunk_start:
-            self._chunk_start = log_time
-        elif log_time > self._chunk_end:
-            self._chunk_end = log_time
-        buf += rec.MESSAGE_PREFIX.pack(rec.OP_MESSAGE, rec.MESSAGE_FIXED + len(data),
-                                       channel_id, sequence, log_time, publish_time)
-        buf += data
-        index = self._index.get(channel_id)
-        if index is None:
-            index = self._index[channel_id] = ([], [])
-        index[0].append(log_time)
-        index[1].append(offset)
-        stats = self.stats
-        if stats.message_count == 0:
-            stats.start = stats.end = log_time
-        elif log_time < stats.start:
-            stats.start = log_time
-        elif log_time > stats.end:
-            stats.end = log_time
-        stats.message_count += 1
-        counts = stats.channel_counts
-        counts[channel_id] = counts.get(channel_id, 0) + 1
-        if len(buf) >= self.chunk_size or self._chunk_end - self._chunk_start \
-                >= self.chunk_duration_ns:
-            self.close_chunk()
+    def add_metadata(self, name: str, values: Mapping[str, str]) -> None:
+        """An MCAP metadata record (written at once, outside chunks)."""
+        self._guard(self._mcap.add_metadata, name, dict(values))
 
     def close_chunk(self) -> None:
-        """Compress and write the open chunk and its message indexes, then hand it to the OS."""
-        if not self._buf:
-            return
-        raw = bytes(self._buf)
-        crc = zlib.crc32(raw)
-        data = self._compress(raw)
-        name = '' if self.compression == 'none' else self.compression
-        self.add_raw_chunk(rec.chunk(self._chunk_start, self._chunk_end, len(raw), crc, name,
-                                     data),
-                           self._chunk_start, self._chunk_end, name, len(data), len(raw),
-                           self._index)
-        self._buf = bytearray()
-        self._index = {}
+        """Write the open chunk (if any) now."""
+        if self.pending:
+            self._guard(self._mcap.flush)
+            self.pending = 0
 
-    def add_raw_chunk(self, chunk_record: bytes, start: int, end: int, compression: str,
-                      compressed_size: int, uncompressed_size: int,
-                      index: Mapping[int, tuple[list[int], list[int]]], *,
-                      count: bool = False) -> None:
-        """Write an already framed Chunk record plus message indexes built from ``index``.
+    def chunk_age_ns(self, now_ns: int) -> int:
+        """How long ago (log-time clock) the open chunk started; 0 if none is open."""
+        return now_ns - self._chunk_first if self.pending else 0
 
-        ``count`` adds the chunk's messages to the statistics (recovery copies chunks
-        verbatim; chunks built here were counted message by message).
-        """
-        if count:
-            stats = self.stats
-            for cid, (times, _offsets) in index.items():
-                if not times:
-                    continue
-                first, last = min(times), max(times)
-                if stats.message_count == 0:
-                    stats.start, stats.end = first, last
-                else:
-                    stats.start, stats.end = min(stats.start, first), max(stats.end, last)
-                stats.message_count += len(times)
-                stats.channel_counts[cid] = stats.channel_counts.get(cid, 0) + len(times)
-        info = rec.ChunkInfo(start, end, self._pos, len(chunk_record), {}, 0, compression,
-                             compressed_size, uncompressed_size)
-        self._emit(chunk_record)
-        index_start = self._pos
-        for cid in sorted(index):
-            times, offsets = index[cid]
-            info.message_index_offsets[cid] = self._pos
-            self._emit(rec.message_index(cid, times, offsets))
-        info.message_index_length = self._pos - index_start
-        self._chunk_indexes.append(info)
-        self.flush()
-
-    def flush(self) -> None:
-        try:
-            self._file.flush()
-            if self.fsync:
-                os.fsync(self._file.fileno())
-        except OSError as exc:
-            raise _io_error(exc, f'writing {self.path}') from None
-
-    def add_metadata(self, name: str, values: dict[str, str]) -> None:
-        self.close_chunk()
-        offset = self._pos
-        record = rec.metadata(name, values)
-        self._emit(record)
-        self._metadata_indexes.append(rec.metadata_index(offset, len(record), name))
-        self._metadata_count += 1
-
-    def finish(self) -> None:
-        """Close the last chunk, write Data End, the summary and the footer, close the file."""
+    def finish(self, metadata: Mapping[str, str] | None = None) -> None:
+        """Close the last chunk, add the ``rosbag2`` record, the summary and the footer."""
         try:
             self.close_chunk()
-            self._emit(rec.data_end(self._crc))
-            summary_start = self._pos
-            parts: list[bytes] = []
-            offsets: list[bytes] = []
-            position = summary_start
-
-            def group(opcode: int, records: list[bytes]) -> None:
-                nonlocal position
-                if not records:
-                    return
-                length = sum(len(r) for r in records)
-                parts.extend(records)
-                offsets.append(rec.summary_offset(opcode, position, length))
-                position += length
-
-            stats = self.stats
-            group(rec.OP_SCHEMA, self._schemas)
-            group(rec.OP_CHANNEL, self._channels)
-            group(rec.OP_STATISTICS, [rec.statistics(rec.Statistics(
-                stats.message_count, len(self._schemas), len(self._channels), 0,
-                self._metadata_count, len(self._chunk_indexes), stats.start, stats.end,
-                dict(stats.channel_counts)))])
-            group(rec.OP_CHUNK_INDEX, [rec.chunk_index(c) for c in self._chunk_indexes])
-            group(rec.OP_METADATA_INDEX, self._metadata_indexes)
-            summary_offset_start = position
-            summary = b''.join(parts) + b''.join(offsets)
-            crc = zlib.crc32(summary)
-            crc = zlib.crc32(rec.footer_prefix(summary_start, summary_offset_start), crc)
-            self._emit(summary)
-            self._emit(rec.footer(summary_start, summary_offset_start, crc))
-            self._emit(rec.MAGIC)
-            self.flush()
+            if metadata is not None:
+                self.add_metadata('rosbag2', metadata)
+            self._guard(self._mcap.finish)
+            self._guard(self._sink.flush)
         finally:
             self.abandon()
 
     def abandon(self) -> None:
         """Close the file without a summary (after an error); it stays recoverable."""
         try:
-            self._file.close()
+            self._sink.close()
         except OSError:
             pass
 
 
-def _compressor(name: str):  # noqa: ANN202 - a bytes -> bytes callable
-    if name == 'zstd':
-        import zstandard
-        return zstandard.ZstdCompressor(level=1).compress
-    if name == 'lz4':
-        import lz4.frame
-        return lz4.frame.compress
-    return bytes
-
-
-# --------------------------------------------------------------------------- the bag
-
 @dataclass
 class TopicEntry:
-    """One recorded topic: its metadata.yaml fields and its MCAP ids."""
+    """One recorded topic: its metadata.yaml fields and its ids in the current file."""
 
     name: str
     type: str
     qos_yaml: str
     type_hash: str
     definition: str
-    channel_id: int
-    schema_id: int
+    channel_id: int = 0
     message_count: int = 0
     sequence: int = 0
 
@@ -352,11 +225,12 @@ class BagWriter:
     """
 
     def __init__(self, path: str | os.PathLike[str], *, compression: str = 'zstd',
-                 chunk_size: int = 256 * 1024, chunk_duration_ns: int = 1_000_000_000,
+                 chunk_size: int = CHUNK_SIZE, chunk_duration_ns: int = CHUNK_DURATION_NS,
                  max_file_size: int = 0, max_file_duration_ns: int = 0, fsync: bool = False,
                  custom_data: Mapping[str, str] | None = None) -> None:
         if compression not in COMPRESSIONS:
-            raise BagWriteError(f'compression must be one of {COMPRESSIONS}, not {compression!r}')
+            raise BagWriteError(f'compression must be one of {tuple(COMPRESSIONS)}, '
+                                f'not {compression!r}')
         self.path = Path(path)
         self.compression = compression
         self.chunk_size = int(chunk_size)
@@ -369,9 +243,8 @@ class BagWriter:
         self.fsync = fsync
         self.custom_data = dict(custom_data or {})
         self.topics: dict[str, TopicEntry] = {}
-        self._schema_ids: dict[str, int] = {}
         self._files: list[FileStats] = []
-        self._file: McapFileWriter | None = None
+        self._file: McapFile | None = None
         self._lock = threading.Lock()
         self._failed: BagError | None = None
         self._closed = False
@@ -394,31 +267,30 @@ class BagWriter:
         except BagError:
             raise
         except OSError as exc:
-            raise _io_error(exc, f'creating bag directory {path}') from None
+            raise io_error(exc, f'creating bag directory {path}') from None
         if not os.access(path, os.W_OK | os.X_OK):
             raise BagPathError(f'bag directory {path} is not writable')
 
     def _start_file(self) -> None:
         name = f'{self.path.name}_{len(self._files)}.mcap'
-        writer = McapFileWriter(self.path / name, compression=self.compression,
-                                chunk_size=self.chunk_size,
-                                chunk_duration_ns=self.chunk_duration_ns, fsync=self.fsync)
-        written: set[int] = set()
+        file = McapFile(self.path / name, compression=self.compression,
+                        chunk_size=self.chunk_size, chunk_duration_ns=self.chunk_duration_ns,
+                        fsync=self.fsync)
+        schemas: dict[str, int] = {}
         for topic in self.topics.values():
-            if topic.schema_id not in written:
-                writer.add_schema(topic.schema_id, topic.type, 'ros2msg',
-                                  topic.definition.encode())
-                written.add(topic.schema_id)
-            writer.add_channel(topic.channel_id, topic.schema_id, topic.name, 'cdr',
-                               self._channel_metadata(topic))
-        writer.flush()
-        self._file = writer
-        self._files.append(writer.stats)
+            self._declare(file, topic, schemas)
+        self._file = file
+        self._schema_ids = schemas
+        self._files.append(file.stats)
         self._write_metadata_yaml()
 
     @staticmethod
-    def _channel_metadata(topic: TopicEntry) -> dict[str, str]:
-        return {'offered_qos_profiles': topic.qos_yaml, 'topic_type_hash': topic.type_hash}
+    def _declare(file: McapFile, topic: TopicEntry, schemas: dict[str, int]) -> None:
+        if topic.type not in schemas:
+            schemas[topic.type] = file.add_schema(topic.type, 'ros2msg',
+                                                  topic.definition.encode())
+        topic.channel_id = file.add_channel(topic.name, 'cdr', schemas[topic.type], {
+            'offered_qos_profiles': topic.qos_yaml, 'topic_type_hash': topic.type_hash})
 
     def add_topic(self, name: str, type_name: str, qos_profiles_yaml: str = '', *,
                   definition: str | None = None, type_description_hash: str | None = None
@@ -439,26 +311,21 @@ class BagWriter:
                     raise BagWriteError(f'topic {name} already recorded as {known.type}, '
                                         f'cannot add it again as {msgtype}')
                 return
-            parse_qos_profiles(qos_profiles_yaml)
+            try:
+                parse_qos_profiles(qos_profiles_yaml)
+            except QosError as exc:
+                raise BagWriteError(str(exc)) from None
             text = full_definition(msgtype) if definition is None else definition
             digest = type_hash(msgtype) if type_description_hash is None \
                 else type_description_hash
-            new_schema = msgtype not in self._schema_ids
-            if new_schema:
-                self._schema_ids[msgtype] = len(self._schema_ids) + 1
-            topic = TopicEntry(name, msgtype, qos_profiles_yaml, digest, text,
-                               len(self.topics) + 1, self._schema_ids[msgtype])
-            self.topics[name] = topic
+            topic = TopicEntry(name, msgtype, qos_profiles_yaml, digest, text)
             assert self._file is not None
             try:
-                if new_schema:
-                    self._file.add_schema(topic.schema_id, msgtype, 'ros2msg', text.encode())
-                self._file.add_channel(topic.channel_id, topic.schema_id, name, 'cdr',
-                                       self._channel_metadata(topic))
-                self._file.flush()
+                self._declare(self._file, topic, self._schema_ids)
             except BagError as exc:
                 self._failed = exc
                 raise
+            self.topics[name] = topic
 
     # ----------------------------------------------------------------- writing
 
@@ -478,9 +345,9 @@ class BagWriter:
                 if self.max_file_duration_ns and file.stats.message_count and \
                         log_time_ns - file.stats.start >= self.max_file_duration_ns:
                     file = self._split()
-                file.add_message(entry.channel_id, entry.sequence, log_time_ns,
+                file.add_message(entry.channel_id, log_time_ns, data,
                                  log_time_ns if publish_time_ns is None else publish_time_ns,
-                                 data)
+                                 entry.sequence)
                 entry.sequence += 1
                 entry.message_count += 1
                 if self.max_file_size and file.size >= self.max_file_size:
@@ -490,7 +357,7 @@ class BagWriter:
                 raise
 
     def flush(self) -> None:
-        """Close the open chunk now (e.g. from a 1 s timer) so a crash loses nothing older."""
+        """Close the open chunk now, so a crash loses nothing older."""
         with self._lock:
             self._check_usable()
             assert self._file is not None
@@ -500,17 +367,39 @@ class BagWriter:
                 self._failed = exc
                 raise
 
-    def _split(self) -> McapFileWriter:
+    def close_stale_chunk(self, now_ns: int) -> bool:
+        """Close the open chunk if it started ``chunk_duration_ns`` or more before ``now_ns``.
+
+        A chunk otherwise closes only when a message arrives; a timer calling this bounds
+        the loss of a recorder whose topics went quiet. True if a chunk was closed.
+        """
+        with self._lock:
+            if self._failed is not None or self._closed or self._file is None:
+                return False
+            if self._file.chunk_age_ns(now_ns) < self.chunk_duration_ns:
+                return False
+            try:
+                self._file.close_chunk()
+            except BagError as exc:
+                self._failed = exc
+                raise
+            return True
+
+    @property
+    def pending_messages(self) -> int:
+        """Messages in the open chunk: what a SIGKILL right now would lose."""
+        return self._file.pending if self._file is not None else 0
+
+    def _split(self) -> McapFile:
         assert self._file is not None
         self._finish_file(self._file)
         self._start_file()
         assert self._file is not None
         return self._file
 
-    def _finish_file(self, file: McapFileWriter) -> None:
-        file.add_metadata('rosbag2', {'serialized_metadata': yaml.safe_dump(
+    def _finish_file(self, file: McapFile) -> None:
+        file.finish({'serialized_metadata': yaml.safe_dump(
             self._metadata()['rosbag2_bagfile_information'], sort_keys=False)})
-        file.finish()
 
     def _check_usable(self) -> None:
         if self._failed is not None:
@@ -528,14 +417,16 @@ class BagWriter:
     def files(self) -> list[Path]:
         return [self.path / f.path for f in self._files]
 
-    def _metadata(self) -> dict[str, Any]:
-        return build_metadata(self.path, [
-            (t.name, t.type, t.qos_yaml, t.type_hash, t.message_count)
-            for t in self.topics.values()], self._files,
-            compression=self.compression, custom_data=self.custom_data)
+    def _metadata(self) -> dict:
+        return build_metadata([TopicRecord(t.name, t.type, t.qos_yaml, t.type_hash,
+                                           t.message_count) for t in self.topics.values()],
+                              self._files, custom_data=self.custom_data)
 
     def _write_metadata_yaml(self) -> None:
-        write_metadata_yaml(self.path, self._metadata())
+        try:
+            write_metadata_yaml(self.path, self._metadata())
+        except OSError as exc:
+            raise io_error(exc, f'writing {self.path / "metadata.yaml"}') from None
 
     # ----------------------------------------------------------------- closing
 
@@ -579,52 +470,3 @@ class BagWriter:
                 self.close()
             except BagError:
                 pass
-
-
-def build_metadata(path: Path, topics: Sequence[tuple[str, str, str, str, int]],
-                   files: Sequence[FileStats], *, compression: str = 'zstd',
-                   custom_data: Mapping[str, str] | None = None) -> dict[str, Any]:
-    """The ``metadata.yaml`` mapping rosbag2 Jazzy writes (key order as it writes them).
-
-    ``topics`` are (name, type, qos YAML, type hash, count). Chunk compression is internal
-    to MCAP, so ``compression_format``/``compression_mode`` stay empty as with
-    ``ros2 bag record -s mcap --storage-preset-profile zstd_fast``.
-    """
-    del path, compression
-    counted = [f for f in files if f.message_count]
-    start = min((f.start for f in counted), default=0)
-    end = max((f.end for f in counted), default=0)
-    info: dict[str, Any] = {
-        'version': METADATA_VERSION,
-        'storage_identifier': 'mcap',
-        'duration': {'nanoseconds': end - start},
-        'starting_time': {'nanoseconds_since_epoch': start},
-        'message_count': sum(f.message_count for f in files),
-        'topics_with_message_count': [
-            {'topic_metadata': {'name': name, 'type': msgtype, 'serialization_format': 'cdr',
-                                'offered_qos_profiles': parse_qos_profiles(qos),
-                                'type_description_hash': digest},
-             'message_count': count}
-            for name, msgtype, qos, digest, count in topics],
-        'compression_format': '',
-        'compression_mode': '',
-        'relative_file_paths': [f.path for f in files],
-        'files': [{'path': f.path,
-                   'starting_time': {'nanoseconds_since_epoch': f.start},
-                   'duration': {'nanoseconds': f.end - f.start},
-                   'message_count': f.message_count} for f in files],
-        'custom_data': dict(custom_data) if custom_data else None,
-        'ros_distro': ROS_DISTRO,
-    }
-    return {'rosbag2_bagfile_information': info}
-
-
-def write_metadata_yaml(path: Path, metadata: Mapping[str, Any]) -> None:
-    """Atomically replace ``path/metadata.yaml`` (a crash never leaves half a file)."""
-    target = path / 'metadata.yaml'
-    tmp = path / '.metadata.yaml.tmp'
-    try:
-        tmp.write_text(yaml.safe_dump(dict(metadata), sort_keys=False), encoding='utf-8')
-        os.replace(tmp, target)
-    except OSError as exc:
-        raise _io_error(exc, f'writing {target}') from None

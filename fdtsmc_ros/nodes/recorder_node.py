@@ -5,7 +5,9 @@ Subscriptions are raw (``raw=True``): the CDR bytes rclpy receives go straight i
 graph; each is subscribed with a QoS compatible with its publishers (reliable only if all
 of them are) and a deep queue, and their offered QoS profiles go into the metadata, as
 ``ros2 bag record`` does. SIGINT/SIGTERM finalise the bag; a crash leaves every complete
-chunk readable (``fdtsmc bag recover``).
+chunk readable (``fdtsmc bag recover``), and a chunk closes after ``chunk_duration`` seconds
+(by message time, and by a timer when the topics go quiet), so a SIGKILL loses at most that
+much of the recording.
 """
 from __future__ import annotations
 
@@ -18,7 +20,8 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from fdtsmc_ros.bag.errors import BagError
-from fdtsmc_ros.bag.writer import BagWriter, qos_profile, qos_profiles_yaml
+from fdtsmc_ros.bag.rosbag2 import qos_profile, qos_profiles_yaml
+from fdtsmc_ros.bag.writer import BagWriter
 from fdtsmc_ros.nodes.common import StartupError, declare, node_main, run
 
 NODE_NAME = 'mcap_recorder'
@@ -31,6 +34,8 @@ PARAMS = {
     'compression': ('zstd', 'chunk compression: zstd, lz4 or none'),
     'max_bag_size': (0, 'split files at this many bytes (0: never)'),
     'max_bag_duration': (0.0, 'split files after this many seconds (0: never)'),
+    'chunk_duration': (0.1, 'close a chunk once it spans this many seconds: the most a crash '
+                       'of the recorder can lose, s'),
     'queue_depth': (1000, 'subscription queue depth per topic'),
     'discovery_period': (0.2, 'how often to look for the topics on the graph, s'),
 }
@@ -50,11 +55,15 @@ class RecorderNode(Node):
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
         v = {k: declare(self, k, d, text, read_only=True) for k, (d, text) in PARAMS.items()}
+        if not 0.0 < float(v['chunk_duration']) <= 60.0:
+            raise StartupError(f"{NODE_NAME}: bad parameter: chunk_duration must be in (0, 60] s, "
+                               f"not {v['chunk_duration']}")
         output = v['output'] or datetime.now().strftime('rosbag2_%Y_%m_%d-%H_%M_%S')
         try:
             self.writer = BagWriter(output, compression=v['compression'],
                                     max_file_size=int(v['max_bag_size']),
-                                    max_file_duration_ns=int(v['max_bag_duration'] * 1e9))
+                                    max_file_duration_ns=int(v['max_bag_duration'] * 1e9),
+                                    chunk_duration_ns=int(v['chunk_duration'] * 1e9))
         except BagError as exc:
             raise StartupError(f'{NODE_NAME}: {exc}') from exc
         self.wanted = list(v['topics'])
@@ -64,9 +73,9 @@ class RecorderNode(Node):
         self.failed: str | None = None
         self._now_ns = time.time_ns
         self.create_timer(float(v['discovery_period']), self._discover)
-        # A chunk closes only when a message arrives after its duration; flushing once a
-        # second bounds what a crash of an idle recorder can lose.
-        self.create_timer(1.0, self._flush)
+        # A chunk closes by duration only when a message arrives; this timer closes one
+        # whose topics went quiet, so the bound holds for an idle recorder too.
+        self.create_timer(max(0.01, float(v['chunk_duration']) / 2), self._close_stale)
         self._discover()
         self.get_logger().info(f'recording {self.wanted} to {self.writer.path}')
 
@@ -130,9 +139,9 @@ class RecorderNode(Node):
                     self.failed = f'recording stopped: {exc}'
         return on_message
 
-    def _flush(self) -> None:
+    def _close_stale(self) -> None:
         try:
-            self.writer.flush()
+            self.writer.close_stale_chunk(self._now_ns())
         except BagError as exc:
             if self.failed is None:
                 self.failed = f'recording stopped: {exc}'
