@@ -17,8 +17,8 @@ from fdtsmc_ros.bag.errors import (
     MissingTopicError,
     UnsupportedEncodingError,
 )
-from fdtsmc_ros.bag.msgdef import full_definition
 from fdtsmc_ros.bag.info import info_text
+from fdtsmc_ros.bag.msgdef import full_definition
 from fdtsmc_ros.bag.reader import BagReader
 from fdtsmc_ros.bag.writer import BagWriter, qos_profile, qos_profiles_yaml
 

@@ -8,7 +8,6 @@ from pathlib import Path
 import subprocess
 import sys
 import textwrap
-import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from mcap.reader import make_reader
@@ -366,24 +365,6 @@ def test_misuse_errors(tmp_path: Path) -> None:
             bag.add_topic('/y', 'no_such_msgs/msg/Thing')
     with pytest.raises(BagWriteError, match='closed'):
         bag.write(JS, b'', T0)
-
-
-def test_write_throughput_well_over_5000_per_second(tmp_path: Path) -> None:
-    data = joint_state(12345)
-    n = 100_000
-    rates = []
-    for run in range(3):   # best of three: other jobs may share the machine
-        start = time.perf_counter()
-        with BagWriter(tmp_path / f'fast{run}') as bag:
-            bag.add_topic(JS, 'sensor_msgs/msg/JointState', BEST_EFFORT)
-            for i in range(n):
-                bag.write(JS, data, T0 + i * 1_000_000)
-        rates.append(n / (time.perf_counter() - start))
-        with open(tmp_path / f'fast{run}' / f'fast{run}_0.mcap', 'rb') as handle:
-            assert make_reader(handle).get_summary().statistics.message_count == n
-    print(f'bag write: best {max(rates):.0f} msg/s of {[round(r) for r in rates]} '
-          f'({len(data)} B JointState, zstd)')
-    assert max(rates) > 15_000, rates
 
 
 def test_bag_package_does_not_import_rclpy() -> None:

@@ -1,0 +1,139 @@
+"""Bag writer and reader throughput on this machine, for ``fdtsmc bench``.
+
+The recorder must keep up with 20,000 msg/s (what its subscriptions deliver); this measures
+how far above that the writing path is: the bare ``mcap.writer.Writer`` (the library alone)
+and :class:`~fdtsmc_ros.bag.writer.BagWriter` over it (chunk closing by time, statistics,
+metadata.yaml), with small JointState messages, zstd chunks. Every bag written is read back
+by the mcap library's reader and must hold every message. No rclpy import: the message is
+fixed CDR bytes of a two-joint JointState.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+import sys
+import tempfile
+import time
+
+from mcap.reader import make_reader
+from mcap.writer import CompressionType, Writer
+
+from fdtsmc_ros.bag.reader import BagReader
+from fdtsmc_ros.bag.writer import BagWriter
+
+TOPIC = '/joint_states'
+TYPE = 'sensor_msgs/msg/JointState'
+T0 = 1_700_000_000_000_000_000
+REQUIRED_MSGS_PER_S = 20_000
+
+
+def joint_state_cdr(i: int) -> bytes:
+    """CDR of JointState(stamp, name=[slider_to_cart, cart_to_pole], 2 positions, 2 velocities)."""
+    import struct
+    names = (b'slider_to_cart\x00', b'cart_to_pole\x00')
+    out = bytearray(b'\x00\x01\x00\x00')                       # CDR little endian header
+    out += struct.pack('<iI', 1_700_000_000 + i // 1000, (i % 1000) * 1_000_000)
+    out += struct.pack('<I', 1) + b'\x00' + b'\x00' * 3          # frame_id '' + pad
+    out += struct.pack('<I', 2)
+    for name in names:
+        while (len(out) - 4) % 4:
+            out += b'\x00'
+        out += struct.pack('<I', len(name)) + name
+    for values in ((0.001 * i, 0.01), (0.5, -0.25), ()):
+        while (len(out) - 4) % 4:
+            out += b'\x00'
+        out += struct.pack('<I', len(values))
+        if values:
+            while (len(out) - 4) % 8:
+                out += b'\x00'
+            out += struct.pack(f'<{len(values)}d', *values)
+    return bytes(out)
+
+
+def _count(file: Path) -> int:
+    with open(file, 'rb') as handle:
+        summary = make_reader(handle).get_summary()
+    return summary.statistics.message_count if summary and summary.statistics else 0
+
+
+def _bare_library(path: Path, data: bytes, n: int) -> float:
+    start = time.perf_counter()
+    with open(path, 'wb') as handle:
+        writer = Writer(handle, chunk_size=256 * 1024, compression=CompressionType.ZSTD)
+        writer.start(profile='ros2', library='bench')
+        schema = writer.register_schema(TYPE, 'ros2msg', b'')
+        channel = writer.register_channel(TOPIC, 'cdr', schema)
+        for i in range(n):
+            t = T0 + i * 50_000
+            writer.add_message(channel, t, data, t, i)
+        writer.finish()
+    rate = n / (time.perf_counter() - start)
+    if _count(path) != n:
+        raise RuntimeError(f'{path}: the mcap reader does not find all {n} messages')
+    return rate
+
+
+def _bag_writer(path: Path, data: bytes, n: int) -> tuple[float, int]:
+    start = time.perf_counter()
+    with BagWriter(path) as bag:
+        bag.add_topic(TOPIC, TYPE)
+        write = bag.write
+        for i in range(n):
+            write(TOPIC, data, T0 + i * 50_000)      # 20 kHz of log time: 0.1 s chunks
+    rate = n / (time.perf_counter() - start)
+    file = path / f'{path.name}_0.mcap'
+    if _count(file) != n:
+        raise RuntimeError(f'{file}: the mcap reader does not find all {n} messages')
+    return rate, file.stat().st_size
+
+
+def _bag_reader(path: Path, n: int) -> float:
+    start = time.perf_counter()
+    with BagReader(path) as bag:
+        got = sum(1 for _ in bag.messages())
+    if got != n:
+        raise RuntimeError(f'{path}: BagReader read {got} of {n} messages')
+    return n / (time.perf_counter() - start)
+
+
+def measure(quick: bool = False) -> dict:
+    """Writer and reader msg/s (best of the runs), bytes per message, and the 20k target.
+
+    ``quick``: 20,000 messages once (about a second); else 200,000 messages, best of 3.
+    """
+    n, runs = (20_000, 1) if quick else (200_000, 3)
+    data = joint_state_cdr(12345)
+    library, ours, reading = [], [], []
+    size = 0
+    with tempfile.TemporaryDirectory(prefix='fdtsmc-bag-bench-') as tmp:
+        root = Path(tmp)
+        for run in range(runs):
+            library.append(_bare_library(root / f'lib{run}.mcap', data, n))
+            rate, size = _bag_writer(root / f'bag{run}', data, n)
+            ours.append(rate)
+            reading.append(_bag_reader(root / f'bag{run}', n))
+    return {
+        'messages': n,
+        'runs': runs,
+        'message_bytes': len(data),
+        'mcap_writer_msgs_per_s': round(max(library)),
+        'bag_writer_msgs_per_s': round(max(ours)),
+        'bag_reader_msgs_per_s': round(max(reading)),
+        'bytes_per_message_on_disk': round(size / n, 1),
+        'required_msgs_per_s': REQUIRED_MSGS_PER_S,
+        'bag_writer_margin': round(max(ours) / REQUIRED_MSGS_PER_S, 1),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog='python -m fdtsmc_ros.bag.throughput',
+                                     description=__doc__.splitlines()[0])
+    parser.add_argument('--quick', action='store_true', help='20,000 messages, one run')
+    args = parser.parse_args(argv)
+    print(json.dumps(measure(args.quick), indent=2))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
