@@ -3,16 +3,22 @@ from __future__ import annotations
 
 from pathlib import Path
 import signal
+import time
 
+from builtin_interfaces.msg import Time
 from mcap_ros2.reader import read_ros2_messages
 import pytest
 from rosbags.highlevel import AnyReader
 from rosproc import RECORDER, NodeProcess, spin_for, spin_until
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
+from visualization_msgs.msg import MarkerArray
 import yaml
 
+from fdtsmc_ros.bag.recover import recover
+from fdtsmc_ros.core.names import MARKER_FRAME, MARKERS_TOPIC
 from fdtsmc_ros.nodes.common import reliable_qos, sensor_qos
+from fdtsmc_ros.nodes.markers import make_marker_array
 
 
 @pytest.mark.parametrize('sig,n', [(signal.SIGINT, 2000), (signal.SIGTERM, 500)])
@@ -68,3 +74,70 @@ def test_recorder_is_lossless_and_finalised_on_signal(ros_node, tmp_path: Path, 
     assert len(files) == 1
     seen = [(m.channel.topic, m.schema.name) for m in read_ros2_messages(str(files[0]))]
     assert seen.count(('/joint_states', 'sensor_msgs/msg/JointState')) == n
+
+
+def test_sigkill_at_5000_per_second_loses_at_most_the_open_chunk(ros_node, tmp_path: Path):
+    """Kill the recorder mid-stream: it keeps an unbroken beginning and loses only the end.
+
+    The end lost is a fraction of a second (the 0.1 s open chunk plus the delivery lag),
+    and recovery reports it.
+    """
+    bag = tmp_path / 'killed'
+    rec = NodeProcess(RECORDER, ['-p', f'output:={bag}', '-p', 'topics:=[/joint_states]'])
+    js = ros_node.create_publisher(JointState, '/joint_states', reliable_qos(1000))
+    assert spin_until(ros_node, lambda: js.get_subscription_count() > 0, 20), rec.output()
+    spin_for(ros_node, 0.5)
+    rate, n = 5000, 12_500
+    msg = JointState()
+    msg.name = ['slider_to_cart', 'cart_to_pole']
+    msg.position = [0.0, 0.0]
+    sent = []
+    start = time.perf_counter()
+    for k in range(n):
+        while time.perf_counter() < start + k / rate:
+            pass
+        msg.header.stamp.sec, msg.header.stamp.nanosec = k // 1000, (k % 1000) * 1_000_000
+        js.publish(msg)
+        sent.append(time.perf_counter())
+    killed_at = time.perf_counter()
+    rec.stop(signal.SIGKILL)
+    report = recover(bag)
+    text = str(report)
+    kept = []
+    with AnyReader([bag]) as reader:
+        for conn, _t, raw in reader.messages():
+            m = reader.deserialize(raw, conn.msgtype)
+            kept.append(m.header.stamp.sec * 1000 + m.header.stamp.nanosec // 1_000_000)
+    assert kept == list(range(len(kept)))          # an unbroken prefix: nothing lost inside
+    lost_s = killed_at - sent[len(kept) - 1]
+    print(f'\nSIGKILL at {rate} msg/s after {n} messages: kept {len(kept)}, lost {n - len(kept)} '
+          f'({lost_s:.3f} s of the stream); recover: {text}')
+    assert report.messages_kept == len(kept) > n // 2
+    assert "lost: the writer's open chunk, never written (up to 0.1 s" in text
+    assert lost_s < 0.3
+
+
+def test_markers_are_recorded_and_read_back_by_rosbags(ros_node, tmp_path: Path):
+    bag = tmp_path / 'markers'
+    rec = NodeProcess(RECORDER, ['-p', f'output:={bag}', '-p', f'topics:=[{MARKERS_TOPIC}]'])
+    pub = ros_node.create_publisher(MarkerArray, MARKERS_TOPIC, reliable_qos(10))
+    assert spin_until(ros_node, lambda: pub.get_subscription_count() > 0, 20), rec.output()
+    spin_for(ros_node, 0.3)
+    for k in range(20):
+        pub.publish(make_marker_array(0.01 * k, -0.1 + 0.01 * k, float(k), Time(sec=k), L=0.5,
+                                      track_half_length=0.4))
+        spin_for(ros_node, 0.01)
+    spin_for(ros_node, 0.5)
+    assert rec.stop(signal.SIGINT) == 0, rec.output()
+    arrays = []
+    with AnyReader([bag]) as reader:
+        for conn, _t, raw in reader.messages():
+            assert conn.msgtype == 'visualization_msgs/msg/MarkerArray'
+            arrays.append(reader.deserialize(raw, conn.msgtype))
+    assert len(arrays) == 20
+    last = arrays[-1].markers
+    assert [(m.ns, m.id, m.type) for m in last] == [('cartpole', 0, 1), ('cartpole', 1, 1),
+                                                   ('cartpole', 2, 3), ('cartpole', 3, 0)]
+    assert {m.header.frame_id for m in last} == {MARKER_FRAME}
+    assert last[1].pose.position.x == pytest.approx(-0.1 + 0.19)     # the cart
+    assert last[0].header.stamp.sec == 19
