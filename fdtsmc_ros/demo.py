@@ -1,10 +1,14 @@
-"""``fdtsmc demo``: the paper's cart-pole case as three ROS 2 processes, with live progress.
+"""``fdtsmc demo``: the cart-pole on ROS 2 as three processes, with live progress and a verdict.
 
 sim_node, controller_node and recorder_node start as separate processes with one params
-file (default config/cartpole_sim.yaml: the paper's x0 = [-pi/6, 0, 0, 0], seeded
-disturbances, 500 count/rev encoders, printed FDTSMC12 gains at 500 Hz). This process
-watches the controller's status and the sim's ground truth, prints a progress line, then a
-summary, and leaves the bag and a PNG plot behind.
+file. Two cases (``demo_cases``): by default the rig case, the shipped rig defaults
+(config/rig.yaml) on the realistic sim plant (``core.family.realistic_rig``: friction,
+actuator delay and lag, off-centre encoder zeros, the law's model the nominal Table 1 one),
+the pole starting inside the engage window; ``--paper`` the paper's printed case
+(config/cartpole_sim.yaml). This process watches the controller's status, its effort and
+the sim's ground truth, prints a progress line, then a summary that names the case and
+says whether its goal was met (the rig case: tight over the last seconds), and leaves the
+bag, the params file that ran and a PNG plot behind.
 """
 from __future__ import annotations
 
@@ -18,17 +22,34 @@ import time
 import numpy as np
 
 from fdtsmc_ros.core.joints import STATUS_FIELDS
-from fdtsmc_ros.core.metrics import settle_time
+from fdtsmc_ros.core.metrics import RIG_GOAL, settle_time
+from fdtsmc_ros.demo_cases import (
+    PAPER_POLE_RAD,
+    PAPER_WINDOW_S,
+    RIG_CASES,
+    DemoCase,
+    paper_case,
+    params_case,
+    pole_step,
+    rig_case,
+)
 from fdtsmc_ros.procs import start_node
-from fdtsmc_ros.resources import config_file
 
 F = {name: i for i, name in enumerate(STATUS_FIELDS)}
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--duration', type=float, default=20.0, help='seconds of closed loop (20)')
-    p.add_argument('--params', default=None,
-                   help='params file for all three nodes (default config/cartpole_sim.yaml)')
+    which = p.add_mutually_exclusive_group()
+    which.add_argument('--paper', action='store_true',
+                       help="the paper's printed case (config/cartpole_sim.yaml: FDTSMC12 on "
+                            'first differences at 500 Hz, x0 = [-pi/6, 0, 0, 0], disturbances) '
+                            'instead of the rig case')
+    which.add_argument('--rig', choices=RIG_CASES, default='realistic',
+                       help='the sim plant of the rig case: realistic (default; '
+                            "core.family.realistic_rig) or worst (the family's worst corner)")
+    which.add_argument('--params', default=None,
+                       help='your own params file for all three nodes')
     p.add_argument('--bag', default=None,
                    help='bag directory to record (default out/demo_<time>/bag)')
     p.add_argument('--out', default=None, help='directory for the plot and logs '
@@ -36,13 +57,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--no-record', action='store_true', help='do not start the recorder')
 
 
+def choose_case(args: argparse.Namespace, out: Path) -> DemoCase:
+    if args.params:
+        return params_case(Path(args.params))
+    if args.paper:
+        return paper_case()
+    return rig_case(args.rig, out)
+
+
 def run(args: argparse.Namespace) -> int:
     if args.duration <= 0:
         print('error: --duration must be > 0', file=sys.stderr)
         return 2
-    params = Path(args.params) if args.params else config_file('cartpole_sim')
-    if not params.is_file():
-        print(f'error: params file {params} not found', file=sys.stderr)
+    if args.params and not Path(args.params).is_file():
+        print(f'error: params file {args.params} not found', file=sys.stderr)
         return 2
     stamp = datetime.now().strftime('%Y%m%d-%H%M%S')
     bag = Path(args.bag) if args.bag else Path('out') / f'demo_{stamp}' / 'bag'
@@ -51,6 +79,7 @@ def run(args: argparse.Namespace) -> int:
         print(f'error: {bag} exists and is not empty; choose another --bag', file=sys.stderr)
         return 2
     out.mkdir(parents=True, exist_ok=True)
+    case = choose_case(args, out)
     import rclpy  # here, so that `fdtsmc paper` and --help never load ROS
 
     from fdtsmc_ros.nodes.demo_monitor import Monitor
@@ -59,15 +88,16 @@ def run(args: argparse.Namespace) -> int:
     children = []
     code = 0
     try:
-        base = ['--params-file', str(params)]
+        base = ['--params-file', str(case.params)]
         if not args.no_record:
             children.append(start_node('recorder_node', base + ['-p', f'output:={bag}'], out))
         children.append(start_node('controller_node', base, out))
         wait = 1 if args.no_record else 2  # controller (and recorder) on /joint_states
         children.append(start_node('sim_node', base + ['-p', f'wait_for_subscribers:={wait}'],
                                    out))
+        print(f'demo: {case.title}', flush=True)
         print(f'demo: sim, controller{"" if args.no_record else ", recorder"} started '
-              f'({params.name}); logs in {out}', flush=True)
+              f'({case.params}); logs in {out}', flush=True)
         code = _watch(monitor, children, args.duration)
     except KeyboardInterrupt:
         print('\ninterrupted: stopping the nodes', file=sys.stderr)
@@ -83,11 +113,13 @@ def run(args: argparse.Namespace) -> int:
         monitor.destroy_node()
         rclpy.shutdown()
     if monitor.status:
-        summary = summarise(monitor)
-        print(summary_text(summary))
+        summary = summarise(monitor, case)
+        print(summary_text(summary, case))
         plot = out / 'demo.png'
-        plot_run(monitor, plot)
+        plot_run(monitor, plot, case)
         print(f'plot: {plot}')
+        if code == 0 and not summary.get('goal_met'):
+            code = 1
     if not args.no_record and (bag / 'metadata.yaml').exists():
         print(f'bag: {bag}  (fdtsmc bag info {bag})')
     return code
@@ -125,19 +157,24 @@ def _watch(monitor, children, duration: float) -> int:
             return 0
 
 
-def summarise(monitor) -> dict:
+def summarise(monitor, case: DemoCase) -> dict:
+    """The run's figures and whether the case's goal was met (``goal_met``)."""
     status = np.array(monitor.status)
     truth = np.array(monitor.truth_t_x)
-    out = {'samples': len(status)}
+    out = {'case': case.name, 'samples': len(status)}
     if truth.size:
         t = truth[:, 0] - truth[0, 0]
         x = np.column_stack([truth[:, 2], np.zeros(len(t)), truth[:, 1], np.zeros(len(t))])
         out['settle_time_s'] = settle_time(t, x)
         out['final_pole_rad'] = float(truth[-1, 2])
         out['final_cart_m'] = float(truth[-1, 1])
-        tail = truth[t >= t[-1] - 5.0]
+        tail = truth[t >= t[-1] - PAPER_WINDOW_S]
         out['last5s_pole_max_rad'] = float(np.max(np.abs(tail[:, 2])))
         out['last5s_cart_max_m'] = float(np.max(np.abs(tail[:, 1])))
+        out.update(_tight(monitor, truth, case))
+        window = min(PAPER_WINDOW_S, 0.5 * float(t[-1]))
+        out['upright_window_s'] = window
+        out['upright_pole_max_rad'] = float(np.max(np.abs(truth[t >= t[-1] - window, 2])))
     u = status[:, F['u']]
     out['peak_effort_N'] = float(np.max(np.abs(u)))
     dur = status[-1, F['stamp']] - status[0, F['stamp']]
@@ -152,27 +189,66 @@ def summarise(monitor) -> dict:
         out['period_err_p99_us'] = float(np.percentile(err, 99))
         out['period_err_max_us'] = float(err.max())
     out['compute_p50_us'] = float(np.median(status[:, F['compute_s']]) * 1e6)
+    if case.goal == 'tight':
+        out['goal_met'] = bool(out.get('tight'))
+    else:
+        out['goal_met'] = out.get('upright_pole_max_rad', math.inf) < PAPER_POLE_RAD
     return out
 
 
-def summary_text(s: dict) -> str:
+def _tight(monitor, truth: np.ndarray, case: DemoCase) -> dict:
+    """core.metrics.RIG_GOAL's figures over the last window (at most the run's second half).
+
+    The true pole in counts, the cart, and sum |du| / s of the efforts the controller sent.
+    """
+    t_end = truth[-1, 0]
+    window = min(RIG_GOAL['window_s'], 0.5 * (t_end - truth[0, 0]))
+    tail = truth[truth[:, 0] >= t_end - window]
+    efforts = np.array(monitor.efforts) if monitor.efforts else np.zeros((0, 2))
+    recent = efforts[efforts[:, 0] >= efforts[-1, 0] - window, 1] if len(efforts) else efforts
+    out = {'window_s': float(window),
+           'window_pole_max_counts': float(np.max(np.abs(tail[:, 2]))) / pole_step(case),
+           'window_cart_max_m': float(np.max(np.abs(tail[:, 1]))),
+           'window_effort_tv_per_s': (float(np.sum(np.abs(np.diff(recent)))) / window
+                                      if len(recent) > 1 and window > 0 else math.nan)}
+    out['tight'] = (out['window_pole_max_counts'] <= RIG_GOAL['pole_counts']
+                    and out['window_cart_max_m'] <= RIG_GOAL['cart_m']
+                    and out['window_effort_tv_per_s'] <= RIG_GOAL['tv_per_s'])
+    return out
+
+
+def summary_text(s: dict, case: DemoCase) -> str:
     def f(key, fmt):
         v = s.get(key)
         return 'n/a' if v is None or (isinstance(v, float) and math.isnan(v)) else fmt.format(v)
-    lines = ['summary (status messages as received here; timing from the controller):',
+
+    def yes(v) -> str:
+        return 'yes' if v else 'NO'
+    goal = (f"  tight over the last {f('window_s', '{:.0f} s')} (pole <= "
+            f"{RIG_GOAL['pole_counts']:g} counts, cart <= {RIG_GOAL['cart_m'] * 100:g} cm, sum "
+            f"|du| <= {RIG_GOAL['tv_per_s']:g} N/s): pole {f('window_pole_max_counts', '{:.1f}')}"
+            f" counts, cart {f('window_cart_max_m', '{:.3f} m')}, sum |du| "
+            f"{f('window_effort_tv_per_s', '{:.1f} N/s')}: {yes(s.get('tight'))}")
+    upright = (f"  pole within {PAPER_POLE_RAD:g} rad over the last "
+               f"{f('upright_window_s', '{:.0f} s')}: {f('upright_pole_max_rad', '{:.4f} rad')}"
+               f": {yes(s.get('upright_pole_max_rad', math.inf) < PAPER_POLE_RAD)}")
+    lines = [f'summary, case {case.title}',
+             '  (status and effort as received here; timing from the controller)',
              f"  settling time (|x1|, |x3| <= 0.02 to the end): {f('settle_time_s', '{:.2f} s')}",
              f"  last 5 s: |pole| <= {f('last5s_pole_max_rad', '{:.4f} rad')}, "
              f"|cart| <= {f('last5s_cart_max_m', '{:.3f} m')}",
              f"  peak |u|: {f('peak_effort_N', '{:.2f} N')}, "
              f"sum |du|/s: {f('effort_tv_per_s', '{:.1f} N/s')}",
+             goal if case.goal == 'tight' else upright,
              f"  loop: {f('loop_rate_hz', '{:.1f} Hz')}, period error p50 "
              f"{f('period_err_p50_us', '{:.0f} us')}, p99 {f('period_err_p99_us', '{:.0f} us')},"
              f" max {f('period_err_max_us', '{:.0f} us')}; compute p50 "
-             f"{f('compute_p50_us', '{:.1f} us')}"]
+             f"{f('compute_p50_us', '{:.1f} us')}",
+             f"  goal of the {case.name} case met: {yes(s.get('goal_met'))}"]
     return '\n'.join(lines)
 
 
-def plot_run(monitor, path: Path) -> None:
+def plot_run(monitor, path: Path, case: DemoCase) -> None:
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
@@ -195,7 +271,7 @@ def plot_run(monitor, path: Path) -> None:
     ax[0].legend()
     ax[3].legend()
     ax[3].set_xlabel('t (s)')
-    fig.suptitle('fdtsmc demo: closed loop over ROS 2')
+    fig.suptitle(f'fdtsmc demo, {case.name} case: closed loop over ROS 2')
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)

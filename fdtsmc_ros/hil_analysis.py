@@ -13,6 +13,7 @@ import math
 from typing import Any
 
 from fdtsmc_ros.core.encoder import TWO_PI, wrap_angle
+from fdtsmc_ros.core.metrics import RIG_GOAL
 
 ERROR = 2   # diagnostic_msgs/DiagnosticStatus.ERROR
 
@@ -27,14 +28,15 @@ class Thresholds:
     pole_fallen_rad: float = 0.5
     #: After arming, the axis gets this long to report closed loop in the samples, s.
     closed_loop_grace_s: float = 0.05
-    #: The summary's "last seconds": the window of the tight figures, s.
-    tail_s: float = 3.0
-    #: Tight (issue 9): pole within this many encoder counts over the tail ...
-    tight_pole_counts: float = 2.0
-    #: ... and the cart within this, m.
-    tight_cart_m: float = 0.03
+    #: The summary's "last seconds": the window of the tight figures, s (at most the
+    #: second half of the armed time), as core.metrics.rig_verdict judges.
+    tail_s: float = RIG_GOAL['window_s']
+    #: Tight (core.metrics.RIG_GOAL): the true pole within this many counts over the tail ...
+    tight_pole_counts: float = RIG_GOAL['pole_counts']
+    #: ... and the cart within this, m ...
+    tight_cart_m: float = RIG_GOAL['cart_m']
     #: ... and the effort's total variation at most this, N/s (chattering).
-    tight_effort_tv_n_per_s: float = 50.0
+    tight_effort_tv_n_per_s: float = RIG_GOAL['tv_per_s']
     #: Encoder counts per revolution of the pole (what a count is).
     pole_cpr: int = 500
 
@@ -69,14 +71,15 @@ def balance(events: Sequence[dict], diags: Sequence[tuple[float, int, str]], t_a
         s['cart_max_abs_m'] = max(abs(x) for _, x, _ in armed)
         last = [a for t, _, a in armed if t >= upto - 1.0]
         s['pole_last_s_max_abs_rad'] = max(abs(a) for a in last) if last else math.nan
-        tail = [(x, a) for t, x, a in armed if t >= upto - th.tail_s]
-        if tail and upto - t_arm >= th.tail_s:
+        window = min(th.tail_s, 0.5 * (upto - t_arm))
+        tail = [(x, a) for t, x, a in armed if t >= upto - window]
+        if tail:
             count = TWO_PI / th.pole_cpr
-            s['tail_s'] = th.tail_s
+            s['tail_s'] = window
             s['tail_pole_max_counts'] = max(abs(a) for _, a in tail) / count
             s['tail_cart_max_abs_m'] = max(abs(x) for x, _ in tail)
             tv = [(ev['t'], ev['force_tv']) for ev in events if ev.get('event') == 'plant'
-                  and 'force_tv' in ev and upto - th.tail_s <= ev['t'] <= upto]
+                  and 'force_tv' in ev and upto - window <= ev['t'] <= upto]
             s['tail_effort_tv_n_per_s'] = ((tv[-1][1] - tv[0][1]) / (tv[-1][0] - tv[0][0])
                                            if len(tv) > 1 else math.nan)
             s['tight'] = (s['tail_pole_max_counts'] <= th.tight_pole_counts

@@ -347,3 +347,80 @@ def test_cli_runs_with_injected_fault_on_virtual_bus() -> None:
     assert 5 <= len(beats) <= 9
     assert errors[0] == 0 and errors[-1] == p.AxisError.MOTOR_FAILED
     assert errors.index(p.AxisError.MOTOR_FAILED) in (3, 4)       # after 0.35 s, 100 ms apart
+
+
+# --------------------------------------------------------------- the rig behind the drive
+
+def test_cli_defaults_to_the_realistic_rig_and_each_flag_changes_one_value() -> None:
+    from fdtsmc_ros.can.emulator import build_parser, config_from_args
+    from fdtsmc_ros.core.family import realistic_rig, worst_corner
+    cfg = config_from_args(build_parser().parse_args(['--channel', 'x']))
+    case = realistic_rig()
+    assert cfg.case == 'realistic' and cfg.plant() == case.plant
+    assert (cfg.actuation_delay, cfg.actuation_lag) == (case.delay, case.lag)
+    assert (cfg.pole_zero_offset, cfg.cart_zero_offset) == (case.pole_zero_offset,
+                                                            case.cart_zero_offset)
+    changed = config_from_args(build_parser().parse_args(
+        ['--channel', 'x', '--cart-coulomb', '1.2', '--actuation-delay', '0.004']))
+    assert changed.cart_coulomb == 1.2 and changed.actuation_delay == 0.004
+    assert changed.cart_viscous == case.plant.cart_viscous
+    assert changed.case == 'realistic with cart_coulomb=1.2, actuation_delay=0.004'
+    worst = config_from_args(build_parser().parse_args(['--channel', 'x', '--rig', 'worst']))
+    assert worst.plant() == worst_corner().plant and worst.case == 'worst'
+    ideal = config_from_args(build_parser().parse_args(['--channel', 'x', '--rig', 'ideal']))
+    assert ideal.plant().frictionless and ideal.actuation_delay == 0.0
+    assert 'cart Coulomb 0.5 N' in cfg.describe() and 'delay 2.5 ms' in cfg.describe()
+
+
+def test_cli_refuses_a_bad_rig_value(capsys) -> None:
+    for argv in (['--cart-coulomb', '-1'], ['--pole-zero-offset', '1.5'], ['--m-c', '0']):
+        with pytest.raises(SystemExit) as info:
+            main(['--channel', 'x', *argv])
+        assert info.value.code == 2, argv
+        err = capsys.readouterr().err
+        assert 'error:' in err and 'Traceback' not in err, err
+
+
+def test_the_drive_moves_the_core_plant_through_the_core_actuator(rig_factory) -> None:
+    """The emulated rig is rig_physics.RigPhysics: the same trajectory, step for step."""
+    from fdtsmc_ros.can.emulator_config import named_case
+    from fdtsmc_ros.core.actuator import Actuator
+    from fdtsmc_ros.rig_physics import RigPhysics
+    cfg = named_case('realistic')
+    rig = rig_factory(**{k: getattr(cfg, k) for k in (
+        'm_c', 'm_p', 'L', 'cart_coulomb', 'cart_viscous', 'pole_damping', 'actuation_delay',
+        'actuation_lag')}, initial_state=(0.05, 0.0, 0.0, 0.0))
+    rig.arm()
+    ref = RigPhysics(cfg.plant(), 0.001, tuple(rig.emu.x), Actuator(cfg.actuation_delay,
+                                                                   cfg.actuation_lag))
+    start = rig.emu.step_index
+    forces = []
+    for k in range(300):
+        tau = 0.02 * math.sin(0.03 * k)
+        rig.send(p.set_input_torque(0, tau))
+        rig.emu.advance(rig.emu.t + 0.001)
+        forces.append(rig.emu.cart_force())
+        rig.drain()
+    for k, f in enumerate(forces):
+        ref.step((start + k) * 0.001, f)
+    assert tuple(rig.emu.x) == pytest.approx(ref.x, abs=1e-12)
+    assert rig.emu.force_tv == pytest.approx(sum(abs(b - a) for a, b in
+                                                 zip([0.0, *forces], forces)), rel=1e-9)
+
+
+def test_coulomb_friction_holds_the_cart_against_a_small_torque(rig_factory) -> None:
+    moved = {}
+    for coulomb in (0.0, 1.0):
+        rig = rig_factory(cart_coulomb=coulomb)          # pole hanging
+        rig.arm()
+        rig.send(p.set_input_torque(0, 0.4 * 0.0125))    # 0.4 N
+        rig.run(rig.emu.t + 0.5)
+        moved[coulomb] = abs(rig.emu.x[2])
+    assert moved[0.0] > 0.05 and moved[1.0] < 0.002
+
+
+def test_zero_phase_places_count_edges(rig_factory) -> None:
+    # 0.1 m is 636.6 counts: phase 0.5 rounds (637), phase 0.3 floors 636.9 (636), 0.45 -> 637
+    for phase, count in ((0.5, 637), (0.3, 636), (0.45, 637), (0.0, 636)):
+        rig = rig_factory(initial_state=(math.pi, 0.0, 0.1, 0.0), cart_zero_offset=phase)
+        assert rig.emu.linear_count(0) == count, phase

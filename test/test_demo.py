@@ -1,4 +1,8 @@
-"""``fdtsmc demo`` end to end, as a user runs it: three node processes, a bag, a plot."""
+"""``fdtsmc demo`` end to end, as a user runs it: three node processes, a bag, a plot.
+
+The default is the rig case (config/rig.yaml's controller on the realistic sim plant); the
+paper's printed case is ``--paper``. Each summary names its case and its goal's verdict.
+"""
 from __future__ import annotations
 
 import math
@@ -6,17 +10,23 @@ from pathlib import Path
 import subprocess
 import sys
 
+import numpy as np
+import pytest
 from rosbags.highlevel import AnyReader
 
+from fdtsmc_ros.core.config import sim_config
+from fdtsmc_ros.core.family import realistic_rig, worst_corner
+from fdtsmc_ros.demo_cases import RIG_FORCE_LIMIT, rig_params, sim_parameters
+from fdtsmc_ros.nodes.sim_node import sim_plant
 
-def test_demo_runs_balances_and_leaves_bag_and_plot(tmp_path: Path):
-    bag = tmp_path / 'bag'
-    res = subprocess.run([sys.executable, '-m', 'fdtsmc_ros.cli', 'demo', '--duration', '8',
-                          '--bag', str(bag)], capture_output=True, text=True, timeout=120)
-    out = res.stdout + res.stderr
-    assert res.returncode == 0, out
-    assert 'summary' in out and 'peak |u|' in out
-    assert (tmp_path / 'demo.png').stat().st_size > 20000
+
+def demo(*args: str, timeout: float = 150) -> tuple[int, str]:
+    res = subprocess.run([sys.executable, '-m', 'fdtsmc_ros.cli', 'demo', *args],
+                         capture_output=True, text=True, timeout=timeout)
+    return res.returncode, res.stdout + res.stderr
+
+
+def read_bag(bag: Path) -> tuple[dict[str, int], list[float], list[float]]:
     with AnyReader([bag]) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}
         sensed = [reader.deserialize(raw, c.msgtype).position[1]
@@ -24,9 +34,53 @@ def test_demo_runs_balances_and_leaves_bag_and_plot(tmp_path: Path):
         truth = [reader.deserialize(raw, c.msgtype).position[1]
                  for c, _, raw in reader.messages()
                  if c.topic == '/cartpole_sim/ground_truth']
-    assert counts['/joint_states'] > 4000        # 1 kHz for 8 s, minus start-up
-    assert counts['/effort_controller/commands'] > 2000
-    assert counts['/fdtsmc_controller/status'] > 2000
+    return counts, sensed, truth
+
+
+@pytest.mark.parametrize('which, make', [('realistic', realistic_rig), ('worst', worst_corner)])
+def test_rig_case_sim_is_the_family_case(which, make) -> None:
+    """The sim the demo starts has the case's plant, and its encoders count as the case's."""
+    case = make()
+    params = rig_params(which)
+    sim = params['cartpole_sim']['ros__parameters']
+    assert sim == sim_parameters(case, params['fdtsmc_controller']['ros__parameters'])
+    cfg = sim_config(sim)
+    assert sim_plant(cfg) == case.plant
+    assert (cfg.actuation_delay, cfg.actuation_lag, cfg.x0) == (case.delay, case.lag, case.x0)
+    assert cfg.force_limit == pytest.approx(24.5, rel=1e-3) == RIG_FORCE_LIMIT
+    pole, cart = case.encoders()
+    for v in np.linspace(-0.2, 0.2, 2001):
+        assert cfg.pole_encoder.count(v) == pole.count(v)
+        assert cfg.cart_encoder.count(v) == cart.count(v)
+    assert abs(case.x0[0]) <= params['fdtsmc_controller']['ros__parameters']['engage_angle']
+
+
+def test_demo_default_is_the_rig_case_and_is_tight(tmp_path: Path) -> None:
+    bag = tmp_path / 'bag'
+    code, out = demo('--duration', '20', '--bag', str(bag))
+    assert 'summary, case rig: the shipped rig defaults (config/rig.yaml' in out, out
+    assert 'on the realistic rig: m_c 0.411 kg' in out and 'cart Coulomb 0.50 N' in out
+    assert 'goal of the rig case met: yes' in out, out
+    assert code == 0, out
+    assert (tmp_path / 'demo_rig_realistic.yaml').is_file()
+    counts, sensed, truth = read_bag(bag)
+    assert counts['/joint_states'] > 15000
+    # the pole starts where the case puts it (0.06 rad), inside the 0.1 rad engage window
+    assert abs(sensed[0] - 0.06) <= 2 * math.pi / 500
+    assert max(abs(a) for a in truth[-5000:]) <= 2 * 2 * math.pi / 500   # 2 counts, last 5 s
+
+
+def test_demo_paper_case_balances_and_leaves_bag_and_plot(tmp_path: Path) -> None:
+    bag = tmp_path / 'bag'
+    code, out = demo('--paper', '--duration', '10', '--bag', str(bag))
+    assert 'summary, case paper: the printed FDTSMC12 case' in out, out
+    assert 'peak |u|' in out and 'goal of the paper case met: yes' in out, out
+    assert code == 0, out
+    assert (tmp_path / 'demo.png').stat().st_size > 20000
+    counts, sensed, truth = read_bag(bag)
+    assert counts['/joint_states'] > 6000        # 1 kHz for 10 s, minus start-up
+    assert counts['/effort_controller/commands'] > 3000
+    assert counts['/fdtsmc_controller/status'] > 3000
     # The sensor stream starts at the paper's x0, one 500 count/rev quantum below it
     # (the sim holds x0 until the recorder listens) ...
     assert -0.5235987755982988 - 2 * math.pi / 500 < sensed[0] <= -0.5235987755982988
@@ -34,10 +88,15 @@ def test_demo_runs_balances_and_leaves_bag_and_plot(tmp_path: Path):
     assert max(abs(a) for a in truth[-1000:]) < 0.1
 
 
-def test_demo_help_and_bad_arguments():
+def test_demo_help_and_bad_arguments() -> None:
     res = subprocess.run([sys.executable, '-m', 'fdtsmc_ros.cli', 'demo', '--help'],
-                         capture_output=True, text=True)
-    assert res.returncode == 0 and '--duration' in res.stdout
-    res = subprocess.run([sys.executable, '-m', 'fdtsmc_ros.cli', 'demo', '--duration', '0'],
-                         capture_output=True, text=True)
-    assert res.returncode == 2 and 'duration must be > 0' in res.stderr
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0 and '--duration' in res.stdout and '--paper' in res.stdout
+    for args, text in ((['--duration', '0'], 'duration must be > 0'),
+                       (['--params', '/nonexistent.yaml'], 'not found')):
+        res = subprocess.run([sys.executable, '-m', 'fdtsmc_ros.cli', 'demo', *args],
+                             capture_output=True, text=True, timeout=60)
+        assert res.returncode == 2 and text in res.stderr, res.stderr
+    res = subprocess.run([sys.executable, '-m', 'fdtsmc_ros.cli', 'demo', '--paper',
+                          '--rig', 'worst'], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2 and 'not allowed with' in res.stderr

@@ -1,11 +1,14 @@
-"""The demo's watcher node: collects the controller's status and the sim's ground truth."""
+"""The demo's watcher node: collects the controller's status, its effort and the sim's truth."""
 from __future__ import annotations
+
+import time
 
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from fdtsmc_ros.nodes.common import STATUS_TOPIC, sensor_qos
+from fdtsmc_ros.core.names import EFFORT_TOPIC, STATUS_TOPIC
+from fdtsmc_ros.nodes.common import reliable_qos, sensor_qos
 
 
 class Monitor(Node):
@@ -14,10 +17,18 @@ class Monitor(Node):
         self.status: list[list[float]] = []
         self.truth: list[list[float]] = []
         self.truth_t_x: list[tuple[float, float, float]] = []
+        self.efforts: list[tuple[float, float]] = []   # (monotonic received, u)
         self.create_subscription(Float64MultiArray, STATUS_TOPIC,
                                  lambda m: self.status.append(list(m.data)), sensor_qos(1000))
         self.create_subscription(JointState, '/cartpole_sim/ground_truth', self._truth,
                                  sensor_qos(1000))
+        # Reliable, as the sim takes them: every command counts in sum |du|.
+        self.create_subscription(Float64MultiArray, EFFORT_TOPIC, self._effort,
+                                 reliable_qos(1000))
+
+    def _effort(self, m: Float64MultiArray) -> None:
+        if len(m.data):
+            self.efforts.append((time.monotonic(), m.data[0]))
 
     def _truth(self, m: JointState) -> None:
         self.truth.append(list(m.position))

@@ -1,0 +1,88 @@
+"""fdtsmc hil's verdict on synthetic event streams: every threshold, by name, both ways."""
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from fdtsmc_ros import hil_analysis as a
+from fdtsmc_ros.core.metrics import RIG_GOAL
+from fdtsmc_ros.hil import parse_rig_param
+
+COUNT = 2 * math.pi / 500
+
+
+def plant(t: float, pole: float, cart: float = 0.0, tv: float = 0.0,
+          state: str = 'CLOSED_LOOP_CONTROL') -> dict:
+    return {'event': 'plant', 't': t, 'pole': pole, 'cart': cart, 'torque': 0.01,
+            'force_tv': tv, 'state': state}
+
+
+def run(pole=lambda t: 0.0, cart=lambda t: 0.0, tv_rate: float = 10.0, seconds: float = 10.0):
+    return [plant(100.0 + k * 0.01, pole(k * 0.01), cart(k * 0.01), tv_rate * k * 0.01)
+            for k in range(int(seconds * 100) + 1)]
+
+
+def test_thresholds_are_the_rig_goal() -> None:
+    th = a.DEFAULT
+    assert (th.tight_pole_counts, th.tight_cart_m, th.tight_effort_tv_n_per_s, th.tail_s) == (
+        RIG_GOAL['pole_counts'], RIG_GOAL['cart_m'], RIG_GOAL['tv_per_s'], RIG_GOAL['window_s'])
+    assert th.fault_to_idle_s == 0.100 and th.pole_fallen_rad == 0.5
+
+
+def test_tight_over_the_second_half_and_each_criterion_breaks_it() -> None:
+    ok = a.balance(run(pole=lambda t: 0.1 if t < 4.0 else 1.5 * COUNT), [], 100.0, 110.0)
+    assert ok['balanced'] and ok['tight'] and ok['tail_s'] == 5.0     # 10 s armed: last 5
+    assert ok['tail_pole_max_counts'] == pytest.approx(1.5)
+    assert ok['tail_effort_tv_n_per_s'] == pytest.approx(10.0)
+    assert ok['pole_max_abs_rad'] == pytest.approx(0.1)
+    for kwargs in ({'pole': lambda t: 2.5 * COUNT}, {'cart': lambda t: 0.031},
+                   {'tv_rate': 51.0}):
+        s = a.balance(run(**kwargs), [], 100.0, 110.0)
+        assert s['balanced'] and not s['tight'], kwargs
+
+
+def test_fallen_pole_an_error_or_open_loop_is_not_balanced() -> None:
+    assert not a.balance(run(pole=lambda t: 0.6 if t > 5 else 0.0), [], 100.0, 110.0)['balanced']
+    diags = [(105.0, a.ERROR, 'drive silent')]
+    assert not a.balance(run(), diags, 100.0, 110.0)['balanced']
+    assert a.faults_seen(diags, 100.0) == ['drive silent']
+    idle = run()
+    idle[500]['state'] = 'IDLE'
+    assert not a.balance(idle, [], 100.0, 110.0)['balanced']
+    idle[500]['state'] = 'CLOSED_LOOP_CONTROL'
+    idle[2]['state'] = 'IDLE'                   # within the 50 ms grace after arming
+    assert a.balance(idle, [], 100.0, 110.0)['balanced']
+
+
+def test_fault_handling_within_the_limit_only() -> None:
+    def events(delay_s: float) -> list[dict]:
+        return [{'event': 'state', 't': 105.0 + delay_s, 'node': 0, 'to': 'IDLE',
+                 'error': 'none', 'torque': 0.0, 'input_torque': 0.0}]
+    diags = [(105.06, a.ERROR, 'effort commands stale')]
+    ok = a.fault_handling(events(0.08), diags, 105.0)
+    assert ok['fault_handled'] and ok['fault_to_idle_ms'] == pytest.approx(80.0)
+    assert ok['diagnostics_reason'] == 'effort commands stale'
+    assert not a.fault_handling(events(0.101), diags, 105.0)['fault_handled']
+    assert not a.fault_handling(events(0.05), [], 105.0)['fault_handled']   # no reason given
+    assert a.fault_handling([], diags, 105.0)['fault_to_idle_ms'] == math.inf
+
+
+def test_final_state_and_exit_rule() -> None:
+    ev = [{'event': 'state', 't': 1.0, 'node': 0, 'to': 'CLOSED_LOOP_CONTROL',
+           'input_torque': 0.1}, {'event': 'state', 't': 2.0, 'node': 0, 'to': 'IDLE',
+                                  'input_torque': 0.0}]
+    s = a.final_state(ev)
+    assert s == {'drive_final_state': 'IDLE', 'drive_final_input_torque_nm': 0.0}
+    assert a.passed({**s, 'balanced': True}, injected=False)
+    assert not a.passed({**s, 'balanced': False}, injected=False)
+    assert not a.passed({**s, 'balanced': True}, injected=True)
+    assert not a.passed({'balanced': True, 'drive_final_state': 'CLOSED_LOOP_CONTROL'}, False)
+
+
+def test_rig_param_parsing() -> None:
+    import argparse
+    assert parse_rig_param('cart_coulomb=1.2') == ('cart_coulomb', 1.2)
+    for bad in ('cart_colomb=1', 'cart_coulomb=-1', 'cart_coulomb=x', 'cart_coulomb'):
+        with pytest.raises(argparse.ArgumentTypeError):
+            parse_rig_param(bad)
