@@ -1,10 +1,11 @@
 """``fdtsmc hil`` end to end: hub, emulated drive, bridge and controller as separate processes.
 
-Each run starts five processes (six with --bag) and takes ~10 s, so there are three: the
-pole balanced from the engage window with a bag and a candump log, a controller crash, and
-Ctrl-C. The summary JSON carries the numbers asserted here. On this shared 2-core machine a
-scheduling stall can trip a watchdog on its own; a run whose only fault is such a stall is
-repeated once (and says so), any other failure is not.
+Each run starts five processes (six with --bag) and takes ~10 s, so there are four: the
+pole balanced on the realistic rig (the default) with a bag and a candump log, the same on
+the family's worst corner, a controller crash, and Ctrl-C. The summary JSON carries the
+numbers asserted here. On this shared 2-core machine a scheduling stall can trip a
+watchdog on its own; a run whose only fault is such a stall is repeated once and the
+repeat is reported as a warning; a second failure fails.
 """
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 
 import can
 import pytest
@@ -48,28 +50,57 @@ def test_inject_parsing() -> None:
             parse_inject(bad)
 
 
-def test_hil_balances_the_pole_over_the_cross_process_bus(tmp_path: Path) -> None:
+def retried(why: str) -> None:
+    warnings.warn(f'fdtsmc hil repeated once after a scheduling stall: {why}', stacklevel=2)
+
+
+def test_hil_balances_the_realistic_rig_over_the_cross_process_bus(tmp_path: Path) -> None:
     bag, log = tmp_path / 'bag', tmp_path / 'frames.log'
     for attempt in range(2):
-        code, s, out = hil(tmp_path, '--duration', '5', '--bag', str(bag), '--can-log', str(log))
+        code, s, out = hil(tmp_path, '--duration', '8', '--bag', str(bag), '--can-log', str(log))
         if not (code != 0 and stalled(s)) or attempt:
             break
-        print('repeating after a scheduling stall:', s['faults_seen'])
+        retried(s['faults_seen'])
         bag = tmp_path / 'bag2'
     assert code == 0, out
-    print({k: s[k] for k in ('pole_max_abs_rad', 'pole_rms_rad', 'cart_max_abs_m')})
-    assert s['armed'] and s['balanced'] and s['balanced_s'] >= 4.9
+    print({k: s.get(k) for k in ('pole_max_abs_rad', 'pole_rms_rad', 'cart_max_abs_m',
+                                 'tail_pole_max_counts', 'tail_cart_max_abs_m',
+                                 'tail_effort_tv_n_per_s')})
+    assert s['plant']['case'] == 'realistic' and s['plant']['cart_coulomb'] == 0.5
+    assert 'hil: rig realistic: m_c 0.411' in out
+    assert s['armed'] and s['balanced'] and s['balanced_s'] >= 7.9
     assert s['pole_max_abs_rad'] < 0.15          # engaged at 0.05 rad, 500 count encoder
     assert s['pole_rms_rad'] < 0.05
     assert s['cart_max_abs_m'] < 0.2
-    assert s['samples'] > 400                     # true state at 100 Hz for 5 s
+    assert s['samples'] > 700                     # true state at 100 Hz for 8 s
     assert s['drive_final_state'] == 'IDLE' and s['drive_final_input_torque_nm'] == 0.0
     frames = list(can.CanutilsLogReader(log))
     torques = [f for f in frames if f.arbitration_id == 0x00E and not f.is_rx]
     counts = [f for f in frames if f.arbitration_id in (0x00A, 0x02A) and f.is_rx
               and not f.is_remote_frame]
-    assert len(torques) > 2000 and len(counts) > 4000   # 500 Hz for 5 s
+    assert len(torques) > 3200 and len(counts) > 6400   # 500 Hz for 8 s
     assert (bag / 'metadata.yaml').exists() and list(bag.glob('*.mcap'))
+
+
+def test_hil_balances_the_worst_corner_of_the_family(tmp_path: Path) -> None:
+    """The family's hardest corner (core.family.worst_corner), balanced.
+
+    Every friction, the delay and lag at their maxima, the cart heavy and the pole short and
+    light, starting at the edge of the engage window.
+    """
+    for attempt in range(2):
+        code, s, out = hil(tmp_path, '--rig', 'worst', '--duration', '8')
+        if not (code != 0 and stalled(s)) or attempt:
+            break
+        retried(s['faults_seen'])
+    print({k: s.get(k) for k in ('pole_max_abs_rad', 'cart_max_abs_m', 'tail_pole_max_counts',
+                                 'tail_cart_max_abs_m', 'tail_effort_tv_n_per_s', 'tight')})
+    assert code == 0, out
+    assert s['plant']['case'] == 'worst' and s['plant']['cart_coulomb'] == 1.5
+    assert s['plant']['actuation_delay'] == 0.006
+    assert s['armed'] and s['balanced'] and s['balanced_s'] >= 7.9
+    assert s['cart_max_abs_m'] < 0.35 and s['pole_max_abs_rad'] < 0.2
+    assert s['drive_final_state'] == 'IDLE' and s['drive_final_input_torque_nm'] == 0.0
 
 
 def test_hil_controller_crash_ends_in_idle_within_100ms(tmp_path: Path) -> None:
@@ -78,7 +109,7 @@ def test_hil_controller_crash_ends_in_idle_within_100ms(tmp_path: Path) -> None:
         if s.get('fault_handled') or attempt or 'effort commands stale' in \
                 s.get('diagnostics_reason', ''):
             break
-        print('repeating after a scheduling stall:', s.get('diagnostics_reason'))
+        retried(s.get('diagnostics_reason'))
     assert code == 0, out
     print(f"controller-crash: fault to IDLE {s['fault_to_idle_ms']:.1f} ms, "
           f"/diagnostics after {s['fault_to_diagnostics_ms']:.1f} ms: "
