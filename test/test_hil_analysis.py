@@ -86,3 +86,16 @@ def test_rig_param_parsing() -> None:
     for bad in ('cart_colomb=1', 'cart_coulomb=-1', 'cart_coulomb=x', 'cart_coulomb'):
         with pytest.raises(argparse.ArgumentTypeError):
             parse_rig_param(bad)
+
+
+def test_docs_name_every_rig_flag_and_summary_key() -> None:
+    from pathlib import Path
+
+    from fdtsmc_ros.can.emulator import RIG_FLAGS
+    text = (Path(__file__).resolve().parent.parent / 'docs' / 'hil.md').read_text()
+    for _flag, name, _ in RIG_FLAGS:
+        assert f'`{name}`' in text, name
+    keys = {*a.balance(run(), [], 100.0, 110.0),
+            *a.fault_handling([], [(105.0, a.ERROR, 'x')], 105.0), *a.final_state([])}
+    for key in keys | {'plant', 'armed', 'disarm', 'faults_seen', 'fault'}:
+        assert f'`{key}`' in text, key

@@ -88,6 +88,21 @@ def test_physics_never_keeps_a_non_finite_state() -> None:
     assert rig.diverged == 1 and all(math.isfinite(v) for v in rig.x)
 
 
+def test_docs_list_every_sim_parameter_with_its_default() -> None:
+    from pathlib import Path
+
+    from fdtsmc_ros.core.config import SIM_PARAMS
+    text = (Path(__file__).resolve().parent.parent / 'docs' / 'simulation.md').read_text()
+    for p in SIM_PARAMS:
+        d = p.default
+        shown = (str(d).lower() if isinstance(d, bool) else f'{d:g}' if isinstance(d, float)
+                 else repr(d) if isinstance(d, str) else None if isinstance(d, tuple) else str(d))
+        row = [ln for ln in text.splitlines() if ln.startswith(f'| `{p.name}` |')]
+        assert row, p.name
+        if shown is not None:
+            assert row[0].split('|')[2].strip() == shown, (p.name, row[0])
+
+
 # --------------------------------------------------------------- the node over DDS
 
 ROS = pytest.importorskip('rclpy')
