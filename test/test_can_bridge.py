@@ -44,17 +44,20 @@ BRIDGE = 'fdtsmc_ros.nodes.can_bridge_node'
 
 
 class Rig:
-    def __init__(self, env: dict[str, str], logdir) -> None:
+    def __init__(self, env: dict[str, str], logdir, drive_watchdog: float = 0.06,
+                 bridge_params: tuple[str, ...] = ()) -> None:
         self.env = env
         self.logdir = logdir
+        self.bridge_params = bridge_params
         self.hub = subprocess.Popen([sys.executable, '-m', 'fdtsmc_ros.can.pty_hub', '--ports',
                                      '3'], stdout=subprocess.PIPE, text=True, cwd=ROOT,
                                     preexec_fn=raise_priority)
         self.paths = [self.hub.stdout.readline().strip() for _ in range(3)]
         self.emu = subprocess.Popen(
             [sys.executable, '-m', 'fdtsmc_ros.can.emulator', '--interface', 'slcan-fast',
-             '--channel', self.paths[1], '--watchdog-timeout', '0.06', '--initial-angle',
-             '3.141592653589793', '--events', '--plant-events', '0.01', '--control'],
+             '--channel', self.paths[1], '--watchdog-timeout', str(drive_watchdog),
+             '--initial-angle', '3.141592653589793', '--events', '--plant-events', '0.01',
+             '--control'],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=ROOT,
             preexec_fn=raise_priority)
         self.events: list[dict] = []
@@ -90,7 +93,8 @@ class Rig:
         self.bridge = subprocess.Popen(
             [sys.executable, '-m', BRIDGE, '--ros-args', '--params-file',
              str(CONFIG / 'rig.yaml'), '-p', 'interface:=slcan-fast',
-             '-p', f'channel:={self.paths[0]}'],
+             '-p', f'channel:={self.paths[0]}',
+             *(a for prm in self.bridge_params for a in ('-p', prm))],
             stdout=log, stderr=subprocess.STDOUT, env=self.env, cwd=ROOT,
             preexec_fn=raise_priority)
 
@@ -323,34 +327,39 @@ def test_arm_forwards_clamped_torque_then_disarm(rig: Rig) -> None:
     ('effort-stale', 'effort commands stale'),
     ('encoder-stall', 'encoder replies stale'),
     ('drive-error', 'drive error: node 0: MOTOR_FAILED'),
-    ('bus-off', 'drive silent'),
+    # silent drive: the last frames in flight decide which of the two is seen first
+    ('bus-off', ('drive silent', 'encoder replies stale')),
 ])
 def test_fault_gives_zero_torque_and_idle_within_100ms(rig: Rig, fault: str,
-                                                       reason: str) -> None:
+                                                       reason) -> None:
     rig.arm_steadily(effort=0.05)
-    if fault == 'effort-stale':
-        rig.effort = None
-        time.sleep(0.01)
-        t_fault = rig.last_effort_at
-    else:
-        t_fault = rig.control(fault)
-    ev = rig.motor_idle_after(t_fault)
-    took = ev['t'] - t_fault
-    st = rig.error_diag_after(t_fault, reason)
-    print(f'{fault}: fault to IDLE {took * 1e3:.1f} ms; /diagnostics: {st.message}')
-    assert took < LIMIT, took
-    assert ev['torque'] == 0.0
-    if fault in ('effort-stale', 'encoder-stall'):
-        assert ev['input_torque'] == 0.0            # the bridge's zero torque came first
-        assert took > 0.045                          # the 50 ms limit, not earlier
-    if fault == 'bus-off':
-        assert ev['error'] == 'WATCHDOG_TIMER_EXPIRED'   # the drive's own watchdog
-    if fault == 'drive-error':
-        assert ev['error'] == 'MOTOR_FAILED'
-    rig.effort = 0.0
-    if fault != 'effort-stale':
-        rig.control('recover')
-    time.sleep(0.2)
+    try:
+        if fault == 'effort-stale':
+            rig.effort = None
+            time.sleep(0.01)
+            t_fault = rig.last_effort_at
+        else:
+            t_fault = rig.control(fault)
+        ev = rig.motor_idle_after(t_fault)
+        took = ev['t'] - t_fault
+        st = rig.error_diag_after(t_fault, '')
+        print(f'{fault}: fault to IDLE {took * 1e3:.1f} ms; /diagnostics: {st.message}')
+        reasons = (reason,) if isinstance(reason, str) else reason
+        assert any(r in st.message for r in reasons), st.message
+        assert took < LIMIT, took
+        assert ev['torque'] == 0.0
+        if fault in ('effort-stale', 'encoder-stall'):
+            assert ev['input_torque'] == 0.0            # the bridge's zero torque came first
+            assert took > 0.045                          # the 50 ms limit, not earlier
+        if fault == 'bus-off':
+            assert ev['error'] == 'WATCHDOG_TIMER_EXPIRED'   # the drive's own watchdog
+        if fault == 'drive-error':
+            assert ev['error'] == 'MOTOR_FAILED'
+    finally:                                   # a failure must not leave the next test a fault
+        rig.effort = 0.0
+        if fault != 'effort-stale':
+            rig.control('recover')
+        time.sleep(0.2)
 
 
 def test_track_limit(rig: Rig) -> None:

@@ -468,7 +468,7 @@ def _stall(rig: SimRig, seconds: float, excuse: bool) -> None:
     rig.emu.run_to(t0 + seconds)
     rig.t = t0 + seconds
     if excuse:
-        rig.core.excuse(t0, rig.t)
+        rig.send(rig.core.excuse(t0, rig.t))
     sent, rig.emu.sent[:] = list(rig.emu.sent), []
     for _, msg in sent:                      # the backlog is read before anything is judged
         rig.core.on_frame(msg, rig.t)
@@ -477,7 +477,7 @@ def _stall(rig: SimRig, seconds: float, excuse: bool) -> None:
 @pytest.mark.parametrize('stall, excuse, trips', [
     (0.078, True, None),                     # the 78 ms stall of the issue rides through
     (0.078, False, 'encoder replies stale'),  # every stall counted (ride-through 0)
-    (0.150, True, 'encoder replies stale'),   # beyond stall_ride_through (0.1 s)
+    (0.150, True, 'bridge stalled 150 ms, more than stall_ride_through 100 ms'),
 ])
 def test_a_stall_of_the_bridge_itself(stall: float, excuse: bool, trips: str | None) -> None:
     rig = SimRig()
@@ -504,6 +504,7 @@ def test_a_stall_never_hides_a_fault_seen_in_a_frame() -> None:
 
 
 def test_excused_time_is_capped_per_age() -> None:
+    """Many short stalls in a row: no more than stall_ride_through comes off any age."""
     core = BridgeCore(bridge_config({'stall_ride_through': 0.05}))
     core.excuse(1.0, 1.03)
     core.excuse(1.05, 1.09)                  # 70 ms excused in all, capped at 50

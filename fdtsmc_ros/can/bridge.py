@@ -25,7 +25,8 @@ Safety rules, all in `BridgeCore`:
 - Stall policy: a timeout accrued while the bridge itself was not running (its thread
   descheduled, the process stopped) is not evidence against the drive or the controller.
   Such intervals (`excuse`) are taken off the four timeout ages, at most `stall_ride_through`
-  per age, after the frames queued meanwhile have been read. Every fault seen in a frame
+  per age, after the frames queued meanwhile have been read; a single stall longer than
+  `stall_ride_through` is itself a fault. Every fault seen in a frame
   (heartbeat error or state, bus-off, track limit, send failure) trips at once regardless;
   the drive's own watchdog bounds how long a stalled host leaves it unfed.
 """
@@ -123,14 +124,25 @@ class BridgeCore:
                                    c.current_limit)
         return True, [p.set_input_torque(c.motor_node, self.torque)]
 
-    def excuse(self, start: float, end: float) -> None:
-        """The bridge did not run from `start` to `end` (see the stall policy above)."""
-        if end > start:
-            self.stalls.append((start, end))
-            self.stalled_s += end - start
-            cutoff = end - 2.0 * (self.config.stall_ride_through + self.config.heartbeat_timeout)
-            while self.stalls and self.stalls[0][1] < cutoff:
-                self.stalls.pop(0)
+    def excuse(self, start: float, end: float) -> list[can.Message]:
+        """The bridge did not run from `start` to `end` (see the stall policy above).
+
+        A stall longer than stall_ride_through is a fault of its own while armed: the drive
+        went that long without a poll or a new torque, whatever the queued frames say.
+        """
+        if end <= start:
+            return []
+        c = self.config
+        self.stalls.append((start, end))
+        self.stalled_s += end - start
+        cutoff = end - 2.0 * (c.stall_ride_through + c.heartbeat_timeout)
+        while self.stalls and self.stalls[0][1] < cutoff:
+            self.stalls.pop(0)
+        if self.arming.armed and end - start > c.stall_ride_through:
+            return self._fault(end, f'bridge stalled {(end - start) * 1e3:.0f} ms, more than '
+                                    f'stall_ride_through {c.stall_ride_through * 1e3:.0f} ms '
+                                    '(host overloaded?)')
+        return []
 
     def age(self, at: float | None, now: float) -> float:
         """Age of evidence from `at`, less the bridge's own stalls since (capped)."""
@@ -313,6 +325,8 @@ class BridgeCore:
         """Zero torque then IDLE, whatever the phase."""
         was = self.arming.phase
         self.torque = 0.0
+        if was is ArmPhase.ARMING:
+            self.refusal = f'arming interrupted: {reason}'
         step = self.arming.disarm()
         self.notices.append(('info', f'{reason}: zero torque, IDLE (was {was.value})'))
         return list(step.frames)
@@ -546,6 +560,9 @@ class BridgeRunner:
                 notices = self._take_notices()
             self._deliver(notices)
             alive_at = self.clock()
+            if alive_at - now > self.STALL_MARGIN:    # stopped between two clock reads
+                self._stalled(now, alive_at)
+                alive_at = self.clock()
             allowed = max(0.0, next_tick - alive_at)
             self._receive(allowed)
 
@@ -554,9 +571,14 @@ class BridgeRunner:
         self.stalls += 1
         self.stall_max = max(self.stall_max, end - start)
         with self.lock:
-            self.core.excuse(start, end)
-        while self.bus is not None and self._receive(0.0):
-            pass
+            self._send(self.core.excuse(start, end))
+            if end - start > 0.5 * self.config.encoder_timeout:
+                self.core.notices.append(('warn', f'bridge stalled {(end - start) * 1e3:.1f} ms '
+                                                  '(host load?): up to stall_ride_through not '
+                                                  'counted against the drive'))
+        for _ in range(10000):               # what queued up meanwhile, before any judgement
+            if self.bus is None or not self._receive(0.0):
+                break
 
     def _receive(self, timeout: float) -> bool:
         """One frame (waiting up to timeout, outside the lock) into the core; False if none."""

@@ -49,7 +49,6 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from fdtsmc_ros.can import protocol as p
-from fdtsmc_ros.can.arming import ArmPhase
 from fdtsmc_ros.can.bridge import BridgeRunner, JointSample
 from fdtsmc_ros.can.bridge_config import BRIDGE_PARAM_NAMES, BRIDGE_PARAMS, bridge_config
 from fdtsmc_ros.can.command_gate import CommandGate
@@ -154,14 +153,8 @@ class CanBridgeNode(Node):
         infos = self._cmd_node.get_publishers_info_by_topic(EFFORT_TOPIC)
         return [bytes(i.endpoint_gid) for i in infos], self._effort_sub.get_publisher_count()
 
-    def _unbind_if_disarmed(self) -> None:
-        if self.gate.bound is not None and self.runner.core.arming.phase in (
-                ArmPhase.DISARMED, ArmPhase.REFUSED):
-            self.gate.unbind()
-
     def _on_effort(self, msg: Float64MultiArray, info: dict) -> None:
         with self._gate_lock:
-            self._unbind_if_disarmed()
             verdict = self.gate.on_message(info.get('publication_sequence_number'),
                                            self._effort_sub.get_publisher_count())
         if verdict.fault is not None:
@@ -179,7 +172,6 @@ class CanBridgeNode(Node):
             return
         writers, matched = self._writers()
         with self._gate_lock:
-            self._unbind_if_disarmed()
             reason = self.gate.check_graph(writers, matched)
         if reason is not None:
             self.runner.act('fault', reason)
@@ -241,6 +233,8 @@ class CanBridgeNode(Node):
             self._log.error(text)
 
     def _on_fault(self, reason: str) -> None:
+        with self._gate_lock:         # disarmed: the next ~/arm binds afresh
+            self.gate.unbind()
         self.publish_diagnostics()
 
     def publish_diagnostics(self) -> None:

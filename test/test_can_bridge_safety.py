@@ -1,0 +1,241 @@
+"""Only the controller drives the motor; disarm/e-stop at once; the stall policy (real path).
+
+Processes as in test_can_bridge (pty hub, emulated ODrive, can_bridge_node), plus effort
+publishers in processes of their own (test/effort_pub.py): a rogue, and a controller that
+can be SIGKILLed. This test process publishes effort as "the controller" otherwise. Times
+are CLOCK_MONOTONIC, shared by every process: from the rogue's first publish, the kill,
+the service call or the SIGCONT, to the emulator's event of the motor axis entering IDLE.
+The drive's own watchdog is set to 0.2 s here, so that the stall tests see the bridge's
+policy and not the drive's last line.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+from rosproc import ROOT
+from test_can_bridge import LIMIT, Rig, level
+
+rclpy = pytest.importorskip('rclpy')
+from std_msgs.msg import Float64MultiArray  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+
+from fdtsmc_ros.nodes.common import reliable_qos  # noqa: E402
+
+PUB = str(Path(__file__).resolve().parent / 'effort_pub.py')
+ACT_LIMIT = 0.020
+ROGUE_WORDS = ('second publisher', 'publishers matched', 'out of sequence')
+
+
+class EffortProcess:
+    """test/effort_pub.py as a child: ``first`` is its first publish (CLOCK_MONOTONIC)."""
+
+    def __init__(self, env, value: float, rate: float, *flags: str) -> None:
+        self.proc = subprocess.Popen([sys.executable, PUB, str(value), str(rate), *flags],
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                     text=True, env=env, cwd=ROOT)
+        assert self.proc.stdout.readline().strip() == 'ready'
+        self.first: float | None = None
+        if '--wait' not in flags:
+            self._read_first()
+
+    def go(self) -> None:
+        self.proc.stdin.write('\n')
+        self.proc.stdin.flush()
+        self._read_first()
+
+    def _read_first(self) -> None:
+        line = self.proc.stdout.readline().split()
+        assert line and line[0] == 'first', line
+        self.first = float(line[1])
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(5)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+        self.proc.wait(5)
+
+
+@pytest.fixture(scope='module')
+def rig(tmp_path_factory):
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
+    try:
+        old = os.sched_getscheduler(0), os.sched_getparam(0)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+    except OSError:
+        old = None
+    rclpy.init()
+    r = Rig(env, tmp_path_factory.mktemp('can_bridge_safety'), drive_watchdog=0.2)
+    try:
+        r.wait(lambda: len(r.joint_states) > 20, 30.0, 'joint states')
+        r.wait(r.settled, 20.0, 'a steady 500 Hz joint state stream')
+        yield r
+    finally:
+        r.close()
+        rclpy.shutdown()
+        if old is not None:
+            os.sched_setscheduler(0, old[0], old[1])
+
+
+def _torques_since(rig: Rig, t0: float) -> list[float]:
+    return [e['torque'] for e in rig.snapshot() if e.get('event') == 'plant' and e['t'] >= t0]
+
+
+def _quiet_graph(rig: Rig, timeout: float = 10.0) -> None:
+    """Wait until only this process's publisher is left on the effort topic."""
+    rig.wait(lambda: rig.node.count_publishers('/effort_controller/commands') == 1, timeout,
+             'the rogue gone from the graph')
+
+
+def test_a_second_publisher_while_armed_faults_within_100ms(rig: Rig) -> None:
+    rogue = EffortProcess(rig.env, 5.0, 500.0, '--wait')   # its start-up load comes first
+    rig.arm_steadily(effort=0.05)
+    try:
+        rogue.go()
+        ev = rig.motor_idle_after(rogue.first - 0.05, timeout=2.0)
+        took = ev['t'] - rogue.first
+        st = rig.error_diag_after(rogue.first - 0.05, '', timeout=2.0)
+        print(f'rogue: first publish to IDLE {took * 1e3:.1f} ms; /diagnostics: {st.message}')
+        assert took < LIMIT, took
+        assert any(w in st.message for w in ROGUE_WORDS), st.message
+        assert ev['input_torque'] == 0.0 and ev['torque'] == 0.0
+        # the rogue's 5 N (0.0625 Nm) never reached the motor
+        assert max(abs(t) for t in _torques_since(rig, rogue.first - 0.05)) < 0.05 * 0.0125 + 1e-9
+        ok, message = rig.call('arm')            # and arming is refused while it is there
+        assert not ok and 'exactly one (the controller)' in message and '2 publishers' in message
+    finally:
+        rogue.stop()
+    _quiet_graph(rig)
+
+
+def test_arming_refused_while_a_publisher_that_cannot_match_is_on_the_graph(rig: Rig) -> None:
+    rogue = EffortProcess(rig.env, 0.0, 100.0, '--best-effort')  # never matched (reliable sub)
+    try:
+        rig.wait(lambda: rig.node.count_publishers('/effort_controller/commands') == 2, 5.0,
+                 'the rogue on the graph')
+        rig.effort = 0.0
+        time.sleep(0.1)
+        ok, message = rig.call('arm')
+        assert not ok and '2 publishers on /effort_controller/commands (1 matched)' in message
+        assert rig.motor_state() == 'IDLE'
+    finally:
+        rogue.stop()
+    _quiet_graph(rig)
+
+
+@pytest.mark.parametrize('kind', ['disarm', 'estop'])
+def test_disarm_and_estop_act_within_20ms_even_during_arming(rig: Rig, kind: str) -> None:
+    client, arm = rig.clients[kind], rig.clients['arm']
+    assert client.wait_for_service(timeout_sec=10.0)
+    rig.control('home')
+    rig.effort = 0.0
+    time.sleep(0.1)
+    caught = None
+    for _ in range(5):
+        n = len(rig.snapshot())
+        arm_future = arm.call_async(Trigger.Request())
+        rig.wait(lambda n=n: any(e.get('event') == 'state' and e['node'] == 0 and
+                                 e['to'] == 'CLOSED_LOOP_CONTROL' for e in rig.snapshot()[n:]),
+                 2.0, 'the drive in closed loop')
+        t_call = time.monotonic()
+        future = client.call_async(Trigger.Request())
+        ev = rig.motor_idle_after(t_call, timeout=1.0)
+        rig.wait(lambda f=future, a=arm_future: f.done() and a.done(), 3.0, 'both answers')
+        took = ev['t'] - t_call
+        if not arm_future.result().success:          # the call landed while arming
+            caught = took
+            break
+        print(f'{kind}: arm confirmed before the call landed ({took * 1e3:.1f} ms); again')
+        time.sleep(0.3)
+    assert caught is not None, 'never caught the bridge while arming'
+    print(f'{kind} during arming: call to IDLE {caught * 1e3:.1f} ms')
+    assert caught < ACT_LIMIT, caught
+    assert future.result().success
+    if kind == 'estop':
+        rig.control('recover')
+        time.sleep(0.2)
+
+
+def _stop_bridge_for(rig: Rig, seconds: float) -> float:
+    os.kill(rig.bridge.pid, signal.SIGSTOP)
+    time.sleep(seconds)
+    os.kill(rig.bridge.pid, signal.SIGCONT)
+    return time.monotonic()
+
+
+def test_a_78ms_stall_of_the_bridge_rides_through(rig: Rig) -> None:
+    t0 = rig.arm_steadily(effort=0.05)
+    for _ in range(5):
+        _stop_bridge_for(rig, 0.078)
+        time.sleep(0.3)
+    assert rig.steady_since(t0), rig.bridge_output()[-3000:]
+    st = rig.wait(lambda: rig.diags and rig.diags[-1][1], 2.0, 'diagnostics')
+    values = {kv.key: kv.value for kv in st.values}
+    print(f'5 SIGSTOPs of 78 ms: host_stalls {values["host_stalls"]}, max '
+          f'{values["host_stall_max_ms"]} ms, faults {values["faults"]}')
+    assert int(values['host_stalls']) >= 5 and float(values['host_stall_max_ms']) > 70
+    # the policy does not blind the watchdogs: the controller gone still trips at 50 ms
+    rig.effort = None
+    time.sleep(0.01)
+    ev = rig.motor_idle_after(rig.last_effort_at)
+    assert 0.045 < ev['t'] - rig.last_effort_at < LIMIT
+    rig.effort = 0.0
+
+
+def test_a_stall_beyond_the_ride_through_trips_on_resume(rig: Rig) -> None:
+    rig.arm_steadily(effort=0.05)
+    t_cont = _stop_bridge_for(rig, 0.17)     # 170 ms: > 100 + 50 ms, < the drive's 0.2 s
+    ev = rig.motor_idle_after(t_cont - 0.3, timeout=1.0)
+    st = rig.error_diag_after(t_cont - 0.3, 'more than stall_ride_through', timeout=1.0)
+    print(f'170 ms stall: SIGCONT to IDLE {(ev["t"] - t_cont) * 1e3:.1f} ms; {st.message}')
+    assert ev['t'] - t_cont < LIMIT
+    assert level(st) == 2
+    rig.effort = 0.0
+    time.sleep(0.2)
+
+
+def test_controller_crash_while_a_rogue_starts_ends_idle_within_100ms(rig: Rig) -> None:
+    """The issue's probe: a 0 N stream from another process kept a crashed controller armed."""
+    rig.effort = None
+    time.sleep(0.02)
+    rig.node.destroy_publisher(rig.pub)
+    controller = EffortProcess(rig.env, 0.05, 200.0)
+    rogue = EffortProcess(rig.env, 0.0, 500.0, '--wait')
+    try:
+        rig.wait(lambda: rig.node.count_publishers('/effort_controller/commands') == 1, 10.0,
+                 'only the controller on the graph')
+        rig.control('home')
+        time.sleep(0.1)
+        for _ in range(3):
+            ok, message = rig.call('arm')
+            if ok:
+                break
+            time.sleep(0.2)
+        assert ok, message
+        time.sleep(0.3)
+        assert rig.motor_state() == 'CLOSED_LOOP_CONTROL'
+        t_kill = time.monotonic()
+        controller.proc.kill()                       # SIGKILL: its DDS writer lingers
+        rogue.go()                                   # and a 0 N stream starts at once
+        ev = rig.motor_idle_after(t_kill, timeout=2.0)
+        took = ev['t'] - t_kill
+        st = rig.error_diag_after(t_kill, '', timeout=2.0)
+        print(f'controller crash + rogue: kill to IDLE {took * 1e3:.1f} ms; {st.message}')
+        assert took < LIMIT, took
+        assert ev['input_torque'] == 0.0
+        time.sleep(0.5)                              # the rogue's stream re-arms nothing
+        assert rig.motor_state() == 'IDLE'
+    finally:
+        controller.stop()
+        rogue.stop()
+        rig.pub = rig.node.create_publisher(Float64MultiArray, '/effort_controller/commands',
+                                            reliable_qos())
+    # last in the module: the SIGKILLed writer stays on the graph until its DDS lease ends
