@@ -2,7 +2,8 @@
 
 The rig's mechanics (``rig_physics``: the core plant with cart friction and pivot damping,
 driven through the core actuator model's delay and lag, between hard stops) stepped by RK4
-at ``physics_rate_hz`` on absolute deadlines; every ``publish_every`` steps a
+at ``physics_rate_hz`` on absolute deadlines, kept on the wall clock (a late tick takes the
+steps it missed, up to 10; a stall past 50 steps pauses the plant, with a warning); every ``publish_every`` steps a
 ``sensor_msgs/JointState`` on /joint_states whose positions are whole encoder counts
 (core.encoder), stamped with the sample time. The latest effort from
 /effort_controller/commands is held (zero-order hold); none yet, or none for
@@ -49,6 +50,8 @@ NODE_NAME = 'cartpole_sim'
 FRICTION = ('cart_coulomb', 'cart_viscous', 'pole_damping')
 PUBLISHER_CHECK_S = 0.5     # how often the effort topic's publishers are counted
 MARKERS_RATE_HZ = 30.0      # the rig as a MarkerArray: enough for a live view, cheap
+MAX_CATCH_UP_STEPS = 10     # physics steps one late tick may take to catch the wall clock
+MAX_BEHIND_STEPS = 50       # further behind than this (50 ms at 1 kHz): pause, warn
 
 
 def sim_plant(c: SimConfig) -> Plant:
@@ -136,6 +139,7 @@ class SimNode(Node):
         self.physics.reset(self.config.x0)
         self.t = 0.0
         self.k = 0
+        self._t0: float | None = None   # perf_counter time of plant time 0 (set at release)
         self._ticks = 0
         self._command = None
         self._holding = True
@@ -194,13 +198,25 @@ class SimNode(Node):
                 return  # x0 held, still published, until a controller (and all) listen
             self._holding = False
             self.get_logger().info('released from x0')
-        self.physics.step(self.t, self._force(now))
+        if self._t0 is None:
+            self._t0 = now - self.t
+        # A real plant does not wait for a late tick: step up to the wall clock, a few
+        # steps at most; a longer stall of this process pauses the plant, with a warning.
+        due = int((now - self._t0) / self._h) + 1 - self.k
+        if due > MAX_BEHIND_STEPS:
+            self._t0 += (due - 1) * self._h
+            self._warn('behind', f'physics {(due - 1) * self._h * 1e3:.0f} ms behind the wall '
+                       'clock (this process was not scheduled): the plant paused that long')
+            due = 1
+        u = self._force(now)
+        for _ in range(min(max(due, 0), MAX_CATCH_UP_STEPS)):
+            self.physics.step(self.t, u)
+            self.k += 1
+            self.t = self.k * self._h
         if self.physics.diverged != self._diverged_seen:
             self._diverged_seen = self.physics.diverged
             self._warn('diverged', f'the plant state became non-finite at t = {self.t:.3f} s: '
                        'kept the last finite pose at rest (~/reset restarts from x0)')
-        self.k += 1
-        self.t = self.k * self._h
 
     def _publish(self, u: float) -> None:
         c = self.config
