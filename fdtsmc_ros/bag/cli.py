@@ -1,4 +1,4 @@
-"""``fdtsmc bag``: info, play, replay-controller, plot and recover for recorded bags.
+"""``fdtsmc bag``: info, play, replay-controller, plot, animate and recover for recorded bags.
 
 Every command takes a bag directory or a bare ``.mcap`` file. Bad input never ends in a
 traceback: one ``error:`` line on stderr and exit code 1 for a bag that cannot be read (or
@@ -60,6 +60,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p = sub.add_parser('plot', help='states, effort and sliding surfaces over time (PNG)')
     p.add_argument('path', help='bag directory or .mcap file')
     p.add_argument('--out', required=True, metavar='FILE.png', help='image to write')
+
+    p = sub.add_parser('animate', help='draw the cart-pole from a bag (GIF, or MP4 with ffmpeg)')
+    p.add_argument('path', help='bag directory or .mcap file')
+    p.add_argument('--out', required=True, metavar='FILE.gif|FILE.mp4', help='animation to write')
+    p.add_argument('--L', type=float, default=0.5, metavar='M',
+                   help='pole half-length, m (default 0.5, the sim; 0.175 for the rig)')
+    p.add_argument('--track-half-length', type=float, default=None, metavar='M',
+                   help='track drawn from -M to +M (default: the recorded cart range, '
+                   'at least 0.4)')
+    p.add_argument('--fps', type=float, default=20.0, help='frames per second (default 20)')
+    p.add_argument('--speed', type=float, default=1.0,
+                   help='bag seconds per second of animation (default 1)')
+    p.add_argument('--start', type=float, default=0.0, metavar='S',
+                   help='skip S seconds from the start of the bag')
+    p.add_argument('--duration', type=float, default=0.0, metavar='S',
+                   help='animate S seconds of bag time (default: to the end)')
+    p.add_argument('--no-progress', action='store_true', help='no progress bar on stderr')
 
     p = sub.add_parser('recover', help='rewrite truncated files and metadata.yaml after a crash')
     p.add_argument('path', help='bag directory or .mcap file')
@@ -195,6 +212,21 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 
 @_guarded
+def cmd_animate(args: argparse.Namespace) -> int:
+    from fdtsmc_ros.bag.animate import run as animate
+    try:
+        frames, data = animate(args.path, Path(args.out), L=args.L,
+                               track_half_length=args.track_half_length, fps=args.fps,
+                               speed=args.speed, start=args.start, duration=args.duration,
+                               show_progress=not args.no_progress)
+    except ValueError as exc:
+        return _fail(str(exc), 2)
+    print(f'animation: {args.out} ({len(frames.t)} frames from '
+          f"{'the controller status' if data.source == 'status' else 'the joint states'})")
+    return _damaged(args.path, data.problems, 'the animation shows the readable part')
+
+
+@_guarded
 def cmd_recover(args: argparse.Namespace) -> int:
     from fdtsmc_ros.bag.recover import recover
     report = recover(args.path, keep_backup=not args.no_backup)
@@ -204,7 +236,7 @@ def cmd_recover(args: argparse.Namespace) -> int:
 
 
 COMMANDS = {'info': cmd_info, 'play': cmd_play, 'replay-controller': cmd_replay,
-            'plot': cmd_plot, 'recover': cmd_recover}
+            'plot': cmd_plot, 'animate': cmd_animate, 'recover': cmd_recover}
 
 
 def run(args: argparse.Namespace) -> int:
