@@ -127,8 +127,9 @@ class BridgeCore:
     def excuse(self, start: float, end: float) -> list[can.Message]:
         """The bridge did not run from `start` to `end` (see the stall policy above).
 
-        A stall longer than stall_ride_through is a fault of its own while armed: the drive
-        went that long without a poll or a new torque, whatever the queued frames say.
+        A stall longer than stall_ride_through (and than encoder_timeout) is a fault of its
+        own while armed: the drive went that long without a poll or a new torque, whatever
+        the frames queued meanwhile say.
         """
         if end <= start:
             return []
@@ -138,7 +139,8 @@ class BridgeCore:
         cutoff = end - 2.0 * (c.stall_ride_through + c.heartbeat_timeout)
         while self.stalls and self.stalls[0][1] < cutoff:
             self.stalls.pop(0)
-        if self.arming.armed and end - start > c.stall_ride_through:
+        limit = max(c.stall_ride_through, c.encoder_timeout)
+        if self.arming.armed and end - start > limit:
             return self._fault(end, f'bridge stalled {(end - start) * 1e3:.0f} ms, more than '
                                     f'stall_ride_through {c.stall_ride_through * 1e3:.0f} ms '
                                     '(host overloaded?)')

@@ -27,6 +27,7 @@ the usual shutdown (nodes.common.run) follows.
 """
 from __future__ import annotations
 
+from collections import deque
 import math
 import os
 import select
@@ -96,6 +97,8 @@ class CanBridgeNode(Node):
             raise StartupError(f'{NODE_NAME}: cannot open {c.interface}:{c.channel}: '
                                f'{exc}') from exc
         self.gate = CommandGate(EFFORT_TOPIC)
+        # publish (the controller's DDS source stamp) to torque written, us: the bridge's part
+        self._effort_lat_us: deque[float] = deque(maxlen=2000)
         self._gate_lock = threading.Lock()
         self._cmd_node = rclpy.create_node(f'{NODE_NAME}_cmd', context=self.context)
         self._effort_sub = self._cmd_node.create_subscription(
@@ -163,6 +166,10 @@ class CanBridgeNode(Node):
         if not msg.data or not self.runner.set_effort(float(msg.data[0])):
             self._log.warning(f'ignored effort command {list(msg.data)!r}',
                               throttle_duration_sec=2.0)
+            return
+        stamp = info.get('source_timestamp')
+        if stamp and self.runner.core.arming.armed:
+            self._effort_lat_us.append((time.time_ns() - stamp) * 1e-3)
 
     def _on_matched(self, status) -> None:
         self._check_graph()
@@ -278,6 +285,7 @@ class CanBridgeNode(Node):
                        'effort_publishers_rejected': str(self.gate.rejected),
                        'effort_bound_to': '' if self.gate.bound is None
                        else self.gate.bound.hex(),
+                       **self._latency_values(),
                        'host_stalls': str(r.stalls),
                        'host_stall_max_ms': f'{r.stall_max * 1e3:.1f}'})
         msg = DiagnosticArray()
@@ -291,6 +299,13 @@ class CanBridgeNode(Node):
         if r.error is not None and self.failed is None:
             self.failed = f'bridge thread died: {r.error!r}'
 
+    def _latency_values(self) -> dict[str, str]:
+        lat = sorted(self._effort_lat_us)
+        if not lat:
+            return {'publish_to_torque_us_p50': '', 'publish_to_torque_us_p99': ''}
+        return {'publish_to_torque_us_p50': f'{lat[len(lat) // 2]:.0f}',
+                'publish_to_torque_us_p99': f'{lat[min(len(lat) - 1, int(0.99 * len(lat)))]:.0f}'}
+
     def close(self) -> None:
         """Zero torque, then IDLE, then close the bus (SIGINT, SIGTERM, or an error)."""
         t0 = time.perf_counter()
@@ -301,13 +316,17 @@ class CanBridgeNode(Node):
         self._cmd_node.destroy_node()
         self.publish_diagnostics()
         self._closed = True
+        lat = self._latency_values()
         self._log.info(f'stopped: zero torque and IDLE sent in '
                        f'{(time.perf_counter() - t0) * 1e3:.1f} ms; frames tx {self.runner.tx}, '
                        f'rx {self.runner.core.rx}, malformed '
                        f'{sum(self.runner.core.malformed.values())}; joint samples '
                        f'{self.runner.samples}, gaps over 5 periods '
                        f'{self.runner.sample_gaps_over_5_periods}, max gap '
-                       f'{self.runner.sample_gap_max * 1e3:.1f} ms')
+                       f'{self.runner.sample_gap_max * 1e3:.1f} ms; effort publish to torque '
+                       f'p50 {lat["publish_to_torque_us_p50"] or "-"} us, p99 '
+                       f'{lat["publish_to_torque_us_p99"] or "-"} us; host stalls '
+                       f'{self.runner.stalls} (max {self.runner.stall_max * 1e3:.1f} ms)')
 
 
 def main(args: list[str] | None = None) -> int:
