@@ -138,10 +138,13 @@ def _watch(monitor, children, duration: float) -> int:
                 return 1
         now = time.monotonic()
         if start is None:
-            if monitor.truth:
+            # The run starts when the plant does: the sim holds x0 (and says so on its
+            # ground truth) until the controller and the recorder listen.
+            if monitor.truth and monitor.truth[-1] != monitor.truth[0]:
                 start = now
             elif now > deadline_boot:
-                print('error: no joint states after 30 s; see the logs', file=sys.stderr)
+                print('error: the sim was not released from x0 after 30 s (no joint states, '
+                      'or nothing listening); see the logs', file=sys.stderr)
                 return 1
             continue
         t = now - start
@@ -161,6 +164,9 @@ def summarise(monitor, case: DemoCase) -> dict:
     """The run's figures and whether the case's goal was met (``goal_met``)."""
     status = np.array(monitor.status)
     truth = np.array(monitor.truth_t_x)
+    if truth.size:      # from the sim's release: the held x0 before it is no part of the run
+        moved = np.flatnonzero(np.any(truth[:, 1:] != truth[0, 1:], axis=1))
+        truth = truth[max(0, moved[0] - 1):] if moved.size else truth
     out = {'case': case.name, 'samples': len(status)}
     if truth.size:
         t = truth[:, 0] - truth[0, 0]
