@@ -15,10 +15,12 @@ armed, every message must come from that writer (one matched writer, its sequenc
 in order) and a second publisher on the graph faults the drive to zero torque and IDLE.
 Only the bound writer's messages feed the stale-effort watchdog.
 
-Threads: effort, ``~/disarm`` and ``~/estop`` live on a helper node (``can_bridge_cmd``)
-spun in a thread of its own, and act directly on the bus under the bridge's lock, so a
-disarm or e-stop never waits behind ``~/arm`` (which blocks the main executor until the
-heartbeat confirms closed loop) and a torque goes out the moment its effort arrives.
+Threads: ``~/disarm``, ``~/estop`` and the effort topic's graph checks live on a helper node
+(``can_bridge_cmd``) spun in a thread of its own, and act directly on the bus under the
+bridge's lock, so a disarm or e-stop never waits behind ``~/arm`` (which blocks the main
+executor until the heartbeat confirms closed loop). Effort messages are taken by a thread
+waiting on that one subscription through rclpy's wait set (no executor spin per message)
+and forwarded as a torque at once.
 
 SIGINT and SIGTERM disarm at once: `signal.set_wakeup_fd` makes the C-level handler write
 the signal number to a pipe that a watcher thread waits on, so the drive goes IDLE within a
@@ -38,13 +40,16 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import rclpy
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import (
     ExternalShutdownException,
     ShutdownException,
     SingleThreadedExecutor,
 )
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
+from rclpy.subscription import Subscription
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
@@ -70,6 +75,19 @@ from fdtsmc_ros.nodes.common import (
 
 NODE_NAME = 'can_bridge'
 GRAPH_CHECK_PERIOD = 0.02   # s: a second publisher that never matches is still found
+
+
+class EventsOnly(MutuallyExclusiveCallbackGroup):
+    """The effort subscription's group: its matched events run, its messages never do.
+
+    The effort thread takes the messages itself, through a wait set of its own.
+    """
+
+    def can_execute(self, entity) -> bool:
+        return not isinstance(entity, Subscription) and super().can_execute(entity)
+
+    def beginning_execution(self, entity) -> bool:
+        return not isinstance(entity, Subscription) and super().beginning_execution(entity)
 
 
 class CanBridgeNode(Node):
@@ -103,6 +121,7 @@ class CanBridgeNode(Node):
         self._cmd_node = rclpy.create_node(f'{NODE_NAME}_cmd', context=self.context)
         self._effort_sub = self._cmd_node.create_subscription(
             Float64MultiArray, EFFORT_TOPIC, self._on_effort, reliable_qos(),
+            callback_group=EventsOnly(),
             event_callbacks=SubscriptionEventCallbacks(matched=self._on_matched))
         base = self.get_fully_qualified_name()
         self._cmd_node.create_service(Trigger, f'{base}/disarm', self._on_disarm)
@@ -113,11 +132,14 @@ class CanBridgeNode(Node):
         self._cmd_stop = threading.Event()
         self._cmd_thread = threading.Thread(target=self._spin_cmd, daemon=True,
                                             name='can-bridge-cmd')
+        self._effort_thread = threading.Thread(target=self._take_efforts, daemon=True,
+                                               name='can-bridge-effort')
         self.create_service(Trigger, '~/arm', self._on_arm)
         self.create_timer(c.diagnostics_period, self.publish_diagnostics)
         self._closed = False
         self.runner.start()
         self._cmd_thread.start()
+        self._effort_thread.start()
         self._watch_signals()
         self._log.info(f'{c.interface}:{c.channel} at {c.rate_hz:g} Hz, nodes motor '
                        f'{c.motor_node} pole {c.pole_node}; disarmed (call ~/arm)')
@@ -150,6 +172,24 @@ class CanBridgeNode(Node):
                 self._cmd_exec.spin_once(timeout_sec=0.05)
         except (ExternalShutdownException, ShutdownException):
             pass
+
+    def _take_efforts(self) -> None:
+        """Wait on the effort subscription alone; each message goes through the gate."""
+        sub = self._effort_sub
+        try:
+            with self.context.handle, sub.handle:
+                ws = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, self.context.handle)
+                while not self._cmd_stop.is_set():
+                    ws.clear_entities()
+                    ws.add_subscription(sub.handle)
+                    ws.wait(50_000_000)
+                    if not ws.is_ready('subscription', 0):
+                        continue
+                    while (taken := sub.handle.take_message(Float64MultiArray, False)):
+                        self._on_effort(*taken)
+        except Exception as exc:  # noqa: BLE001 - the stale-effort watchdog then trips
+            if not self._cmd_stop.is_set():
+                self._log.error(f'effort thread stopped: {exc!r} (effort goes stale)')
 
     def _writers(self) -> tuple[list[bytes], int]:
         """GIDs of every publisher the graph shows on the effort topic, and DDS matches."""
@@ -312,6 +352,7 @@ class CanBridgeNode(Node):
         self.runner.stop()
         self._cmd_stop.set()
         self._cmd_thread.join(1.0)
+        self._effort_thread.join(1.0)
         self._cmd_exec.remove_node(self._cmd_node)
         self._cmd_node.destroy_node()
         self.publish_diagnostics()
