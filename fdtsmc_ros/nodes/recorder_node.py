@@ -22,12 +22,19 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from fdtsmc_ros.bag.errors import BagError
 from fdtsmc_ros.bag.rosbag2 import qos_profile, qos_profiles_yaml
 from fdtsmc_ros.bag.writer import BagWriter
+from fdtsmc_ros.core.names import (
+    DIAGNOSTICS_TOPIC,
+    EFFORT_TOPIC,
+    JOINT_STATES_TOPIC,
+    MARKERS_TOPIC,
+    STATUS_TOPIC,
+)
 from fdtsmc_ros.nodes.common import StartupError, declare, node_main, run
 
 NODE_NAME = 'mcap_recorder'
 DRAIN_MAX = 256  # messages taken per callback before other topics get their turn
-DEFAULT_TOPICS = ['/joint_states', '/effort_controller/commands', '/fdtsmc_controller/status',
-                  '/diagnostics']
+DEFAULT_TOPICS = [JOINT_STATES_TOPIC, EFFORT_TOPIC, STATUS_TOPIC, DIAGNOSTICS_TOPIC,
+                  MARKERS_TOPIC]
 PARAMS = {
     'topics': (DEFAULT_TOPICS, 'topics to record'),
     'output': ('', 'bag directory to create (default rosbag2_YYYY_MM_DD-HH_MM_SS)'),
