@@ -285,6 +285,34 @@ def test_starts_disarmed_and_publishes_joint_states(rig: Rig) -> None:
     assert values['bus_load_pct'] == '28.7' and values['phase'] == 'disarmed'
 
 
+def test_markers_from_the_encoder_counts_at_30hz(rig: Rig) -> None:
+    from visualization_msgs.msg import MarkerArray
+
+    from fdtsmc_ros.core.names import MARKER_FRAME, MARKERS_TOPIC
+    got: list[tuple[float, MarkerArray]] = []
+    sub = rig.node.create_subscription(MarkerArray, MARKERS_TOPIC,
+                                       lambda m: got.append((time.monotonic(), m)), sensor_qos(50))
+    try:
+        rig.wait(lambda: len(got) > 3, 5.0, 'markers')
+        n0, t0 = len(got), time.monotonic()
+        time.sleep(1.0)
+        rate = (len(got) - n0) / (time.monotonic() - t0)
+        print(f'markers: {rate:.1f} Hz')
+        assert 24.0 < rate < 31.0, rate
+        _, arr = got[-1]
+        assert [m.id for m in arr.markers] == [0, 1, 2, 3]
+        assert {m.header.frame_id for m in arr.markers} == {MARKER_FRAME}
+        track, cart, pole, _ = arr.markers
+        assert track.scale.x == pytest.approx(0.8)               # 2 x track_half_length
+        js = rig.joint_states[-1][1]
+        assert cart.pose.position.x == pytest.approx(js.position[0], abs=1e-3)
+        # hanging: the pole's axis points down, its centre L below the pivot
+        assert abs(pole.pose.orientation.y) == pytest.approx(1.0, abs=0.02)
+        assert pole.pose.position.z < cart.pose.position.z
+    finally:
+        rig.node.destroy_subscription(sub)
+
+
 def test_arm_refusals(rig: Rig) -> None:
     rig.effort = None
     time.sleep(0.1)

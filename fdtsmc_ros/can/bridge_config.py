@@ -54,6 +54,10 @@ BRIDGE_PARAMS: tuple[Param, ...] = (
     Param('reconnect_period', 0.5, 'retry opening the bus this often after a bus error, s'),
     Param('can_log', '', 'log every frame sent and received to this candump -L file'),
     Param('diagnostics_period', 0.5, '/diagnostics period, s (faults publish at once)'),
+    Param('marker_rate_hz', 30.0, 'cart-pole MarkerArray on /cartpole/markers per second, '
+          'from the encoder counts (0: off)', 0.0, 100.0),
+    Param('pole_half_length', 0.175, 'pole half-length L for the markers, m'),
+    Param('track_half_length', 0.4, 'half the physical track for the markers, m'),
 )
 BRIDGE_PARAM_NAMES = tuple(p.name for p in BRIDGE_PARAMS)
 BRIDGE_DEFAULTS = {p.name: p.default for p in BRIDGE_PARAMS}
@@ -83,6 +87,9 @@ class BridgeConfig:
     reconnect_period: float
     can_log: str
     diagnostics_period: float
+    marker_rate_hz: float
+    pole_half_length: float
+    track_half_length: float
 
     @property
     def period(self) -> float:
@@ -146,7 +153,11 @@ def bridge_config(values: dict[str, Any]) -> BridgeConfig:
     timeouts = {n: POSITIVE.check(n, v[n]) for n in (
         'encoder_timeout', 'heartbeat_timeout', 'confirm_timeout', 'reconnect_period',
         'diagnostics_period', 'torque_limit', 'kt', 'current_limit', 'vel_limit',
-        'track_limit')}
+        'track_limit', 'pole_half_length', 'track_half_length')}
+    marker_rate = v['marker_rate_hz']
+    if isinstance(marker_rate, bool) or not isinstance(marker_rate, (int, float)) or \
+            not 0.0 <= marker_rate <= 100.0:
+        raise ParameterError('marker_rate_hz', 'a rate in [0, 100] Hz (0: off)', marker_rate)
     ride = v['stall_ride_through']
     if isinstance(ride, bool) or not isinstance(ride, (int, float)) or not 0.0 <= ride <= 1.0:
         raise ParameterError('stall_ride_through', 'a number of seconds in [0, 1]', ride)
@@ -163,4 +174,6 @@ def bridge_config(values: dict[str, Any]) -> BridgeConfig:
         confirm_timeout=timeouts['confirm_timeout'], stall_ride_through=float(ride),
         track_limit=timeouts['track_limit'],
         reconnect_period=timeouts['reconnect_period'], can_log=v['can_log'],
-        diagnostics_period=timeouts['diagnostics_period'])
+        diagnostics_period=timeouts['diagnostics_period'], marker_rate_hz=float(marker_rate),
+        pole_half_length=timeouts['pole_half_length'],
+        track_half_length=timeouts['track_half_length'])

@@ -53,12 +53,14 @@ from rclpy.subscription import Subscription
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
+from visualization_msgs.msg import MarkerArray
 
 from fdtsmc_ros.can import protocol as p
 from fdtsmc_ros.can.bridge import BridgeRunner, JointSample
 from fdtsmc_ros.can.bridge_config import BRIDGE_PARAM_NAMES, BRIDGE_PARAMS, bridge_config
 from fdtsmc_ros.can.command_gate import CommandGate
 from fdtsmc_ros.core.joints import CART_JOINT, POLE_JOINT
+from fdtsmc_ros.core.names import MARKERS_TOPIC
 from fdtsmc_ros.core.params import ParameterError
 from fdtsmc_ros.nodes.common import (
     DIAGNOSTICS_TOPIC,
@@ -72,6 +74,7 @@ from fdtsmc_ros.nodes.common import (
     run,
     sensor_qos,
 )
+from fdtsmc_ros.nodes.markers import make_marker_array
 
 NODE_NAME = 'can_bridge'
 GRAPH_CHECK_PERIOD = 0.02   # s: a second publisher that never matches is still found
@@ -136,6 +139,11 @@ class CanBridgeNode(Node):
                                                name='can-bridge-effort')
         self.create_service(Trigger, '~/arm', self._on_arm)
         self.create_timer(c.diagnostics_period, self.publish_diagnostics)
+        self._last_sample: tuple[JointSample, object] | None = None
+        self._marked: JointSample | None = None
+        if c.marker_rate_hz > 0:
+            self.marker_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, sensor_qos(2))
+            self.create_timer(1.0 / c.marker_rate_hz, self.publish_markers)
         self._closed = False
         self.runner.start()
         self._cmd_thread.start()
@@ -269,6 +277,18 @@ class CanBridgeNode(Node):
                        if math.isfinite(s.cart_vel) and math.isfinite(s.pole_vel) else [])
         js.effort = [s.force_n, 0.0]
         self.js_pub.publish(js)
+        self._last_sample = (s, js.header.stamp)
+
+    def publish_markers(self) -> None:
+        """The rig as RViz/Foxglove markers, from the newest joint sample (main thread)."""
+        last = self._last_sample
+        if last is None or last[0] is self._marked:
+            return
+        s, stamp = last
+        self._marked = s
+        c = self.config
+        self.marker_pub.publish(make_marker_array(s.pole_rad, s.cart_m, s.force_n, stamp,
+                                                  c.pole_half_length, c.track_half_length))
 
     def _on_notice(self, level: str, text: str) -> None:
         # rclpy refuses one call site logging at changing severities: one call per level.
