@@ -1,64 +1,71 @@
-"""Realistic sensing study: the CLI end to end, and where the rig defaults land."""
+"""The rig family study: the CLI end to end, and the batch it runs against the scalar core."""
 from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from fdtsmc_ros import cli
-from fdtsmc_ros.core.estimators import ESTIMATORS
-from fdtsmc_ros.core.gains import validate
-from fdtsmc_ros.core.presets import RIG, RIG_RATE_HZ, RIG_SENSING, recommended
+from fdtsmc_ros.core.config import controller_config
+from fdtsmc_ros.core.family import load_family, realistic_rig
+from fdtsmc_ros.core.metrics import rig_verdict
+from fdtsmc_ros.core.simulate import simulate_rig
 from fdtsmc_ros.paper import study
+from fdtsmc_ros.paper.batch import rig_rollout
+from fdtsmc_ros.paper.tune_family import read_params
+from fdtsmc_ros.resources import config_file
 
 
-def test_cli_quick_writes_table_and_figure(tmp_path):
-    assert cli.main(['study', '--out', str(tmp_path), '--quick']) == 0
+def test_cli_quick_prints_the_one_table(tmp_path, capsys):
+    assert cli.main(['study', '--out', str(tmp_path), '--quick', '--workers', '1']) == 0
     data = json.loads((tmp_path / 'study.json').read_text())
-    assert any(label.startswith('recommended') for label in data)
-    for row in data.values():
-        assert set(row['rates']) == {'100', '500'}
-        for s in row['rates'].values():
-            assert {'fell', 'cart_m_after_20s', 'pole_counts_after_20s', 'limit_cycle_cart_m',
-                    'effort_tv_per_s', 'peak_effort', 'meets_goal'} <= set(s)
-    assert (tmp_path / 'study_rates.png').stat().st_size > 10_000
-    assert 'rate (Hz)' in (tmp_path / 'study.md').read_text()
+    assert data['plants'] == study.QUICK_PLANTS and data['seed'] == 0
+    labels = list(data['rows'])
+    assert labels[0] == 'printed FDTSMC12' and labels[1] == 'printed FDTSMC13'
+    assert labels[2].startswith('rig defaults') and labels[3:] == ['NDTSMC', 'LQR']
+    for cols in data['rows'].values():
+        assert list(cols) == list(study.ESTIMATOR_COLUMNS)
+        for s in cols.values():
+            assert 0 <= s['tight'] <= s['survived'] <= s['plants'] == study.QUICK_PLANTS
+            assert s['pole_counts']['median'] >= 0
+    assert set(data['goal']) >= {'all_survive', 'tight_fraction', 'no_fewer_tight_than_lqr'}
+    out = capsys.readouterr().out
+    assert '| law | rates | survived | tight |' in out and '| LQR | observer |' in out
+    assert (tmp_path / 'study_family.png').stat().st_size > 10_000
 
 
-def test_rig_presets_are_valid():
-    assert RIG_SENSING['estimator'] in ESTIMATORS and RIG_SENSING['tau'] >= 0
-    assert RIG_RATE_HZ in study.RATES
-    for law, g in RIG.items():
-        validate('cartpole', law, g)
+def _rig_configs():
+    rig = read_params(config_file('rig'))
+    return [controller_config({**rig, 'estimator': est})
+            for est in ('first_difference', 'lowpass', 'observer')] + [
+        controller_config({**rig, 'law': 'LQR', 'lqr_q': [100.0, 1.0, 10.0, 1.0],
+                           'lqr_r': 0.1, 'estimator': 'observer', 'friction_coulomb': 0.5,
+                           'cart_integral': 0.5})]
 
 
-@pytest.fixture(scope='module')
-def at_rig_rate():
-    law, g = next(iter(RIG.items()))
-    mine = study.score(study.rig_run(law, g, RIG_RATE_HZ, RIG_SENSING))
-    lqr = study.score(study.rig_run('LQR', recommended('cartpole', 'LQR')[1], RIG_RATE_HZ,
-                                    RIG_SENSING))
-    return mine, lqr
+@pytest.mark.parametrize('which', range(4))
+def test_batched_rig_rollout_is_the_scalar_core_on_the_same_seed(which):
+    """Trajectories and efforts agree to rounding over 1 s on family plants (seed 0).
+
+    (np.sin and math.sin may differ in the last bit; the observer's feedback grows that
+    to 1e-9 by 2 s, so the long-run check is on the verdict below.)
+    """
+    cfg = _rig_configs()[which]
+    cases = load_family().sample(3, 0)
+    b = rig_rollout(cases, [cfg] * 3, 1.0, record=True)
+    for i, case in enumerate(cases):
+        r = simulate_rig(case, cfg, 1.0)
+        np.testing.assert_allclose(b['x'][:, i], r.x, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(b['u'][:, i], r.u, rtol=0, atol=1e-9)
 
 
-def test_rig_defaults_meet_the_goal_at_the_rig_rate(at_rig_rate):
-    mine, _ = at_rig_rate
-    assert not mine['fell']
-    assert mine['pole_counts_after_20s'] <= 2.0
-    assert mine['cart_m_after_20s'] <= 0.03
-    assert mine['effort_tv_per_s'] <= 300.0
-    assert mine['peak_effort'] <= 40.0
-
-
-def test_printed_gains_with_paper_sensing_wander(tmp_path):
-    """The first check's finding: printed gains, floor quantiser, first differences."""
-    g = study.PRINTED['cartpole']['FDTSMC12']
-    s = study.score(study.rig_run('FDTSMC12', g, 200, study.PAPER_SENSING))
-    assert s['fell'] or s['cart_m_after_20s'] > 0.03
-
-
-def test_rig_defaults_against_lqr_under_the_same_sensing(at_rig_rate):
-    """Where we land (README): less chattering than LQR; cart within twice LQR's."""
-    mine, lqr = at_rig_rate
-    assert mine['effort_tv_per_s'] < lqr['effort_tv_per_s']
-    assert mine['cart_m_after_20s'] <= 2.5 * lqr['cart_m_after_20s']
+def test_batched_verdict_is_the_scalar_verdict_on_the_realistic_rig():
+    cfg = _rig_configs()[2]
+    case = realistic_rig()
+    b = rig_rollout([case], [cfg], 20.0)
+    v = rig_verdict(simulate_rig(case, cfg, 20.0), cfg.pole_encoder.step)
+    assert bool(b['survived'][0]) == v['survived'] and bool(b['tight'][0]) == v['tight']
+    assert b['pole_counts'][0] == pytest.approx(v['pole_counts'], abs=0.05)
+    assert b['cart_m'][0] == pytest.approx(v['cart_m'], abs=1e-3)
+    assert b['tv_per_s'][0] == pytest.approx(v['tv_per_s'], rel=0.05)

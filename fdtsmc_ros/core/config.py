@@ -62,6 +62,9 @@ CONTROLLER_PARAMS: tuple[Param, ...] = (
     Param('velocity_tau', 0.02, 'low-pass time constant of the lowpass estimator, s', 0.0, 1.0),
     Param('observer_force', 2.0, 'observer estimator: rms force the nominal model misses '
           '(friction, model error, delay), N; sets its Kalman gain', 0.001, 1000.0),
+    Param('observer_disturbance', 0.0, 'observer estimator: also estimate a force on the '
+          'cart the model lacks (random walk of this rms rate, N/s) and cancel it (0: off)',
+          0.0, 10000.0),
     Param('friction_coulomb', 0.0, 'Coulomb friction compensation added to the effort, '
           'N (x tanh(cart rate / friction_velocity); 0: none)', 0.0, 20.0),
     Param('friction_viscous', 0.0, 'viscous friction compensation, N s/m (0: none)', 0.0, 50.0),
@@ -93,8 +96,8 @@ CONTROLLER_PARAMS: tuple[Param, ...] = (
 PARAM_NAMES = tuple(p.name for p in CONTROLLER_PARAMS)
 DEFAULTS = {p.name: p.default for p in CONTROLLER_PARAMS}
 # Remedies for a real rig (docs/rig_robustness.md), checked against their Param range.
-EXTRA_NAMES = ('observer_force', 'friction_coulomb', 'friction_viscous', 'friction_velocity',
-               'cart_integral')
+EXTRA_NAMES = ('observer_force', 'observer_disturbance', 'friction_coulomb', 'friction_viscous',
+               'friction_velocity', 'cart_integral')
 _BY_NAME = {p.name: p for p in CONTROLLER_PARAMS}
 
 
@@ -116,6 +119,7 @@ class ControllerConfig:
     estimator: str
     velocity_tau: float
     observer_force: float
+    observer_disturbance: float
     friction_coulomb: float
     friction_viscous: float
     friction_velocity: float
@@ -142,7 +146,8 @@ class ControllerConfig:
             return None
         from fdtsmc_ros.core.observer import StateObserver
         return StateObserver(self.observer_plant(), 1.0 / self.rate_hz,
-                             self.pole_encoder.step, self.cart_encoder.step, self.observer_force)
+                             self.pole_encoder.step, self.cart_encoder.step, self.observer_force,
+                             self.observer_disturbance)
 
     def observer_plant(self) -> CartPole:
         """The law's model plus the friction the controller compensates (same belief)."""

@@ -47,9 +47,11 @@ class ControlCore:
                 new_e._prev, new_e._v = old_e._prev, old_e._v
             self.estimators = est
         obs_key = (config.estimator, config.rate_hz, config.observer_force,
+                   config.observer_disturbance,
                    config.friction_coulomb, config.friction_viscous, config.friction_velocity,
                    config.plant, config.pole_encoder, config.cart_encoder)
         old_key = (self.config.estimator, self.config.rate_hz, self.config.observer_force,
+                   self.config.observer_disturbance,
                    self.config.friction_coulomb, self.config.friction_viscous,
                    self.config.friction_velocity, self.config.plant, self.config.pole_encoder,
                    self.config.cart_encoder)
@@ -57,6 +59,8 @@ class ControlCore:
             observer = config.make_observer()
             if observer is not None and self.observer is not None:
                 observer.x = self.observer.x  # the estimate carries over
+                if observer.with_disturbance and self.observer.with_disturbance:
+                    observer.d = self.observer.d
             self.observer = observer
         self.law = law
         self.config = config
@@ -114,6 +118,8 @@ class ControlCore:
             self._engaged = False
             self._integral = 0.0
             self._u = 0.0
+            if self.observer is not None:
+                self.observer.d = 0.0
             return 0.0, ZERO_DIAG
         self._engaged = True
         c = self.config
@@ -128,6 +134,9 @@ class ControlCore:
         if c.friction_coulomb or c.friction_viscous:
             u = u + (c.friction_coulomb * math.tanh(x[3] / c.friction_velocity)
                      + c.friction_viscous * x[3])
+        obs = self.observer
+        if obs is not None and obs.with_disturbance:
+            u = u - obs.d
         u = saturate(u, c.gains.u_max)
         if not math.isfinite(u):
             u = 0.0

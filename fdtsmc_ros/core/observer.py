@@ -7,8 +7,10 @@ pole is predicted right too) under the effort the controller last sent, then cor
 a constant gain: the steady-state Kalman gain of the model linearised upright, discretised
 at the control period, with the force as the process noise input (``observer_force`` N rms:
 friction, model error and delay all look like a force the model does not know) and the
-quantisers' count^2 / 12 as the measurement noise. The same arithmetic runs on scalars
-(ControlCore) or arrays (the batched rollouts): ``predict_correct`` works on both.
+quantisers' count^2 / 12 as the measurement noise. With ``disturbance_rate`` > 0 it also
+estimates a force d on the cart that the model lacks (a random walk of that rms rate, N/s):
+friction, model error and a force bias, which ControlCore then cancels (u - d). The same
+arithmetic runs on scalars (ControlCore) or arrays (the batched rollouts).
 """
 from __future__ import annotations
 
@@ -38,10 +40,11 @@ def discretise(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.
     return e[:n, :n], e[:n, n]
 
 
-def kalman_gain(ad: np.ndarray, bd: np.ndarray, c: np.ndarray, q_force: float,
-                r: np.ndarray, iterations: int = 5000) -> np.ndarray:
+def kalman_gain(ad: np.ndarray, c: np.ndarray, q: np.ndarray, r: np.ndarray,
+                iterations: int = 5000) -> np.ndarray:
     """Steady-state Kalman gain (filter form) by iterating the Riccati recursion."""
-    q = np.outer(bd, bd) * q_force ** 2 + 1e-12 * np.eye(len(bd))
+    bd = ad[0]
+    q = q + 1e-12 * np.eye(len(bd))
     p = np.eye(len(bd)) * 1e-2
     for _ in range(iterations):
         pp = ad @ p @ ad.T + q                           # predicted covariance
@@ -63,20 +66,34 @@ class StateObserver:
     """
 
     def __init__(self, plant: CartPole, period: float, pole_step: float, cart_step: float,
-                 force_rms: float) -> None:
+                 force_rms: float, disturbance_rate: float = 0.0) -> None:
         self.plant = plant
         self.period = period
         a, b = plant.linearization()
-        ad, bd = discretise(a, b, period)
-        c = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
         r = np.diag([pole_step ** 2 / 12.0, cart_step ** 2 / 12.0])
-        k = kalman_gain(ad, bd, c, force_rms, r)
+        self.with_disturbance = disturbance_rate > 0.0
+        if self.with_disturbance:  # the force d enters as u does, and walks
+            a5 = np.zeros((5, 5))
+            a5[:4, :4] = a
+            a5[:4, 4] = b
+            ad, bd = discretise(a5, np.append(b, 0.0), period)
+            q = np.outer(bd, bd) * force_rms ** 2
+            q[4, 4] += disturbance_rate ** 2 * period
+            c = np.zeros((2, 5))
+        else:
+            ad, bd = discretise(a, b, period)
+            q = np.outer(bd, bd) * force_rms ** 2
+            c = np.zeros((2, 4))
+        c[0, 0] = c[1, 2] = 1.0
+        k = kalman_gain(ad, c, q, r)
         self.gain = k
-        self._k = tuple(float(v) for v in k.reshape(-1))  # row-major (4, 2)
+        self._k = tuple(float(v) for v in k.reshape(-1))  # row-major (n, 2)
         self.x: tuple | None = None
+        self.d = 0.0
 
     def reset(self) -> None:
         self.x = None
+        self.d = 0.0
 
     def update(self, p1, p3, u, dt: float, sin=math.sin, cos=math.cos) -> tuple:
         """One sample: predict over dt under u (the effort held since the last sample), correct.
@@ -89,7 +106,8 @@ class StateObserver:
             self.x = (p1, zero, p3, zero)
             return self.x
         if dt > 0.0:
-            x = rk4_scalar(self.plant.rates, x, u, 0.0, 0.0, dt, sin, cos)
+            x = rk4_scalar(self.plant.rates, x, u + self.d if self.with_disturbance else u,
+                           0.0, 0.0, dt, sin, cos)
         e1 = p1 - x[0]
         e3 = p3 - x[2]
         if sin is math.sin:
@@ -104,4 +122,6 @@ class StateObserver:
             x1 = (x1 + np.pi) % (2.0 * np.pi) - np.pi
         self.x = (x1, x[1] + k[2] * e1 + k[3] * e3, x[2] + k[4] * e1 + k[5] * e3,
                   x[3] + k[6] * e1 + k[7] * e3)
+        if self.with_disturbance:
+            self.d = self.d + k[8] * e1 + k[9] * e3
         return self.x

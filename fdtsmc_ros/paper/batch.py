@@ -129,7 +129,8 @@ def rig_rollout(cases: Sequence, configs: Sequence, duration: float, physics_dt:
     encoders; gains, velocity_tau, observer_force, friction compensation and cart_integral
     may differ per run. Every step is ControlCore's arithmetic in the same order, on arrays
     (a test holds it to the scalar path), so the tuner's score is the study's check.
-    Returns core.metrics.rig_verdict's fields as arrays (N,); ``record`` adds the true
+    Returns core.metrics.rig_verdict's fields as arrays (N,) and 'fell_at' (s, inf if it
+    survived): when the pole or cart first left its bound; ``record`` adds the true
     state 'x' (steps, N, 4) and effort 'u' (steps, N) at the control instants.
     """
     from fdtsmc_ros.core.actuator import Actuator
@@ -181,8 +182,10 @@ def rig_rollout(cases: Sequence, configs: Sequence, duration: float, physics_dt:
         lim = np.where(ki > 0.0, INTEGRAL_LIMIT / np.where(ki > 0.0, ki, 1.0), np.inf)
     obs = obs_x = None
     if c0.estimator == 'observer':
-        keys = {(c.observer_force, c.friction_coulomb, c.friction_viscous, c.friction_velocity)
-                for c in configs}
+        keys = {(c.observer_force, c.observer_disturbance, c.friction_coulomb,
+                 c.friction_viscous, c.friction_velocity) for c in configs}
+        if len({c.observer_disturbance > 0.0 for c in configs}) != 1:
+            raise ValueError('a batch shares whether the observer estimates a disturbance')
         one = configs[0].make_observer()
         if len(keys) == 1:
             obs = one
@@ -190,11 +193,12 @@ def rig_rollout(cases: Sequence, configs: Sequence, duration: float, physics_dt:
             each = [c.make_observer() for c in configs]
             obs = one
             obs.plant = CartPole.stack([o.plant for o in each])
-            obs._k = tuple(np.array([o._k[j] for o in each]) for j in range(8))
+            obs._k = tuple(np.array([o._k[j] for o in each]) for j in range(len(one._k)))
     window = min(RIG_GOAL['window_s'] if window is None else window, 0.5 * (steps - 1) * period)
     t_end = (steps - 1) * period
     engaged = np.ones(n, dtype=bool)
     survived = np.ones(n, dtype=bool)
+    fell_at = np.full(n, np.inf)
     z = np.zeros(n)
     integral = np.zeros(n)
     u_last = np.zeros(n)      # ControlCore._u
@@ -213,6 +217,7 @@ def rig_rollout(cases: Sequence, configs: Sequence, duration: float, physics_dt:
             out = (np.abs(x[0]) > fell) | (np.abs(x[2]) > track_limit)
             survived &= ~out
             newly = engaged & out
+            fell_at = np.where(newly, t, fell_at)
             engaged &= ~out
             # measure(): counts, stamp interval, estimators, observer
             p1 = np.floor(x[0] / qp + fp) * qp
@@ -254,6 +259,9 @@ def rig_rollout(cases: Sequence, configs: Sequence, duration: float, physics_dt:
                 u, _, _, z_new = core(m[0], m[1], x3, m[3], z, period)
                 z = np.where(engaged, z_new, 0.0)
             u = u + (f_coul * np.tanh(m[3] / f_vel) + f_visc * m[3])
+            if obs is not None and obs.with_disturbance:
+                obs.d = np.where(engaged, obs.d, 0.0)
+                u = u - obs.d
             u = np.clip(np.nan_to_num(u, nan=0.0, posinf=0.0, neginf=0.0), -u_max, u_max)
             u = np.where(engaged, u, 0.0)
             u_last = u
@@ -276,7 +284,7 @@ def rig_rollout(cases: Sequence, configs: Sequence, duration: float, physics_dt:
     tight = (survived & (pole <= RIG_GOAL['pole_counts']) & (cart <= RIG_GOAL['cart_m'])
              & (tv <= RIG_GOAL['tv_per_s']))
     res = {'survived': survived, 'tight': tight, 'pole_counts': pole, 'cart_m': cart,
-           'tv_per_s': tv}
+           'tv_per_s': tv, 'fell_at': fell_at}
     if record:
         res['x'], res['u'] = np.array(xs), np.array(us)
     return res

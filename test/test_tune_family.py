@@ -1,0 +1,86 @@
+"""`fdtsmc tune` end to end on a tiny family: local pool, resume, and a Dask LocalCluster."""
+from __future__ import annotations
+
+import json
+
+import pytest
+import yaml
+
+from fdtsmc_ros import cli
+from fdtsmc_ros.core.config import controller_config
+from fdtsmc_ros.paper import tune_family
+from fdtsmc_ros.resources import config_file
+
+TINY = ['--params', str(config_file('rig')), '--law', 'FDTSMC13', '--plants', '2',
+        '--duration', '3', '--pop', '4', '--check-plants', '2', '--seed', '3']
+
+
+def _params(out):
+    return yaml.safe_load((out / 'params.yaml').read_text())['fdtsmc_controller'][
+        'ros__parameters']
+
+
+@pytest.fixture(scope='module')
+def local_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp('tune') / 'local'
+    assert cli.main(['tune', *TINY, '--gens', '2', '--workers', '2', '--out', str(out)]) == 0
+    return out
+
+
+def test_writes_loadable_params_report_and_figure(local_run):
+    p = _params(local_run)
+    cfg = controller_config(p)  # the nodes load it the same way
+    assert cfg.law_name == 'FDTSMC13'
+    report = (local_run / 'report.md').read_text()
+    assert '| tuned FDTSMC13 |' in report and '| LQR, same sensing |' in report
+    assert (local_run / 'distribution.png').stat().st_size > 5_000
+    result = json.loads((local_run / 'result.json').read_text())
+    assert result['check']['tuned']['plants'] == 2
+    assert json.loads((local_run / 'state.json').read_text())['gen'] == 2
+
+
+def test_resume_gives_the_same_answer(local_run, tmp_path):
+    out = tmp_path / 'resumed'
+    assert cli.main(['tune', *TINY, '--gens', '1', '--workers', '1', '--out', str(out)]) == 0
+    assert json.loads((out / 'state.json').read_text())['gen'] == 1
+    assert cli.main(['tune', *TINY, '--gens', '2', '--workers', '1', '--out', str(out)]) == 0
+    assert json.loads((out / 'state.json').read_text())['gen'] == 2
+    assert _params(out) == _params(local_run)
+
+
+def test_dask_local_cluster_gives_the_same_answer(local_run, tmp_path):
+    from distributed import LocalCluster
+    with LocalCluster(n_workers=1, threads_per_worker=2, processes=False,
+                      dashboard_address=None) as cluster:
+        out = tmp_path / 'dask'
+        assert cli.main(['tune', *TINY, '--gens', '2', '--dask', cluster.scheduler_address,
+                         '--out', str(out)]) == 0
+    assert _params(out) == _params(local_run)
+
+
+def test_another_search_in_the_same_out_is_refused(local_run, capsys):
+    args = ['tune', *TINY, '--gens', '2', '--workers', '1', '--out', str(local_run)]
+    args[args.index('--seed') + 1] = '4'
+    assert cli.main(args) == 2
+    assert 'another search' in capsys.readouterr().err
+
+
+def test_bad_params_file_is_one_line(tmp_path, capsys):
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('fdtsmc_controller:\n  ros__parameters:\n    rate_hz: -5.0\n')
+    args = ['tune', *TINY, '--gens', '1', '--workers', '1', '--out', str(tmp_path / 'o')]
+    args[args.index('--params') + 1] = str(bad)
+    assert cli.main(args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith('fdtsmc tune: rate_hz must be')
+
+
+def test_cost_ranks_falls_by_when():
+    import numpy as np
+    res = {'pole_counts': np.array([[1.0, 500.0], [1.0, 500.0]]),
+           'cart_m': np.array([[0.01, 1.0], [0.01, 1.0]]),
+           'tv_per_s': np.array([[10.0, 0.0], [10.0, 0.0]]),
+           'survived': np.array([[True, False], [True, False]]),
+           'fell_at': np.array([[np.inf, 5.0], [np.inf, 50.0]])}
+    c = tune_family.cost(res, 60.0)
+    assert c[1] < c[0]
