@@ -22,7 +22,9 @@ def test_probe_message_is_a_real_joint_state() -> None:
 def test_measure_quick_writes_and_reads_every_message() -> None:
     result = measure(quick=True)
     assert result['messages'] == 20_000 and result['runs'] == 1
-    for key in ('mcap_writer_msgs_per_s', 'bag_writer_msgs_per_s', 'bag_reader_msgs_per_s'):
-        assert result[key] > 0
+    for name in ('mcap_writer', 'bag_writer', 'bag_reader'):
+        assert result[f'{name}_msgs_per_s'] > 0
+        assert result[f'{name}_msgs_per_cpu_s'] >= result[f'{name}_msgs_per_s'] * 0.9
+    assert 0 < result['bag_writer_cpu_share_at_required'] < 20
     assert 0 < result['bytes_per_message_on_disk'] < result['message_bytes']   # zstd works
     assert result['required_msgs_per_s'] == 20_000

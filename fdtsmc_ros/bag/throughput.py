@@ -57,8 +57,20 @@ def _count(file: Path) -> int:
     return summary.statistics.message_count if summary and summary.statistics else 0
 
 
-def _bare_library(path: Path, data: bytes, n: int) -> float:
-    start = time.perf_counter()
+class _Clock:
+    """Wall and CPU time of a block: on a shared machine the CPU figure is the steadier one."""
+
+    def __enter__(self) -> _Clock:
+        self.wall, self.cpu = time.perf_counter(), time.process_time()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.wall = time.perf_counter() - self.wall
+        self.cpu = time.process_time() - self.cpu
+
+
+def _bare_library(path: Path, data: bytes, n: int) -> _Clock:
+    clock = _Clock().__enter__()
     with open(path, 'wb') as handle:
         writer = Writer(handle, chunk_size=256 * 1024, compression=CompressionType.ZSTD)
         writer.start(profile='ros2', library='bench')
@@ -68,38 +80,37 @@ def _bare_library(path: Path, data: bytes, n: int) -> float:
             t = T0 + i * 50_000
             writer.add_message(channel, t, data, t, i)
         writer.finish()
-    rate = n / (time.perf_counter() - start)
+    clock.__exit__()
     if _count(path) != n:
         raise RuntimeError(f'{path}: the mcap reader does not find all {n} messages')
-    return rate
+    return clock
 
 
-def _bag_writer(path: Path, data: bytes, n: int) -> tuple[float, int]:
-    start = time.perf_counter()
-    with BagWriter(path) as bag:
+def _bag_writer(path: Path, data: bytes, n: int) -> tuple[_Clock, int]:
+    with _Clock() as clock, BagWriter(path) as bag:
         bag.add_topic(TOPIC, TYPE)
         write = bag.write
         for i in range(n):
             write(TOPIC, data, T0 + i * 50_000)      # 20 kHz of log time: 0.1 s chunks
-    rate = n / (time.perf_counter() - start)
     file = path / f'{path.name}_0.mcap'
     if _count(file) != n:
         raise RuntimeError(f'{file}: the mcap reader does not find all {n} messages')
-    return rate, file.stat().st_size
+    return clock, file.stat().st_size
 
 
-def _bag_reader(path: Path, n: int) -> float:
-    start = time.perf_counter()
-    with BagReader(path) as bag:
+def _bag_reader(path: Path, n: int) -> _Clock:
+    with _Clock() as clock, BagReader(path) as bag:
         got = sum(1 for _ in bag.messages())
     if got != n:
         raise RuntimeError(f'{path}: BagReader read {got} of {n} messages')
-    return n / (time.perf_counter() - start)
+    return clock
 
 
 def measure(quick: bool = False) -> dict:
     """Writer and reader msg/s (best of the runs), bytes per message, and the 20k target.
 
+    ``*_msgs_per_s`` are per second of wall time, ``*_msgs_per_cpu_s`` per second of this
+    process's CPU time (what the recorder needs of a core, whatever else runs).
     ``quick``: 20,000 messages once (about a second); else 200,000 messages, best of 3.
     """
     n, runs = (20_000, 1) if quick else (200_000, 3)
@@ -110,20 +121,26 @@ def measure(quick: bool = False) -> dict:
         root = Path(tmp)
         for run in range(runs):
             library.append(_bare_library(root / f'lib{run}.mcap', data, n))
-            rate, size = _bag_writer(root / f'bag{run}', data, n)
-            ours.append(rate)
+            clock, size = _bag_writer(root / f'bag{run}', data, n)
+            ours.append(clock)
             reading.append(_bag_reader(root / f'bag{run}', n))
-    return {
-        'messages': n,
-        'runs': runs,
-        'message_bytes': len(data),
-        'mcap_writer_msgs_per_s': round(max(library)),
-        'bag_writer_msgs_per_s': round(max(ours)),
-        'bag_reader_msgs_per_s': round(max(reading)),
+
+    def best(clocks: list[_Clock], attr: str) -> int:
+        return round(n / min(getattr(c, attr) for c in clocks))
+
+    out = {'messages': n, 'runs': runs, 'message_bytes': len(data)}
+    for name, clocks in (('mcap_writer', library), ('bag_writer', ours),
+                         ('bag_reader', reading)):
+        out[f'{name}_msgs_per_s'] = best(clocks, 'wall')
+        out[f'{name}_msgs_per_cpu_s'] = best(clocks, 'cpu')
+    out.update({
         'bytes_per_message_on_disk': round(size / n, 1),
         'required_msgs_per_s': REQUIRED_MSGS_PER_S,
-        'bag_writer_margin': round(max(ours) / REQUIRED_MSGS_PER_S, 1),
-    }
+        'bag_writer_margin': round(out['bag_writer_msgs_per_s'] / REQUIRED_MSGS_PER_S, 1),
+        'bag_writer_cpu_share_at_required': round(
+            REQUIRED_MSGS_PER_S / out['bag_writer_msgs_per_cpu_s'], 3),
+    })
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
