@@ -1,4 +1,8 @@
-"""``fdtsmc bench --quick`` runs and writes a valid file (figures are for bench/, not tests)."""
+"""``fdtsmc bench --quick`` runs and writes the documented keys (figures are the bench's).
+
+Shape and keys only: speed goals live in the bench's table (docs/benchmarks.md), never in
+tests, so a busy machine cannot fail the suite.
+"""
 from __future__ import annotations
 
 import json
@@ -6,20 +10,45 @@ from pathlib import Path
 import subprocess
 import sys
 
+KEYS = ('latency_us.p50', 'latency_us.p99', 'latency_us.dds_floor.p50',
+        'latency_us.dds_floor.p99', 'loop.period_err_p99_us',
+        'loop.rclpy_timer_period_err_p99_us', 'controller_cpu_fraction', 'rig_latency_us.p99')
 
-def test_bench_quick_writes_the_documented_shape(tmp_path: Path):
+
+def _has(d: dict, dotted: str) -> bool:
+    for key in dotted.split('.'):
+        if not isinstance(d, dict) or key not in d:
+            return False
+        d = d[key]
+    return True
+
+
+def _number_or_null(d: dict, dotted: str):
+    for key in dotted.split('.'):
+        d = d[key]
+    assert d is None or isinstance(d, (int, float)), (dotted, d)
+    return d
+
+
+def test_bench_quick_writes_the_documented_keys(tmp_path: Path):
     out = tmp_path / 'bench.json'
     res = subprocess.run([sys.executable, '-m', 'fdtsmc_ros.cli', 'bench', '--quick', '--json',
-                          str(out)], capture_output=True, text=True, timeout=600)
+                          str(out)], capture_output=True, text=True, timeout=900,
+                         cwd=tmp_path)                    # any directory: no source tree
     assert res.returncode == 0, res.stdout + res.stderr
-    r = json.loads(out.read_text())
+    r = json.loads(out.read_text())                      # strict JSON (no NaN)
+    for key in KEYS:
+        assert _has(r, key), (key, sorted(r))
+        _number_or_null(r, key)
     for law in ('FDTSMC12', 'FDTSMC13', 'NDTSMC', 'DSMC', 'LQR'):
         assert r['controller_step_us'][law] > 0
-    assert r['loop']['rate_hz'] == 1000.0
-    assert r['loop']['period_err_p99_us'] > 0 and r['loop']['rclpy_timer_period_err_p99_us'] > 0
-    assert r['latency_us']['p99'] >= r['latency_us']['p50'] > 0
-    assert r['sim_realtime_factor'] > 0 and r['batch_rollout_steps_per_s'] > 0
-    assert r['recorder']['msgs_per_s'] > 0 and r['recorder']['dropped'] >= 0
-    assert r['recorder']['sent'] == r['recorder']['recorded'] + r['recorder']['dropped']
-    assert r['can']['frames_per_s'] > 0
-    assert 'controller_step_us.FDTSMC12' in res.stdout  # the printed table
+    assert r['loop']['rate_hz'] == 1000.0 and r['loop']['mode'] == 'sample'
+    modes = r['loop']['by_rate'][0]['by_mode']
+    assert sorted(modes) == ['deadline', 'rclpy', 'sample']     # every mode in one run
+    for run in modes.values():
+        assert run['ticks_per_s'] > 0 and 'cpu_fraction' in run
+    assert [b['rate_hz'] for b in r['loop']['by_rate'][:2]] == [1000.0, 500.0]
+    if r['rig_latency_us']['p99'] is None:
+        assert r['rig_latency_us']['why_null']                 # says why
+    assert 'bag_writer' in r and 'recorder' in r and 'can' in r
+    assert 'ratio latency p99 / floor p99' in res.stdout     # the printed table

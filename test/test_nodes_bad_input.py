@@ -25,7 +25,6 @@ from fdtsmc_ros.nodes.common import reliable_qos, sensor_qos
 F = {name: i for i, name in enumerate(STATUS_FIELDS)}
 STALE_S = 25 / 200.0
 U_MAX = 10.0
-SLACK_S = 0.06        # effort messages in flight and one scheduling hiccup of the test
 JOINTS = ['slider_to_cart', 'cart_to_pole']
 
 
@@ -64,31 +63,57 @@ class Probe:
             self.send(**kw)
             spin_for(self.node, 1.0 / rate)
 
-    def efforts_since(self, t: float) -> list[float]:
-        return [u for at, u in self.efforts if at >= t]
+    def hold_until(self, predicate, timeout: float = 15.0, rate: float = 500.0, **kw) -> bool:
+        """Publish until ``predicate()``: counts, not durations, so a slow machine waits."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if predicate():
+                return True
+            self.send(**kw)
+            spin_for(self.node, 1.0 / rate)
+        return predicate()
+
+    def rows_after(self, wall: float) -> list[list[float]]:
+        """Status rows the controller published after ``wall`` (its clock: time.time())."""
+        return [r for r in self.status if r[F['stamp']] > wall]
 
     def check_bounded(self) -> None:
         u = np.array([e[1] for e in self.efforts])
         assert u.size > 0 and np.all(np.isfinite(u)) and np.max(np.abs(u)) <= U_MAX + 1e-9
+        s = np.array([r[F['u']] for r in self.status])
+        assert np.all(np.isfinite(s)) and np.max(np.abs(s)) <= U_MAX + 1e-9
+
+
+def acting(rows: list[list[float]]) -> bool:
+    return any(r[F['engaged']] == 1.0 and abs(r[F['u']]) > 0.1 for r in rows)
 
 
 def engage(probe: Probe, proc) -> None:
     assert spin_until(probe.node, lambda: len(probe.status) > 5, 20), proc.output()
-    probe.hold(0.5, pole=0.05)
-    recent = probe.efforts_since(time.monotonic() - 0.2)
-    assert recent and all(abs(u) > 0.1 for u in recent), proc.output()
+    t = time.time()
+    assert probe.hold_until(lambda: acting(probe.rows_after(t)), pole=0.05), proc.output()
 
 
-def expect_zero_within_stale(probe: Probe, bad_from: float, proc) -> None:
-    later = probe.efforts_since(bad_from + STALE_S + SLACK_S)
-    assert len(later) > 20, proc.output()
-    assert all(u == 0.0 for u in later), (later[:20], proc.output()[-3000:])
+def expect_zero_within_stale(probe: Probe, bad_from: float, proc, **bad) -> None:
+    """Zero effort on every tick whose last fresh sample is older than stale_timeout.
+
+    Such ticks must come (the bad stream is not fresh); on the wall clock, zero from the
+    stale timeout (plus slack for a loaded machine) after the bad stream began.
+    """
+    assert probe.hold_until(lambda: len(probe.rows_after(bad_from + STALE_S + 0.2)) >= 30,
+                            **bad), proc.output()[-3000:]
+    rows = probe.rows_after(bad_from)
+    old = [r for r in rows if r[F['sample_age_s']] > STALE_S]
+    assert len(old) >= 20, proc.output()[-3000:]
+    assert all(r[F['u']] == 0.0 and r[F['engaged']] == 0.0 for r in old)
+    late = probe.rows_after(bad_from + STALE_S + 0.2)
+    assert all(r[F['u']] == 0.0 for r in late), [r[F['u']] for r in late][:20]
 
 
 def expect_recovery(probe: Probe, proc) -> None:
-    probe.hold(0.5, pole=0.05)
-    recent = probe.efforts_since(time.monotonic() - 0.2)
-    assert recent and all(abs(u) > 0.1 for u in recent), proc.output()[-3000:]
+    t = time.time()
+    assert probe.hold_until(lambda: acting(probe.rows_after(t)), pole=0.05), \
+        proc.output()[-3000:]
 
 
 @pytest.mark.parametrize('timer', ['deadline', 'sample'])
@@ -97,9 +122,7 @@ def test_non_finite_or_absurd_position_goes_stale_and_recovers(ros_node, bad, ti
     probe = Probe(ros_node, timer)
     with nodes((CONTROLLER, probe.args)) as procs:
         engage(probe, procs[0])
-        t_bad = time.monotonic()
-        probe.hold(0.5, pole=bad)
-        expect_zero_within_stale(probe, t_bad, procs[0])
+        expect_zero_within_stale(probe, time.time(), procs[0], pole=bad)
         expect_recovery(probe, procs[0])
         assert procs[0].alive(), procs[0].output()
     probe.check_bounded()
@@ -113,14 +136,10 @@ def test_frozen_stamp_goes_stale_while_messages_keep_coming(ros_node, timer):
     probe = Probe(ros_node, timer)
     with nodes((CONTROLLER, probe.args)) as procs:
         engage(probe, procs[0])
-        frozen = time.time()
-        t_bad = time.monotonic()
-        probe.hold(0.5, pole=0.05, stamp=frozen)            # same stamp, pole "still"
-        expect_zero_within_stale(probe, t_bad, procs[0])
+        frozen = time.time()                                # same stamp, pole "still"
+        expect_zero_within_stale(probe, frozen, procs[0], pole=0.05, stamp=frozen)
         expect_recovery(probe, procs[0])
-        t_bad = time.monotonic()
-        probe.hold(0.5, pole=0.05, stamp=0.0)               # stamp 0
-        expect_zero_within_stale(probe, t_bad, procs[0])
+        expect_zero_within_stale(probe, time.time(), procs[0], pole=0.05, stamp=0.0)
         expect_recovery(probe, procs[0])
     probe.check_bounded()
     assert procs[0].returncode == 0, procs[0].output()
@@ -156,10 +175,11 @@ def test_fuzzed_joint_states_never_kill_the_controller(ros_node):
             probe.pub.publish(msg)
             if k % 4 == 0:
                 spin_for(ros_node, 0.001)
-        t_end = time.monotonic()
-        spin_for(ros_node, STALE_S + 0.3)
+        t_end = time.time()
+        assert spin_until(ros_node, lambda: len(probe.rows_after(t_end + STALE_S + 0.2)) > 30,
+                          20)
         assert procs[0].alive(), procs[0].output()[-3000:]
-        expect_zero_within_stale(probe, t_end, procs[0])
+        assert all(r[F['u']] == 0.0 for r in probe.rows_after(t_end + STALE_S + 0.2))
         expect_recovery(probe, procs[0])
     probe.check_bounded()
     s = np.array(probe.status)
@@ -175,17 +195,18 @@ def test_live_rate_change_retimes_the_loop_and_the_stale_timeout(ros_node):
         client = AsyncParameterClient(ros_node, 'fdtsmc_controller')
         assert spin_until(ros_node, client.services_are_ready, 20)
         future = client.set_parameters([Parameter('rate_hz', value=100.0)])
-        assert spin_until(ros_node, future.done, 10)
+        assert probe.hold_until(future.done, pole=0.05)
         assert future.result().results[0].successful
-        n = len(probe.status)
-        probe.hold(1.0, pole=0.05)
-        periods = np.array([s[F['period_s']] for s in probe.status[n + 5:]])
-        assert periods.size > 50
+        t_set = time.time()
+        assert probe.hold_until(lambda: len(probe.rows_after(t_set + 0.1)) >= 60, pole=0.05)
+        periods = np.array([r[F['period_s']] for r in probe.rows_after(t_set + 0.1)])
         assert abs(np.median(periods) - 0.01) < 0.001, np.median(periods)
-        # stale now after 25 periods of 10 ms: still acting 150 ms after the sensor stops
-        t_stop = time.monotonic()
-        spin_for(ros_node, 0.6)
-        acting = [u for at, u in probe.efforts if t_stop + 0.01 <= at <= t_stop + 0.2]
-        assert acting and all(u != 0.0 for u in acting), acting
-        assert all(u == 0.0 for u in probe.efforts_since(t_stop + 0.25 + SLACK_S))
+        # The sensor stops: the timeout is now 25 x 10 ms, not 25 x 5 ms.
+        t_stop = time.time()
+        assert spin_until(ros_node, lambda: any(r[F['sample_age_s']] > 0.3
+                                                for r in probe.rows_after(t_stop)), 20)
+        rows = probe.rows_after(t_stop)
+        assert any(0.13 < r[F['sample_age_s']] < 0.24 and r[F['u']] != 0.0 for r in rows), \
+            [(round(r[F['sample_age_s']], 3), r[F['u']]) for r in rows]
+        assert all(r[F['u']] == 0.0 for r in rows if r[F['sample_age_s']] > 0.25)
     assert 'parameter rate_hz set to 100.0' in procs[0].output()

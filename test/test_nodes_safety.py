@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import time
 
+import pytest
 from rosproc import CONFIG, CONTROLLER, nodes, spin_for, spin_until
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -31,14 +32,29 @@ class FakeRig:
 
     def hold(self, pole: float, cart: float, seconds: float, rate: float = 500.0) -> None:
         """Publish a constant joint state at ``rate``, as a sensor would."""
+        self.hold_until(pole, cart, lambda: False, seconds, rate)
+
+    def hold_until(self, pole: float, cart: float, predicate, timeout: float = 15.0,
+                   rate: float = 500.0) -> bool:
+        """Publish until ``predicate()``: a slow machine waits longer instead of failing."""
         msg = JointState()
         msg.name = ['slider_to_cart', 'cart_to_pole']
-        end = time.monotonic() + seconds
+        end = time.monotonic() + timeout
         while time.monotonic() < end:
+            if predicate():
+                return True
             msg.header.stamp = self.node.get_clock().now().to_msg()
             msg.position = [cart, pole]
             self.pub.publish(msg)
             spin_for(self.node, 1.0 / rate)
+        return predicate()
+
+    def settled(self, pole: float, cart: float, engaged: float, n: int = 20) -> bool:
+        """The last ``n`` ticks all saw this sample and were (not) engaged."""
+        rows = self.status[-n:]
+        return len(rows) == n and all(
+            r[F['x1']] == pytest.approx(pole, abs=0.02) and r[F['x3']] == pytest.approx(
+                cart, abs=0.01) and r[F['engaged']] == engaged for r in rows)
 
     def recent(self, n: int = 50) -> list[list[float]]:
         return self.status[-n:]
@@ -47,32 +63,33 @@ class FakeRig:
 def test_engage_disengage_track_and_stale(ros_node):
     rig = FakeRig(ros_node)
     with nodes((CONTROLLER, RIG)) as procs:
-        assert spin_until(ros_node, lambda: len(rig.status) > 10, 20), procs[0].output()
+        out = procs[0].output
+        assert spin_until(ros_node, lambda: len(rig.status) > 10, 20), out()
         assert all(s[F['u']] == 0.0 for s in rig.status)    # waiting: no joint state yet
-        rig.hold(pole=0.3, cart=0.0, seconds=1.0)          # outside the 0.1 rad engage window
-        assert all(s[F['engaged']] == 0.0 and s[F['u']] == 0.0 for s in rig.recent())
-        rig.hold(pole=0.05, cart=0.0, seconds=1.0)         # raised by hand into the window
-        recent = rig.recent()
-        assert all(s[F['engaged']] == 1.0 for s in recent), \
-            [(s[F['engaged']], round(s[F['sample_age_s']], 4)) for s in recent]
-        assert all(abs(s[F['u']]) > 0.1 for s in recent)
-        rig.hold(pole=0.3, cart=0.0, seconds=0.5)          # inside the wider disengage window
-        assert all(s[F['engaged']] == 1.0 for s in rig.recent(20))
-        rig.hold(pole=0.6, cart=0.0, seconds=0.5)          # past it: let go
-        assert all(s[F['engaged']] == 0.0 and s[F['u']] == 0.0 for s in rig.recent())
-        rig.hold(pole=0.05, cart=0.0, seconds=0.5)
-        assert rig.recent(1)[0][F['engaged']] == 1.0
-        rig.hold(pole=0.05, cart=0.4, seconds=0.5)         # past the 0.35 m track limit
-        assert all(s[F['engaged']] == 0.0 and s[F['u']] == 0.0 for s in rig.recent())
-        rig.hold(pole=0.05, cart=0.0, seconds=0.5)
-        assert rig.recent(1)[0][F['engaged']] == 1.0
-        n = len(rig.efforts)
-        spin_for(ros_node, 0.5)                            # sensor goes silent
-        after = rig.efforts[n:]
-        # stale after 25 periods at 200 Hz (125 ms); allow those and a few in flight
-        assert len(after) >= 90 and all(u == 0.0 for u in after[30:])
-        assert any(u != 0.0 for u in after[:20])   # it was acting until the sensor stopped
-        assert rig.recent(1)[0][F['engaged']] == 0.0
+        # outside the 0.1 rad engage window: idle, zero effort
+        assert rig.hold_until(0.3, 0.0, lambda: rig.settled(0.3, 0.0, 0.0)), out()
+        assert all(s[F['u']] == 0.0 for s in rig.recent(20))
+        # raised by hand into the window: engaged, acting
+        assert rig.hold_until(0.05, 0.0, lambda: rig.settled(0.05, 0.0, 1.0)), out()
+        assert all(abs(s[F['u']]) > 0.1 for s in rig.recent(20))
+        # inside the wider disengage window: still engaged
+        assert rig.hold_until(0.3, 0.0, lambda: rig.settled(0.3, 0.0, 1.0)), out()
+        # past it: let go
+        assert rig.hold_until(0.6, 0.0, lambda: rig.settled(0.6, 0.0, 0.0)), out()
+        assert all(s[F['u']] == 0.0 for s in rig.recent(20))
+        assert rig.hold_until(0.05, 0.0, lambda: rig.settled(0.05, 0.0, 1.0)), out()
+        # past the 0.35 m track limit
+        assert rig.hold_until(0.05, 0.4, lambda: rig.settled(0.05, 0.4, 0.0)), out()
+        assert all(s[F['u']] == 0.0 for s in rig.recent(20))
+        assert rig.hold_until(0.05, 0.0, lambda: rig.settled(0.05, 0.0, 1.0)), out()
+        # the sensor goes silent: stale after 25 periods at 200 Hz (125 ms)
+        n = len(rig.status)
+        assert spin_until(ros_node, lambda: any(s[F['sample_age_s']] > 0.3
+                                                for s in rig.status[n:]), 20), out()
+        after = rig.status[n:]
+        assert any(s[F['u']] != 0.0 for s in after if s[F['sample_age_s']] < 0.1)
+        assert all(s[F['u']] == 0.0 and s[F['engaged']] == 0.0
+                   for s in after if s[F['sample_age_s']] > 0.125)
     log = procs[0].output()
     for text in ('idle -> engaged: pole at +0.050 rad inside the engage window',
                  'left the disengage window +-0.500 rad', 'past the track limit +-0.350 m',

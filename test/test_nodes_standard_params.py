@@ -63,8 +63,14 @@ def test_dump_then_load_round_trip(ros_node, tmp_path, kind):
         names = call(ros_node, client.list_parameters([], 0)).result.names
         assert 'use_sim_time' in names
         values = call(ros_node, client.get_parameters(names)).values
+        if len(values) != len(names):      # rclpy answers nothing if one has no value
+            unset = [n for n in names
+                     if not call(ros_node, client.get_parameters([n])).values]
+            pytest.fail(f'{name}: get of every parameter (ros2 param dump) answers nothing: '
+                        f'declared without a value: {unset}')
         dumped = [Parameter(n, value=_python(v)) for n, v in zip(names, values)]
         descs = call(ros_node, client.describe_parameters(names)).descriptors
+        assert len(descs) == len(names)
         results = call(ros_node, client.set_parameters(dumped)).results
         for param, desc, res in zip(dumped, descs, results):
             if desc.read_only:      # rclpy refuses any set of a read-only one, as ros2 param

@@ -18,6 +18,8 @@ import rclpy
 from rclpy.callback_groups import CallbackGroup
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.logging import LoggingSeverity
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -125,6 +127,19 @@ def unknown_message(node: Node, names: list[str], known: Iterable[str] = ()) -> 
     hint = f"did you mean '{close[0]}'?" if close else 'see --help for the parameters'
     more = f' (and {len(names) - 1} more: {", ".join(names[1:])})' if len(names) > 1 else ''
     return f"{node.get_name()}: unknown parameter '{names[0]}' ({hint}){more}"
+
+
+def hot_logger(node: Node, where: str) -> Callable[..., None]:
+    """A log call for a control loop: the same rcutils and /rosout line, made cheaply.
+
+    rclpy's logger finds its caller through ``inspect`` (source reads) on every call:
+    measured 1-10 ms a line on this machine, enough to miss several 1 kHz deadlines.
+    """
+    name = node.get_logger().name
+
+    def say(message: str, severity: LoggingSeverity = LoggingSeverity.INFO) -> None:
+        _rclpy.rclpy_logging_rcutils_log(int(severity), name, message, where, __file__, 0)
+    return say
 
 
 class NeverSpun(CallbackGroup):

@@ -1,11 +1,13 @@
 """``controller_node`` (node ``fdtsmc_controller``): the law at a fixed rate over /joint_states.
 
 Velocities are first differences of encoder counts over the sample period (stamps), or the
-configured estimator. The loop runs on absolute deadlines (core.timing) in the main thread;
-subscriptions and parameter services run between ticks in the same thread, so a tick never
-waits for the GIL. Every live
-parameter change goes through core.config.controller_config, so a refused value changes
-nothing and an accepted one takes effect at the next step.
+configured estimator. ``timer`` picks what clocks the loop: ``deadline`` (absolute
+deadlines in the main thread, callbacks between ticks), ``sample`` (each tick on the first
+new joint state after a control instant, through a wait set on the sensor subscription;
+callbacks in a second thread) or ``rclpy`` (create_timer, for comparison). No executor
+spins the sensor subscription: the loop takes samples itself. Every live parameter change
+goes through core.config.controller_config, so a refused value changes nothing and an
+accepted one is swapped in at the start of a tick. docs/controller.md has the reference.
 """
 from __future__ import annotations
 
@@ -35,6 +37,7 @@ from fdtsmc_ros.nodes.common import (
     StartupError,
     accept,
     declare,
+    hot_logger,
     node_main,
     param_help,
     refuse,
@@ -42,6 +45,7 @@ from fdtsmc_ros.nodes.common import (
     run,
     sensor_qos,
 )
+from fdtsmc_ros.nodes.sample_loop import SampleClockedLoop
 
 NODE_NAME = 'fdtsmc_controller'
 USE_SIM_TIME = 'use_sim_time'
@@ -118,19 +122,26 @@ class ControllerNode(Node):
                                                        size=len(STATUS_FIELDS),
                                                        stride=len(STATUS_FIELDS))]
         self._last_state = self.supervisor.state    # WAITING: the first change logs from it
+        self._say = hot_logger(self, 'control tick')
         self.failed: str | None = None
         self.create_timer(1.0, self._publish_diagnostics)
         if self.config.rt_priority:
             self._realtime(self.config.rt_priority)
         if self.config.timer == 'rclpy':
             self.loop = RclpyTimerLoop(self, self.config.rate_hz, self._tick)
+        elif self.config.timer == 'sample':
+            self.loop = SampleClockedLoop(self.context, self._sensor_sub, JointState,
+                                          self.config.rate_hz, self._on_joint_state,
+                                          self._step,
+                                          os.environ.get('FDTSMC_SAMPLE_EXECUTOR', 'thread'))
         else:
             self.loop = FixedRateLoop(self.config.rate_hz, self._tick, self.config.spin_s,
                                       name='fdtsmc-control')
         c = self.config
         self.get_logger().info(
-            f'{c.law_name} on {c.system} at {c.rate_hz:g} Hz, estimator {c.estimator}, '
-            f'engage within +-{c.safety.engage_angle:g} rad, u_max {c.gains.u_max:g}')
+            f'{c.law_name} on {c.system} at {c.rate_hz:g} Hz ({c.timer} timer), estimator '
+            f'{c.estimator}, engage within +-{c.safety.engage_angle:g} rad, '
+            f'u_max {c.gains.u_max:g}')
 
     # --- parameters -------------------------------------------------------------------
     def _values(self, overrides: dict | None = None) -> dict:
@@ -253,14 +264,13 @@ class ControllerNode(Node):
             sample_stamp, age = fresh[1], now - fresh[0]
         u, d = core.act(x, state == ENGAGED)
         if state != self._last_state:
-            self.get_logger().info(f'state {self._last_state} -> {state}: '
-                                   f'{self.supervisor.reason}')
+            self._say(f'state {self._last_state} -> {state}: {self.supervisor.reason}')
             self._last_state = state
         self._effort.data = [u]
         self.effort_pub.publish(self._effort)
         compute = time.perf_counter() - t0
         self._compute = compute
-        stamp = self.get_clock().now().nanoseconds * 1e-9
+        stamp = time.time()      # the ROS clock: use_sim_time is refused on this node
         self._status.data = [stamp, sample_stamp, x[0], x[1], x[2], x[3], u, d['sigma1'],
                              d['sigma2'], d['z'], 1.0 if state == ENGAGED else 0.0, period,
                              compute, age]

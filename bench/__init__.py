@@ -1,1 +1,0 @@
-"""Benchmarks that print figures (``fdtsmc bench``); not tests."""
