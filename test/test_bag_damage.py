@@ -141,3 +141,47 @@ def test_a_quiet_topic_is_written_by_the_stale_chunk_check(tmp_path) -> None:
         assert bag.pending_messages == 0
         size = bag.files[0].stat().st_size
         assert size > 30 * 50                   # the chunk is on disk before close()
+
+
+def test_recovery_of_an_unfinished_file_whose_first_chunk_is_damaged(tmp_path) -> None:
+    """A lost first chunk takes the topic definitions with it; reader and recovery say so.
+
+    The library's writer defines schemas and channels inside the first chunk, so the later
+    messages cannot be given a topic.
+    """
+    bag = tmp_path / 'crash'
+    script = textwrap.dedent(f"""
+        import os, sys
+        sys.path.insert(0, {str(Path(__file__).parent)!r})
+        from test_bag_writer import joint_state, JS, BEST_EFFORT, T0
+        from fdtsmc_ros.bag.writer import BagWriter
+        bag = BagWriter({str(bag)!r}, chunk_size=8 * 1024)
+        bag.add_topic(JS, 'sensor_msgs/msg/JointState', BEST_EFFORT)
+        for i in range(600):
+            bag.write(JS, joint_state(i), T0 + i * 100_000)
+        bag.flush()
+        os._exit(1)
+        """)
+    out = subprocess.run([sys.executable, '-c', script], capture_output=True, text=True,
+                         check=False, timeout=60)
+    assert out.returncode == 1, out.stderr
+    file = bag / 'crash_0.mcap'
+    with BagReader(bag) as reader:
+        first = reader.scans[0].chunks[0]
+        in_first = sum(first.counts.values())
+        total = reader.message_count
+    assert 0 < in_first < total == 600
+    data = bytearray(file.read_bytes())
+    data[first.offset + 200:first.offset + 264] = bytes(64)
+    file.write_bytes(bytes(data))
+    with BagReader(bag) as reader:
+        assert reader.message_count == 0
+        lost = {p.message: p.messages_lost for p in reader.problems}
+        assert lost['messages on channels whose definition was in a damaged chunk are '
+                    'unreadable'] == 600 - in_first
+    report = recover(bag)
+    text = str(report)
+    assert report.messages_kept == 0
+    assert report.files[0].orphaned == 600 - in_first
+    assert f'{600 - in_first} messages dropped: their channel was defined in a damaged chunk' \
+        in text and 'and 1 damaged chunks' in text

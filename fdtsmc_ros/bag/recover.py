@@ -12,6 +12,7 @@ summary are left alone. No rclpy import.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+import itertools
 import os
 from pathlib import Path
 
@@ -41,6 +42,7 @@ class FileRecovery:
     chunks_dropped: int = 0
     bytes_dropped: int = 0
     messages_lost_at_least: int = 0
+    orphaned: int = 0                     # messages whose channel was defined in a lost chunk
     last_kept_ns: int | None = None
     open_chunk_s: float | None = None     # the writer's chunk duration: what it could lose
     backup: Path | None = None
@@ -54,6 +56,9 @@ class FileRecovery:
             text += f' and {self.chunks_dropped} damaged chunks'
         if self.messages_lost_at_least:
             text += f' (at least {self.messages_lost_at_least} messages lost)'
+        if self.orphaned:
+            text += (f'; {self.orphaned} messages dropped: their channel was defined in a '
+                     'damaged chunk')
         if self.open_chunk_s is not None:
             after = '' if self.last_kept_ns is None else \
                 f', after log time {self.last_kept_ns / 1e9:.3f}'
@@ -104,8 +109,11 @@ def _rewrite(scan: FileScan, keep_backup: bool) -> FileRecovery:
         for schema in sorted(scan.schemas.values(), key=lambda s: s.id):
             schema_ids[schema.id] = out.add_schema(schema.name, schema.encoding, schema.data)
         channel_ids: dict[int, int] = {}
+        orphaned = 0
 
-        def channel(cid: int) -> int:
+        def channel(cid: int) -> int | None:
+            if cid not in scan.channels:
+                return None
             if cid not in channel_ids:
                 c = scan.channels[cid]
                 channel_ids[cid] = out.add_channel(c.topic, c.message_encoding,
@@ -113,11 +121,14 @@ def _rewrite(scan: FileScan, keep_backup: bool) -> FileRecovery:
                                                    dict(c.metadata))
             return channel_ids[cid]
 
-        for ref in sorted(scan.chunks, key=lambda c: c.offset):
-            for log_time, cid, pub, data in scan.read_chunk(ref):
-                out.add_message(channel(cid), log_time, data, pub)
-        for log_time, cid, pub, data in sorted(scan.loose, key=lambda m: m[0]):
-            out.add_message(channel(cid), log_time, data, pub)
+        chunks = (scan.read_chunk(ref) for ref in sorted(scan.chunks, key=lambda c: c.offset))
+        for log_time, cid, pub, data in itertools.chain(itertools.chain.from_iterable(chunks),
+                                                        sorted(scan.loose)):
+            new_id = channel(cid)
+            if new_id is None:
+                orphaned += 1
+            else:
+                out.add_message(new_id, log_time, data, pub)
         for cid in sorted(scan.channels):     # channels without messages stay declared
             channel(cid)
         for name, values in scan.metadata.items():
@@ -140,7 +151,7 @@ def _rewrite(scan: FileScan, keep_backup: bool) -> FileRecovery:
     except OSError as exc:
         raise BagPathError(f'cannot replace {path} with its recovered copy: {exc}') from None
     return FileRecovery(path, False, out.stats.message_count, len(scan.chunks), len(damaged),
-                        scan.size - scan.readable_end, lost,
+                        scan.size - scan.readable_end, lost, orphaned,
                         out.stats.end if out.stats.message_count else None, open_chunk, backup)
 
 

@@ -315,6 +315,11 @@ def _walk(scan: FileScan) -> None:
         scan.counts[cid] = scan.counts.get(cid, 0) + 1
     if times:
         scan.start, scan.end = min(times), max(times)
+    orphaned = sum(n for cid, n in scan.counts.items() if cid not in scan.channels)
+    if orphaned:
+        scan.problems.append(Problem(scan.path, 0, 'messages on channels whose definition was '
+                                     'in a damaged chunk are unreadable',
+                                     messages_lost=orphaned))
     scan.chunks.sort(key=lambda c: (c.start, c.offset))
     _report_end(scan, last_time=scan.end if times else None)
 
