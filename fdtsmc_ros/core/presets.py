@@ -3,9 +3,9 @@
 Where the paper prints no value, the choice is stated next to it. NDTSMC's printed G3..G8
 cannot be mapped onto a law the paper does not restate (errata 8), so its set is built
 from FDTSMC13's with the hybrid term removed: the comparison then isolates what the
-hybrid surface adds. TUNED sets come from ``fdtsmc_ros.paper.tune`` and RIG from
-``fdtsmc_ros.paper.study.optimise``; README ("The paper, reproduced") says why each exists and
-what it reaches.
+hybrid surface adds. TUNED sets come from ``fdtsmc_ros.paper.tune``; README ("The paper,
+reproduced") says why each exists and what it reaches. The rig's defaults are not here but in
+config/rig.yaml (``fdtsmc tune``, docs/rig_robustness.md).
 """
 from __future__ import annotations
 
@@ -94,13 +94,5 @@ def recommended(system: str, law: str) -> tuple[str, Gains]:
         return 'printed', PRINTED[system][law]
     return 'tuned', BASELINES[system][law]
 
-# Rig defaults (README "Realistic sensing"): Table 1 plant, 500 count/rev encoders.
-# Found by fdtsmc_ros.paper.study.optimise; the study reports what they reach.
-# DE at 200 Hz over the FDTSMC13 gains and tau, centred quantiser, pole from +-0.1 rad.
-RIG: dict[str, Gains] = {
-    'FDTSMC13': PRINTED['cartpole']['FDTSMC13'].with_values(
-        lambda1=0.646, lambda2=17.8, lambda3=18.3, gamma1=1.065, gamma2=1.158, gamma3=1.672,
-        k1=4.76, k2=4.13, K=1.22, rho=0.764, phi1=18.0, phi_z=3.95),
-}
-RIG_SENSING: dict[str, object] = {'centred': True, 'estimator': 'lowpass', 'tau': 0.0832}
-RIG_RATE_HZ = 200
+# The rig defaults live in one place, config/rig.yaml (found by `fdtsmc tune` against the
+# rig family, docs/rig_robustness.md); `fdtsmc study` reads them from there.

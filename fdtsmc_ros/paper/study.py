@@ -5,8 +5,9 @@ NDTSMC (printed FDTSMC13's gains, presets) and LQR (Q = diag(100, 1, 10, 1), R =
 columns: first difference, low-pass and the observer. Every row runs on the rig's
 controller settings (rate, encoders, effort limit, engage and track limits from
 config/rig.yaml); only the rig defaults row carries its remedies (friction compensation,
-cart integral). Each cell is the distribution over the same 48 plants drawn from
-config/rig_family.yaml with seed 0 (``--quick``: 6 plants, 20 s), 60 s each, through
+cart integral, the observer's disturbance-force cancellation). Each cell is the
+distribution over the same 48 plants drawn from config/rig_family.yaml with seed 0
+(``--quick``: 6 plants, 20 s), 60 s each, through
 ``paper.batch.rig_rollout`` (ControlCore's arithmetic on arrays, 1 ms RK4, the plant with
 friction, actuator delay and lag, encoder zeros off-centre): the same check ``fdtsmc tune``
 quotes. Goal (issue 9): all survive 60 s, >= 90 % tight over the last 30 s (pole within 2
@@ -36,7 +37,7 @@ from fdtsmc_ros.paper.tune_family import (
 PLANTS, DURATION = 48, 60.0
 QUICK_PLANTS, QUICK_DURATION = 6, 20.0
 ESTIMATOR_COLUMNS = ('first_difference', 'lowpass', 'observer')
-REMEDIES = ('friction_coulomb', 'friction_viscous', 'cart_integral')
+REMEDIES = ('friction_coulomb', 'friction_viscous', 'cart_integral', 'observer_disturbance')
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -306,7 +306,7 @@ def check(params: dict, family: Family, n: int, duration: float,
     """The study's check: ``params`` and LQR under the same sensing on the study's plants."""
     cases = family.sample(n, STUDY_SEED)
     lqr = {**params, **LQR_BASELINE, 'friction_coulomb': 0.0, 'friction_viscous': 0.0,
-           'cart_integral': 0.0}
+           'cart_integral': 0.0, 'observer_disturbance': 0.0}
     ev = Evaluator(executor, cases, duration, 1)
     res = ev.results([params, lqr])
     return {'tuned': summary(res, 0), 'lqr_same_sensing': summary(res, 1),
