@@ -124,10 +124,10 @@ def animate(frames: Frames, out: Path, *, L: float, track_half_length: float, fp
     scene.set_xlabel('x (m)')
     scene.plot([x0, x1], [y0, y1], color='0.5', lw=3)
     w, h = first.cart_size
-    cart = Rectangle((0, 0), w, h, color='tab:blue')
+    cart = Rectangle((0, 0), w, h, color='tab:blue', zorder=2)
     scene.add_patch(cart)
-    (pole,) = scene.plot([], [], color='tab:orange', lw=4, solid_capstyle='round')
-    (force,) = scene.plot([], [], color='tab:red', lw=2, marker='>', markevery=[1])
+    (pole,) = scene.plot([], [], color='tab:orange', lw=4, solid_capstyle='round', zorder=3)
+    (force,) = scene.plot([], [], color='tab:red', lw=2, marker='>', markevery=[1], zorder=4)
     clock = scene.text(0.02, 0.95, '', transform=scene.transAxes)
 
     angle_ax.plot(frames.series_t, frames.series_x1, color='tab:orange', lw=1)
