@@ -3,31 +3,27 @@
 fdtsmc_controller:
   ros__parameters:
     system: cartpole
-    law: FDTSMC13
+    law: LQR
     m_c: 0.411
     m_p: 0.078
     L: 0.175
     g: 9.81
-    # The recommended rig defaults (core.presets.RIG, README "Realistic sensing study"):
-    # FDTSMC13 found by search under 500 count/rev sensing with a centred quantiser and
-    # low-pass rates; the paper's printed gains limit-cycle 8-22 cm on this sensing.
-    lambda1: 0.646
-    lambda2: 17.8
-    lambda3: 18.3
-    gamma1: 1.065
-    gamma2: 1.158
-    gamma3: 1.672
-    k1: 4.76
-    k2: 4.13
-    K: 1.22
-    rho: 0.764
-    phi1: 18.0
-    phi_z: 3.95
-    z_max: 1.0
+    # The rig defaults (issue 9, docs/rig_robustness.md): chosen on the rig family
+    # (config/rig_family.yaml: friction, delay, lag, model error, encoder zeros) by
+    # `fdtsmc tune` / `fdtsmc study`. LQR on the nominal model with a stiff cart weight,
+    # rates from the state observer fed by counts and the applied effort, Coulomb friction
+    # compensation and integral action on the cart. FDTSMC13 at its old rig defaults kept
+    # the pole up on 3 of 48 family plants.
+    lqr_q: [100.0, 1.0, 300.0, 1.0]
+    lqr_r: 0.1
     u_max: 10.0
     rate_hz: 200.0
-    estimator: lowpass
-    velocity_tau: 0.0832
+    estimator: observer
+    observer_force: 1.0
+    velocity_tau: 0.0832   # seeds the observer's first rates (and the lowpass estimator)
+    friction_coulomb: 1.0
+    friction_velocity: 0.02
+    cart_integral: 0.5
     pole_cpr: 500
     cart_cpr: 500
     pulley_radius: 0.0125

@@ -195,10 +195,13 @@ def realistic_rig() -> RigCase:
 def worst_corner(family: Family | None = None) -> RigCase:
     """The family's hardest corner for the shipped defaults (docs/rig_robustness.md).
 
-    Every friction and the delay and lag at their maxima, the pole 15 % short and light
-    (m_p -25 %), the cart 25 % heavy, floor-quantised zeros, the pole starting at +0.1 rad.
+    Cart and pole 25 % light and the pole 15 % short (the fastest unstable pole against
+    the law's nominal model), every friction, the delay and the lag at their maxima,
+    floor-quantised encoder zeros, the pole starting at +0.1 rad. Of the corners measured
+    (simulate_rig, 60 s) it came furthest from tight with config/rig.yaml: it survives,
+    pole 2.4 counts, cart 4.7 cm, 37 N/s.
     """
     f = family or load_family()
-    high = {'m_c': True, 'm_p': False, 'L': False, 'cart_coulomb': True, 'cart_viscous': True,
+    high = {'m_c': False, 'm_p': False, 'L': False, 'cart_coulomb': True, 'cart_viscous': True,
             'pole_damping': True, 'delay': True, 'lag': True, 'pole_start': True}
     return f.corner(high, 'worst corner')
