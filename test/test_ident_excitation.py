@@ -1,0 +1,67 @@
+"""The excitation's bounds: effort within u_max, the cart inside the track, by design and guard."""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from fdtsmc_ros.core.family import load_family, realistic_rig
+from fdtsmc_ros.ident.excitation import (
+    CUTOFF,
+    GUARD_END,
+    Excitation,
+    ExcitationDesign,
+)
+from fdtsmc_ros.ident.rehearse import rehearse
+
+
+def test_design_bounds_and_description():
+    d = ExcitationDesign(duration=60.0, u_max=5.0, track_limit=0.35)
+    f, amp, _ = d.tones()
+    assert f.min() >= 0.7 and f.max() <= 12.0 and len(f) >= 20
+    desc = d.describe('simulation')
+    assert desc['multisine']['peak_n'] <= 0.7 * d.u_max + 1e-9
+    assert d.cart_bound() <= 0.5 * d.track_limit + 1e-9
+    names = [s['name'] for s in desc['segments']]
+    assert names == ['multisine', 'pump', 'free_swing']
+    assert desc['segments'][-1]['end_s'] == pytest.approx(60.0)
+    json.dumps(desc)   # serialisable as recorded
+    with pytest.raises(ValueError, match='u_max'):
+        ExcitationDesign(u_max=0.0)
+
+
+def test_guard_ramps_the_excitation_out_and_cuts_off():
+    d = ExcitationDesign(duration=20.0, u_max=5.0, track_limit=0.3)
+    exc = Excitation(d)
+    # Cart at rest past the guard's end: only the centring PD acts (pulls back inwards).
+    u, seg = exc.command(0.37, math.pi, GUARD_END * 0.3 + 0.001)
+    kp, _ = d.pd(d.centre_hz)
+    assert seg == 'multisine'
+    assert u == pytest.approx(-kp * (GUARD_END * 0.3 + 0.001), rel=1e-6)
+    u, seg = exc.command(0.38, math.pi, CUTOFF * 0.3 + 0.001)
+    assert (u, seg) == (0.0, 'cutoff')
+    assert exc.command(0.39, math.nan, 0.0) == (0.0, 'fault')
+    assert exc.command(25.0, math.pi, 0.0) == (0.0, 'done')
+
+
+@pytest.mark.parametrize('which', ['light_frictionless', 'heavy_sticky', 'realistic'])
+def test_bounds_hold_over_the_family(which):
+    fam = load_family()
+    if which == 'realistic':
+        case = realistic_rig()
+    else:
+        heavy = which == 'heavy_sticky'
+        high = {'m_c': heavy, 'm_p': not heavy, 'L': not heavy, 'cart_coulomb': heavy,
+                'cart_viscous': heavy, 'pole_damping': heavy, 'delay': True, 'lag': True}
+        case = fam.corner(high, which)
+    d = ExcitationDesign(duration=40.0, u_max=5.0, track_limit=0.35)
+    rec = rehearse(case, d)
+    assert np.max(np.abs(rec.u_cmd)) <= d.u_max + 1e-12
+    # Inside the guard's ramp by design: never near the cut-off, let alone the track end.
+    assert np.max(np.abs(rec.cart)) < GUARD_END * d.track_limit
+    assert np.max(np.abs(rec.pole - math.pi)) < 1.5     # the pole never goes over the top
+    # It excites: the cart moves, the pole swings (the pump reaches its target).
+    assert np.ptp(rec.cart) > 0.02
+    assert np.max(np.abs(rec.pole - math.pi)) > 0.45

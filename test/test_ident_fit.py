@@ -1,0 +1,72 @@
+"""The estimator on seeded synthetic runs with known truth (whole encoder counts), and refusals."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from fdtsmc_ros.core.family import load_family, realistic_rig
+from fdtsmc_ros.ident.bagdata import IdentError, Record
+from fdtsmc_ros.ident.excitation import ExcitationDesign
+from fdtsmc_ros.ident.fit import identify
+from fdtsmc_ros.ident.rehearse import rehearse
+from fdtsmc_ros.ident.report import table, tolerance_met
+
+
+def truth_of(case) -> dict[str, float]:
+    p = case.plant
+    # Commands act from their arrival tick: the effective delay is transport + lag.
+    return {'m_c': p.m_c, 'm_p': p.m_p, 'L': p.L, 'cart_coulomb': p.cart_coulomb,
+            'cart_viscous': p.cart_viscous, 'pole_damping': p.pole_damping,
+            'delay': case.delay + case.lag}
+
+
+@pytest.mark.parametrize('which', ['realistic', 'family seed 4 #2'])
+def test_recovers_the_truth_from_counts(which):
+    case = realistic_rig() if which == 'realistic' else load_family().sample(3, 4)[2]
+    rec = rehearse(case, ExcitationDesign(duration=30.0))
+    # Whole counts: every position is a multiple of the encoder step from its zero.
+    step = 2 * math.pi / 500
+    assert np.allclose(np.round(rec.pole / step) * step, rec.pole, atol=1e-9)
+    res = identify(rec)
+    truth = truth_of(case)
+    print(case.describe())
+    print(table(res, truth))
+    for k, v in truth.items():
+        assert res.identified[k], k
+        assert tolerance_met(k, res.values[k], v), (k, res.values[k], v)
+    # Masses and length to 1 %, well inside the issue's 5 %.
+    for k in ('m_c', 'm_p', 'L'):
+        assert abs(res.values[k] / truth[k] - 1.0) < 0.01, k
+    assert res.fit_pct['pole'] > 85.0 and res.fit_pct['cart'] > 85.0
+
+
+def test_weak_excitation_is_reported_unidentifiable_not_confident():
+    # 1.2 N against 0.5 N of Coulomb friction for 12 s: the cart creeps, the pole barely
+    # swings; masses and length must come out flagged, with wide intervals.
+    rec = rehearse(realistic_rig(), ExcitationDesign(duration=12.0, u_max=1.2))
+    res = identify(rec)
+    for k in ('m_p', 'L', 'pole_damping'):
+        assert not res.identified[k], (k, res.values[k], res.se[k])
+    assert 'UNIDENTIFIABLE' in table(res)
+
+
+def _record(t, u, pole=None, cart=None) -> Record:
+    n = len(t)
+    return Record(t, np.full(n, math.pi) if pole is None else pole,
+                  np.zeros(n) if cart is None else cart, t[::5], u[::5], {}, 'test bag')
+
+
+def test_refusals_name_what_is_missing():
+    t = np.arange(0.0, 5.0, 1e-3)
+    with pytest.raises(IdentError, match='too short'):
+        identify(_record(t, np.sin(t)))
+    t = np.arange(0.0, 20.0, 1e-3)
+    with pytest.raises(IdentError, match='no excitation'):
+        identify(_record(t, np.zeros_like(t)))
+    square = 5.0 * np.sign(np.sin(2 * math.pi * 0.5 * t) + 1e-9)
+    with pytest.raises(IdentError, match='saturated throughout'):
+        identify(_record(t, square, cart=0.1 * np.sin(t)))
+    with pytest.raises(IdentError, match='the cart moved'):
+        identify(_record(t, np.sin(t)))
