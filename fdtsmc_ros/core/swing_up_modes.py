@@ -10,7 +10,8 @@ wrapped to [-pi, pi) (0 upright). The modes and what acts in each:
   within ``start_cart`` of the middle: zero effort. A pole already inside the catch window
   (raised by hand, as before swing-up existed) goes to CATCH at once instead.
 * SWING_UP: the energy law (core.swing_up) acts.
-* CATCH: the pole entered the catch window (|x1| <= catch_angle and |x2| <= catch_rate):
+* CATCH: the pole entered the catch window (|x1| <= catch_angle, |x2| <= catch_rate, the
+  cart slower than catch_cart_rate):
   the balancing law acts, starting fresh. Inside ``balance_angle`` for ``hold`` seconds the
   catch is confirmed (BALANCE).
 * BALANCE: the balancing law acts.
@@ -79,7 +80,8 @@ class SwingUpModes:
                 self._to(now, DISARMED, 'not armed: zero effort')
                 self._rest_since = self._inside_since = None
             return self.mode
-        in_window = abs(x1) <= c.catch_angle and abs(x2) <= c.catch_rate
+        in_window = (abs(x1) <= c.catch_angle and abs(x2) <= c.catch_rate
+                     and abs(x[3]) <= c.catch_cart_rate)
         if mode == DISARMED:
             if in_window:
                 return self._catch(now, x1, x2)

@@ -55,6 +55,9 @@ SWING_UP_PARAMS: tuple[Param, ...] = (
     Param('swing_up_catch_angle', 0.3, 'hand over to the law when |pole angle| <= this, rad',
           0.0, PI),
     Param('swing_up_catch_rate', 3.0, '... and |pole rate| <= this, rad/s (> 0)', 0.0, 1000.0),
+    Param('swing_up_catch_cart_rate', 0.5, '... and |cart rate| <= this, m/s (> 0): a pole that '
+          'comes up with the cart racing goes round again rather than into a lost catch', 0.0,
+          100.0),
     Param('swing_up_catch_q', (100.0, 1.0, 50.0, 5.0), 'the catch law (LQR on the nominal model, '
           "the swing-up's rates) state weights [q1, q2, q3, q4] (>= 0)"),
     Param('swing_up_catch_r', 0.1, "the catch law's effort weight (> 0)", 0.0, 1000.0),
@@ -102,6 +105,7 @@ class SwingUpConfig:
     brake_delay: float = 0.012
     catch_angle: float = 0.3
     catch_rate: float = 3.0
+    catch_cart_rate: float = 0.5
     catch_q: tuple[float, float, float, float] = (100.0, 1.0, 50.0, 5.0)
     catch_r: float = 0.1
     release_angle: float = 0.8
@@ -134,6 +138,7 @@ _RULES: dict[str, Rule] = {
     'swing_up_brake_delay': NON_NEGATIVE,
     'swing_up_catch_angle': ANGLE,
     'swing_up_catch_rate': POSITIVE,
+    'swing_up_catch_cart_rate': POSITIVE,
     'swing_up_catch_r': POSITIVE,
     'swing_up_release_angle': ANGLE,
     'swing_up_balance_angle': ANGLE,

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
 import json
 import math
 from pathlib import Path
@@ -146,6 +147,32 @@ def verdict(run: dict, window: float = WINDOW) -> dict[str, Any]:
             'caught_in_time': caught, 'tight': tight, 'ok': ok}
 
 
+BASIN_STARTS = [(x1, x2, x3, x4) for x1, x2 in ((0.15, -1.0), (0.15, 1.0)) for x3 in (0.0, 0.1)
+                for x4 in (-0.6, -0.4, -0.2, 0.0, 0.2, 0.4, 0.6)]
+
+
+def basin(params: str | Path | None = None, overrides: dict[str, Any] | None = None,
+          duration: float = 4.0) -> dict[str, list[bool]]:
+    """Which BASIN_STARTS each catcher keeps on the realistic rig.
+
+    A start is a swung-up pole entering the catch window with the cart moving; kept: never
+    past CART_GOAL and the law still acting at the end.
+    ``catch law``: the swing-up's CATCH mode, then the hand-over; ``balancing law``: the
+    params file's law from the first tick (hand-over at once).
+    """
+    ctrl, su, _ = controller_from(params, overrides)
+    at_once = replace(su, balance_angle=su.catch_angle, balance_rate=1e3, balance_cart=1e3,
+                      balance_cart_rate=1e3, hold=0.0)
+    out: dict[str, list[bool]] = {}
+    for label, cfg in (('catch law', su), ('balancing law', at_once)):
+        kept = []
+        for x0 in BASIN_STARTS:
+            v = verdict(run_case(realistic_rig(), ctrl, cfg, duration, x0=x0), window=1.0)
+            kept.append(bool(v['held'] and v['peak_cart_m'] <= CART_GOAL))
+        out[label] = kept
+    return out
+
+
 def _one(args: tuple) -> dict[str, Any]:
     case, ctrl, su, duration = args
     r = verdict(run_case(case, ctrl, su, duration), window=min(WINDOW, duration / 2.0))
@@ -260,6 +287,8 @@ def main(argv: list[str] | None = None) -> int:
                     help='override controller or swing_up* parameters')
     ap.add_argument('--duration', type=float, default=DURATION, help='seconds a run (60)')
     ap.add_argument('--jobs', type=int, default=1, help='local processes (1)')
+    ap.add_argument('--basin', action='store_true', help='only the catch basin on the '
+                    'realistic rig: the catch law against the balancing law')
     args = ap.parse_args(argv)
     import yaml
 
@@ -271,6 +300,12 @@ def main(argv: list[str] | None = None) -> int:
             if not sep or not name:
                 raise ParameterError('--set', 'NAME=VALUE', item)
             overrides[name] = yaml.safe_load(text)
+        if args.basin:
+            kept = basin(args.params, overrides)
+            for label, k in kept.items():
+                print(f'{label}: kept {sum(k)} of {len(k)} starts (x1 0.15 rad, x2 +-1 rad/s, '
+                      f'x3 0 or 0.1 m, x4 -0.6..0.6 m/s)')
+            return 0
         res = study(args.n, args.seed, args.params, overrides, args.duration, args.jobs)
     except (ParameterError, OSError) as e:
         print(f'swing_up_study: {e}', file=sys.stderr)

@@ -1,0 +1,80 @@
+"""Seeded swing-up runs on rigs of the family, through ControlCore as the node runs it."""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from fdtsmc_ros.core.family import load_family, realistic_rig, worst_corner
+from fdtsmc_ros.core.swing_up_modes import BALANCE, CATCH, MODE_CODE, SWING_UP
+from fdtsmc_ros.paper import swing_up_study as st
+
+
+@pytest.fixture(scope='module')
+def configs():
+    return st.controller_from(None)
+
+
+@pytest.fixture(scope='module')
+def realistic(configs):
+    ctrl, su, _ = configs
+    return st.run_case(realistic_rig(), ctrl, su, 20.0)
+
+
+def test_realistic_rig_from_hanging(realistic, configs):
+    ctrl, su, _ = configs
+    r, v = realistic, st.verdict(realistic, window=5.0)
+    assert v['catch_s'] is not None and v['catch_s'] <= st.CATCH_BY
+    assert v['falls'] == 0
+    assert v['peak_cart_m'] <= st.CART_GOAL
+    assert np.max(np.abs(r['u'])) <= ctrl.gains.u_max
+    # Modes in order: wait for rest, swing, catch, then hand over to the rig's law.
+    news = [e[2] for e in r['events']]
+    assert news[:4] == ['wait_rest', SWING_UP, CATCH, BALANCE]
+    # No force before the swing-up starts, and the pole really went from hanging to upright.
+    t_swing = next(e[0] for e in r['events'] if e[2] == SWING_UP)
+    assert np.all(r['u'][r['t'] < t_swing] == 0.0)
+    assert abs(abs(r['x'][0, 0]) - math.pi) < 0.05
+    assert np.max(np.abs([math.remainder(a, 2 * math.pi) for a in r['x'][-400:, 0]])) < 0.05
+
+
+def test_swing_up_keeps_the_cart_in_its_track(realistic, configs):
+    _, su, _ = configs
+    swinging = realistic['mode'] == MODE_CODE[SWING_UP]
+    assert swinging.sum() > 100
+    # The brake envelope stops the cart inside the swing-up track (plus one count of slack).
+    assert np.max(np.abs(realistic['x'][swinging, 2])) <= su.track_limit + 0.002
+
+
+def test_runs_are_bit_for_bit_reproducible(configs):
+    ctrl, su, _ = configs
+    case = load_family().sample(1, seed=7)[0]
+    a = st.run_case(case, ctrl, su, 4.0)
+    b = st.run_case(case, ctrl, su, 4.0)
+    assert np.array_equal(a['u'], b['u']) and np.array_equal(a['x'], b['x'])
+    assert a['events'] == b['events']
+
+
+@pytest.mark.parametrize('case', [worst_corner(), *load_family().sample(2, seed=11)],
+                         ids=lambda c: c.label.replace(' ', '_'))
+def test_family_rigs_caught_within_10_s(case, configs):
+    ctrl, su, _ = configs
+    v = st.verdict(st.run_case(case, ctrl, su, 15.0), window=3.0)
+    assert v['caught_in_time'], v
+    assert v['falls'] == 0 and v['peak_cart_m'] <= st.CART_GOAL, v
+
+
+def test_cli_writes_the_summary(tmp_path, capsys):
+    assert st.main(['--n', '1', '--seed', '3', '--duration', '6', '--out', str(tmp_path)]) == 0
+    res = json.loads((tmp_path / 'swing_up.json').read_text())
+    assert res['summary']['rigs'] == 1 and res['seed'] == 3
+    assert 'time to upright' in (tmp_path / 'swing_up.md').read_text()
+    assert 'rigs of the family' in capsys.readouterr().out
+
+
+def test_cli_bad_input_is_one_line(capsys):
+    assert st.main(['--n', '1', '--set', 'swing_up_accel=-1']) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and 'swing_up_accel must be > 0' in err[0]
