@@ -9,8 +9,9 @@ import pytest
 from rosbags.highlevel import AnyReader
 
 ROOT = Path(__file__).resolve().parent.parent
-SAMPLES = {'cartpole_sim': ROOT / 'config' / 'cartpole_sim.yaml',
-           'hil_rig': ROOT / 'config' / 'rig.yaml'}
+# The params each sample was recorded with (bags store topics, not parameters; config/ moves
+# on as the defaults are retuned, so a copy is kept beside the bags).
+SAMPLES = {name: ROOT / 'bags' / 'params' / f'{name}.yaml' for name in ('cartpole_sim', 'hil_rig')}
 
 
 @pytest.mark.parametrize('name', sorted(SAMPLES))
