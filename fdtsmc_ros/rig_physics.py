@@ -9,13 +9,32 @@ hard stop's impulse goes through the plant's own input map ``(b1, b2)`` from ``t
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import replace
 import math
+from typing import Any
 
 from fdtsmc_ros.core.actuator import Actuator
 from fdtsmc_ros.core.integrate import rk4_scalar
 from fdtsmc_ros.core.plants import CartPole, Plant
 
 State = tuple[float, float, float, float]
+FRICTION = ('cart_coulomb', 'cart_viscous', 'pole_damping')
+
+
+def sim_plant(config: Any) -> Plant:
+    """A ``core.config.SimConfig``'s plant with its friction (the cart-pole's only).
+
+    ParameterError for friction asked of the TORA.
+    """
+    from fdtsmc_ros.core.params import ParameterError
+    friction = {n: getattr(config, n) for n in FRICTION}
+    if isinstance(config.plant, CartPole):
+        return replace(config.plant, **friction)
+    for name, value in friction.items():
+        if value:
+            raise ParameterError(name, '0 for system tora (friction of the cart-pole only)',
+                                 value)
+    return config.plant
 
 
 def hard_stop(plant: CartPole, x: State, half_length: float) -> State:

@@ -17,7 +17,7 @@ from rosbags.highlevel import AnyReader
 from fdtsmc_ros.core.config import sim_config
 from fdtsmc_ros.core.family import realistic_rig, worst_corner
 from fdtsmc_ros.demo_cases import RIG_FORCE_LIMIT, rig_params, sim_parameters
-from fdtsmc_ros.nodes.sim_node import sim_plant
+from fdtsmc_ros.rig_physics import sim_plant
 
 
 def demo(*args: str, timeout: float = 150) -> tuple[int, str]:

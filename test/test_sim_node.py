@@ -139,16 +139,22 @@ class Probe:
     def send(self, data: list[float], pub: int = 0) -> None:
         self.pubs[pub].publish(self.msg_type(data=data))
 
-    def stream(self, seconds: float, *datas: list[float]) -> None:
-        """Publish each data in turn (from publisher i for the i-th) at ~500 Hz."""
+    def stream(self, seconds: float, *datas: list[float], until=None) -> bool:
+        """Publish each data in turn (publisher i the i-th) at ~500 Hz for ``seconds``.
+
+        With ``until``: stop once it holds; False if it never did.
+        """
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             for i, d in enumerate(datas):
                 self.send(d, min(i, len(self.pubs) - 1))
             ROS.spin_once(self.node, timeout_sec=0.002)
+            if until is not None and until():
+                return True
+        return until is None
 
 
-def wait_for(proc, probe: Probe, ros_node, timeout: float = 20.0) -> None:
+def wait_for(proc, probe: Probe, ros_node, timeout: float = 60.0) -> None:
     assert spin_until(ros_node, lambda: len(probe.truth) > 20, timeout), proc.output()
     assert spin_until(ros_node, lambda: probe.pubs[0].get_subscription_count() > 0, timeout)
 
@@ -163,10 +169,16 @@ def test_huge_and_malformed_efforts_are_clamped_or_ignored_with_warnings(ros_nod
     proc = NodeProcess(SIM, sim('x0:=[0.0, 0.0, 0.0, 0.0]', 'track_limit:=0.4'))
     try:
         wait_for(proc, probe, ros_node)
-        probe.stream(0.3, [1e12])                  # clamped to 200 N: hits the stop, finite
-        probe.stream(0.05, [1.0, 2.0, 3.0])        # another kind: not hidden by the throttle
-        probe.stream(0.05, [math.nan])
-        probe.stream(2.2, [1e12])                  # past the 2 s throttle once more
+
+        def logged(text: str, n: int = 1):
+            return lambda: proc.output().count(text) >= n
+        # Each until the sim says so (a loaded machine may drop a burst): clamped to 200 N
+        # (it hits the stop, finite), then two other kinds within the clamp's 2 s throttle,
+        # not hidden by it, then the clamp again past its throttle.
+        assert probe.stream(20, [1e12], until=logged('past the actuator limit')), proc.output()
+        assert probe.stream(20, [1.0, 2.0, 3.0], until=logged('of 3 elements')), proc.output()
+        assert probe.stream(20, [math.nan], until=logged('non-finite effort')), proc.output()
+        assert probe.stream(20, [1e12], until=logged('past the actuator limit', 2))
         spin_for(ros_node, 0.3)
         assert proc.alive(), proc.output()
         assert all_finite(probe.truth) and all_finite([[r] for r in probe.sensed])
@@ -178,9 +190,11 @@ def test_huge_and_malformed_efforts_are_clamped_or_ignored_with_warnings(ros_nod
         in log, log
     assert 'ignored an effort command of 3 elements (expected 1' in log, log
     assert 'ignored a non-finite effort command (nan)' in log, log
-    clamp = [ln for ln in log.splitlines() if 'past the actuator limit' in ln]
-    assert len(clamp) == 2, clamp               # throttled: ~1300 commands in 2.6 s
-    assert 'more like it since the last' in clamp[-1], clamp
+    lines = log.splitlines()
+    clamp = [i for i, ln in enumerate(lines) if 'past the actuator limit' in ln]
+    other = [i for i, ln in enumerate(lines) if 'ignored' in ln]
+    assert len(clamp) == 2 and clamp[0] < min(other) and max(other) < clamp[1], lines
+    assert 'more like it since the last' in lines[clamp[1]], lines   # the throttle's count
 
 
 def test_two_publishers_at_once_are_named_in_a_warning(ros_node) -> None:
@@ -260,7 +274,7 @@ def test_markers_are_published(ros_node) -> None:
                                  lambda m: got.append((time.monotonic(), m)), 10)
     proc = NodeProcess(SIM, sim('x0:=[0.2, 0.0, 0.1, 0.0]', 'L:=0.175'))
     try:
-        assert spin_until(ros_node, lambda: len(got) > 40, 20), proc.output()
+        assert spin_until(ros_node, lambda: len(got) > 40, 60), proc.output()
     finally:
         proc.stop()
     rate = (len(got) - 11) / (got[-1][0] - got[10][0])

@@ -3,9 +3,9 @@
 The rig's mechanics (``rig_physics``: the core plant with cart friction and pivot damping,
 driven through the core actuator model's delay and lag, between hard stops) stepped by RK4
 at ``physics_rate_hz`` on absolute deadlines, kept on the wall clock (a late tick takes the
-steps it missed, up to 10; a stall past 50 steps pauses the plant, with a warning); every ``publish_every`` steps a
-``sensor_msgs/JointState`` on /joint_states whose positions are whole encoder counts
-(core.encoder), stamped with the sample time. The latest effort from
+steps it missed, up to 10; a stall past 50 steps pauses the plant, with a warning); every
+``publish_every`` steps a ``sensor_msgs/JointState`` on /joint_states whose positions are
+whole encoder counts (core.encoder), stamped with the sample time. The latest effort from
 /effort_controller/commands is held (zero-order hold); none yet, or none for
 ``command_timeout``: zero force. A command of the wrong length or not finite is ignored,
 one past ``force_limit`` is clamped, and several publishers at once are reported
@@ -13,7 +13,6 @@ one past ``force_limit`` is clamped, and several publishers at once are reported
 """
 from __future__ import annotations
 
-from dataclasses import replace
 import sys
 import time
 
@@ -24,12 +23,12 @@ from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
 from fdtsmc_ros.core.actuator import Actuator
-from fdtsmc_ros.core.config import SIM_PARAMS, SimConfig, sim_config
+from fdtsmc_ros.core.config import SIM_PARAMS, sim_config
 from fdtsmc_ros.core.disturbance import Disturbance
 from fdtsmc_ros.core.joints import ACTUATED_JOINT, PUBLISHED_JOINTS, STATE_JOINTS
 from fdtsmc_ros.core.names import MARKERS_TOPIC
 from fdtsmc_ros.core.params import ParameterError
-from fdtsmc_ros.core.plants import CartPole, Plant
+from fdtsmc_ros.core.plants import CartPole
 from fdtsmc_ros.core.timing import FixedRateLoop
 from fdtsmc_ros.nodes.common import (
     EFFORT_TOPIC,
@@ -43,27 +42,14 @@ from fdtsmc_ros.nodes.common import (
     sensor_qos,
 )
 from fdtsmc_ros.nodes.markers import make_marker_array
-from fdtsmc_ros.rig_physics import RigPhysics, finite
+from fdtsmc_ros.rig_physics import RigPhysics, finite, sim_plant
 from fdtsmc_ros.sim_input import InterleaveWatch, KindThrottle, check_effort, publishers_message
 
 NODE_NAME = 'cartpole_sim'
-FRICTION = ('cart_coulomb', 'cart_viscous', 'pole_damping')
 PUBLISHER_CHECK_S = 0.5     # how often the effort topic's publishers are counted
 MARKERS_RATE_HZ = 30.0      # the rig as a MarkerArray: enough for a live view, cheap
 MAX_CATCH_UP_STEPS = 10     # physics steps one late tick may take to catch the wall clock
 MAX_BEHIND_STEPS = 50       # further behind than this (50 ms at 1 kHz): pause, warn
-
-
-def sim_plant(c: SimConfig) -> Plant:
-    """The configured plant with the configured friction (the cart-pole's only)."""
-    friction = {n: getattr(c, n) for n in FRICTION}
-    if isinstance(c.plant, CartPole):
-        return replace(c.plant, **friction)
-    for name, value in friction.items():
-        if value:
-            raise ParameterError(name, '0 for system tora (friction of the cart-pole only)',
-                                 value)
-    return c.plant
 
 
 class SimNode(Node):
