@@ -141,3 +141,32 @@ def test_markers_are_recorded_and_read_back_by_rosbags(ros_node, tmp_path: Path)
     assert {m.header.frame_id for m in last} == {MARKER_FRAME}
     assert last[1].pose.position.x == pytest.approx(-0.1 + 0.19)     # the cart
     assert last[0].header.stamp.sec == 19
+
+
+def test_a_quiet_recorder_loses_nothing_to_a_sigkill(ros_node, tmp_path: Path):
+    """A recorder whose topics went quiet loses nothing to a SIGKILL a moment later.
+
+    Its timer closes the open chunk within chunk_duration.
+    """
+    bag = tmp_path / 'quiet'
+    rec = NodeProcess(RECORDER, ['-p', f'output:={bag}', '-p', 'topics:=[/joint_states]',
+                                 '-p', 'chunk_duration:=0.2'])
+    js = ros_node.create_publisher(JointState, '/joint_states', reliable_qos(1000))
+    assert spin_until(ros_node, lambda: js.get_subscription_count() > 0, 20), rec.output()
+    spin_for(ros_node, 0.5)
+    msg = JointState(name=['slider_to_cart', 'cart_to_pole'], position=[0.0, 0.0])
+    for k in range(300):
+        msg.header.stamp.sec, msg.header.stamp.nanosec = 0, k * 1_000_000
+        js.publish(msg)
+    spin_for(ros_node, 1.0)                     # > chunk_duration + one timer period
+    rec.stop(signal.SIGKILL)
+    report = recover(bag)
+    assert report.messages_kept == 300, str(report)
+    assert 'up to 0.2 s' in str(report)
+
+
+def test_chunk_duration_out_of_range_is_refused(tmp_path: Path):
+    rec = NodeProcess(RECORDER, ['-p', f'output:={tmp_path / "b"}', '-p', 'chunk_duration:=0.0'])
+    code = rec.proc.wait(timeout=60)
+    assert code == 2, rec.output()
+    assert 'chunk_duration must be in (0, 60] s' in rec.output()
