@@ -44,6 +44,8 @@ MIN_EFFORT_STD = 0.05    # N: below this there is no excitation
 SG_WINDOW = 0.08         # s, Savitzky-Golay window (cut-off ~15 Hz, above the 12 Hz tones)
 MAX_STEP = 1e-3          # s, simulation step (the rig's sim physics rate)
 HOLD_OUT_EVERY = 5
+LONG_GAP = 0.045         # s: a gap this long breaks the time base (sim_node pauses at 50 ms)
+GAP_SETTLE = 0.02        # s after a gap whose samples are not used (catch-up, bunching)
 # Residual scale per axis: a count, or this where the positions are not quantised.
 QUANT_FLOOR = (2 * math.pi / 500, 2 * math.pi * 0.0125 / 500)
 # Largest 95 % half-width (2 SE) a parameter may have and still be called identified:
@@ -66,7 +68,8 @@ class Grid:
     dt: float
     q_pole: float
     q_cart: float
-    gap: np.ndarray        # (T - 1,) True where a sample interval is a gap (> 3 median)
+    gap: np.ndarray        # (T - 1,) True where the time base breaks (a long gap)
+    valid: np.ndarray      # (T,) False where a sample is not trusted (in or just after a gap)
 
 
 @dataclass
@@ -106,18 +109,24 @@ def make_grid(rec: Record) -> Grid:
     i = np.clip(np.searchsorted(rec.t_js, t + 0.25 * dt, side='right') - 1, 0,
                 len(rec.t_js) - 1)
     qp, qc = _step(rec.pole), _step(rec.cart)
-    # Grid intervals inside a gap of the samples (a stalled sim paused its plant; a rig
-    # dropped samples) or of the recorded commands (a stalled sender, or a stalled recorder
-    # whose receive times then bunch): the time base is not trusted there.
+    # Gaps in the samples or in the recorded commands. A short one (a late tick of a loaded
+    # host: sim_node catches its physics up, a rig just missed samples) leaves the time
+    # base intact; the samples in it and just after it (the sim publishes before it has
+    # caught up; a stalled recorder bunches command times) are left out of the fit. A long
+    # one (sim_node pauses its plant beyond 50 ms behind; the receiver zeroes the force)
+    # breaks the time base: no window spans it.
     gap = np.zeros(len(t) - 1, bool)
+    valid = np.ones(len(t), bool)
     dc = np.diff(rec.t_cmd)
     cmd_gap = max(4.0 * float(np.median(dc)), 0.015) if len(dc) else math.inf
     for times, limit in ((rec.t_js, 3.0 * dt), (rec.t_cmd, cmd_gap)):
         for j in np.flatnonzero(np.diff(times) > limit):
             lo = np.searchsorted(t, times[j])
             hi = np.searchsorted(t, times[j + 1])
-            gap[max(0, lo - 1):hi] = True
-    return Grid(t, rec.pole[i] + 0.5 * qp, rec.cart[i] + 0.5 * qc, dt, qp, qc, gap)
+            valid[max(0, lo):min(len(t), hi + int(GAP_SETTLE / dt) + 1)] = False
+            if times[j + 1] - times[j] > LONG_GAP:
+                gap[max(0, lo - 1):hi] = True
+    return Grid(t, rec.pole[i] + 0.5 * qp, rec.cart[i] + 0.5 * qc, dt, qp, qc, gap, valid)
 
 
 def check_excitation(rec: Record, grid: Grid) -> None:
@@ -147,7 +156,7 @@ def equation_error(rec: Record, grid: Grid, g: float = 9.81) -> tuple[dict, list
     half = int(round(SG_WINDOW / grid.dt / 2.0)) + 1
     near = np.convolve(np.concatenate([grid.gap, [False]]).astype(float),
                        np.ones(2 * half + 1), mode='same') > 0
-    ok &= ~near
+    ok &= ~near & grid.valid
     notes = []
     x1, x2, al, x4, a = (s[k][ok] for k in ('x1', 'x2', 'alpha', 'x4', 'a'))
     reg = cart_regressor(x1, x2, x4, a, al)
@@ -206,6 +215,9 @@ def make_windows(grid: Grid, length: float | None = None) -> tuple[Windows, int]
     gap = np.concatenate([[False], grid.gap])
     cum = np.concatenate([[0], np.cumsum(gap)])
     keep &= (cum[np.minimum(starts + n + 1, len(cum) - 1)] - cum[starts]) == 0
+    # The start state must come from trusted samples, and most of the window too.
+    span = np.minimum(starts[:, None] + np.arange(n + 1)[None, :], len(grid.valid) - 1)
+    keep &= grid.valid[starts] & (np.mean(grid.valid[span], axis=1) > 0.7)
     starts, x0 = starts[keep], x0[keep]
     if len(starts) < 4:
         raise IdentError(f'record too short for identification: fewer than 4 windows of '
@@ -215,17 +227,19 @@ def make_windows(grid: Grid, length: float | None = None) -> tuple[Windows, int]
     return Windows(starts * stride, n * stride, h, x0), stride
 
 
-def _measured(grid: Grid, windows: Windows, stride: int) -> np.ndarray:
+def _measured(grid: Grid, windows: Windows, stride: int) -> tuple[np.ndarray, np.ndarray]:
+    """(W, K, 2) measured positions and (W, K) trusted-sample mask of each window."""
     n = windows.steps // stride + 1
     idx = (windows.start // stride)[:, None] + np.arange(n)[None, :]
-    return np.stack([grid.pole[idx], grid.cart[idx]], axis=-1)
+    return np.stack([grid.pole[idx], grid.cart[idx]], axis=-1), grid.valid[idx]
 
 
-def _fit_pct(sim: np.ndarray, meas: np.ndarray) -> dict[str, float]:
+def _fit_pct(sim: np.ndarray, meas: np.ndarray, mask: np.ndarray) -> dict[str, float]:
+    """100 (1 - |sim - meas| / |meas - its window mean|) per axis, trusted samples only."""
     out = {}
     for j, name in enumerate(('pole', 'cart')):
-        e = np.linalg.norm(sim[..., j] - meas[..., j])
-        dev = np.linalg.norm(meas[..., j] - meas[..., j].mean(axis=1, keepdims=True))
+        e = np.linalg.norm((sim[..., j] - meas[..., j])[mask])
+        dev = np.linalg.norm((meas[..., j] - meas[..., j].mean(axis=1, keepdims=True))[mask])
         out[name] = float(100.0 * (1.0 - e / dev)) if dev > 0 else math.nan
     return out
 
@@ -260,12 +274,13 @@ def refine(rec: Record, grid: Grid, start: dict, g: float = 9.81, iterations: in
     windows, stride = make_windows(grid)
     w_all = len(windows.start)
     held = np.arange(w_all) % HOLD_OUT_EVERY == HOLD_OUT_EVERY // 2
-    meas_all = _measured(grid, windows, stride)
+    meas_all, mask_all = _measured(grid, windows, stride)
     meas = meas_all[~held]
     starts_idx = windows.start[~held]
     x0 = windows.x0[~held].copy()
     n_w = len(x0)
     scale = np.array([max(grid.q_pole, QUANT_FLOOR[0]), max(grid.q_cart, QUANT_FLOOR[1])])
+    inv = mask_all[~held][..., None] / scale      # residual weight: counts, trusted only
     free = [k for k in PARAMS if k not in fixed]
     n_p = len(free)
 
@@ -275,17 +290,17 @@ def refine(rec: Record, grid: Grid, start: dict, g: float = 9.81, iterations: in
         return simulate_windows(param_sets, win, grid.t, rec.t_cmd, rec.u_cmd, g, stride)
 
     def residual(p: dict, x0: np.ndarray) -> np.ndarray:
-        return ((simulate([p], x0)[0] - meas) / scale).reshape(n_w, -1)   # (W, 2K)
+        return ((simulate([p], x0)[0] - meas) * inv).reshape(n_w, -1)    # (W, 2K)
 
     def jacobians(p: dict, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         sets, steps = _perturbed(p, free)
         sim = simulate(sets, x0)                                          # (1+P, W, K, 2)
-        r = ((sim[0] - meas) / scale).reshape(n_w, -1)
-        jg = np.stack([(sim[i + 1] - sim[0]) / scale / steps[i] for i in range(n_p)],
+        r = ((sim[0] - meas) * inv).reshape(n_w, -1)
+        jg = np.stack([(sim[i + 1] - sim[0]) * inv / steps[i] for i in range(n_p)],
                       axis=-1).reshape(n_w, -1, n_p)
         xs = np.concatenate([x0 + np.eye(4)[j] * X0_STEP[j] for j in range(4)])
         simx = simulate([p], xs)[0].reshape(4, n_w, -1, 2)
-        jx = np.stack([(simx[j] - sim[0]) / scale / X0_STEP[j] for j in range(4)],
+        jx = np.stack([(simx[j] - sim[0]) * inv / X0_STEP[j] for j in range(4)],
                       axis=-1).reshape(n_w, -1, 4)
         return r, jg, jx
 
@@ -348,8 +363,9 @@ def refine(rec: Record, grid: Grid, start: dict, g: float = 9.81, iterations: in
     # Figure of merit: every window from its measured start (held-out ones never fitted).
     sim_all = simulate_windows([p], windows, grid.t, rec.t_cmd, rec.u_cmd, g, stride)[0]
     return FitResult({k: float(v) for k, v in p.items()}, se, identified, dict(start),
-                     _fit_pct(sim_all[held], meas_all[held]),
-                     _fit_pct(sim_all[~held], meas_all[~held]), windows, np.flatnonzero(held),
+                     _fit_pct(sim_all[held], meas_all[held], mask_all[held]),
+                     _fit_pct(sim_all[~held], meas_all[~held], mask_all[~held]), windows,
+                     np.flatnonzero(held),
                      sim_all, meas_all, grid, iterations=it)
 
 
