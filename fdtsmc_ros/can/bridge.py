@@ -383,7 +383,11 @@ class BridgeRunner:
     not after a tick or a pending arm.
     """
 
-    STALL_MARGIN = 0.002      # a loop gap beyond its expected wait by more than this: a stall
+    # A loop gap beyond its expected wait by more than this is a stall, and excused. Shorter
+    # delays are the scheduling jitter the 50 ms timeouts already allow for; excusing them
+    # too would let a busy host's many small delays add up to stall_ride_through on every
+    # age, and a crashed controller would take up to 150 ms instead of 50 to trip.
+    STALL_MARGIN = 0.010
 
     def __init__(self, config: BridgeConfig,
                  on_sample: Callable[[JointSample], None] = lambda s: None,

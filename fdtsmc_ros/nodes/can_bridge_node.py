@@ -40,8 +40,6 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import rclpy
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import (
     ExternalShutdownException,
     ShutdownException,
@@ -49,7 +47,6 @@ from rclpy.executors import (
 )
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
-from rclpy.subscription import Subscription
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
@@ -66,6 +63,7 @@ from fdtsmc_ros.nodes.common import (
     DIAGNOSTICS_TOPIC,
     EFFORT_TOPIC,
     JOINT_STATES_TOPIC,
+    NeverSpun,
     StartupError,
     declare,
     node_main,
@@ -78,19 +76,6 @@ from fdtsmc_ros.nodes.markers import make_marker_array
 
 NODE_NAME = 'can_bridge'
 GRAPH_CHECK_PERIOD = 0.02   # s: a second publisher that never matches is still found
-
-
-class EventsOnly(MutuallyExclusiveCallbackGroup):
-    """The effort subscription's group: its matched events run, its messages never do.
-
-    The effort thread takes the messages itself, through a wait set of its own.
-    """
-
-    def can_execute(self, entity) -> bool:
-        return not isinstance(entity, Subscription) and super().can_execute(entity)
-
-    def beginning_execution(self, entity) -> bool:
-        return not isinstance(entity, Subscription) and super().beginning_execution(entity)
 
 
 class CanBridgeNode(Node):
@@ -124,8 +109,7 @@ class CanBridgeNode(Node):
         self._cmd_node = rclpy.create_node(f'{NODE_NAME}_cmd', context=self.context)
         self._effort_sub = self._cmd_node.create_subscription(
             Float64MultiArray, EFFORT_TOPIC, self._on_effort, reliable_qos(),
-            callback_group=EventsOnly(),
-            event_callbacks=SubscriptionEventCallbacks(matched=self._on_matched))
+            callback_group=NeverSpun())
         base = self.get_fully_qualified_name()
         self._cmd_node.create_service(Trigger, f'{base}/disarm', self._on_disarm)
         self._cmd_node.create_service(Trigger, f'{base}/estop', self._on_estop)
@@ -218,9 +202,6 @@ class CanBridgeNode(Node):
         stamp = info.get('source_timestamp')
         if stamp and self.runner.core.arming.armed:
             self._effort_lat_us.append((time.time_ns() - stamp) * 1e-3)
-
-    def _on_matched(self, status) -> None:
-        self._check_graph()
 
     def _check_graph(self) -> None:
         if self.gate.bound is None:
