@@ -20,6 +20,14 @@ cartpole_sim:
     disturbance_seed: 1
     command_timeout: 0.05
     hold_until_command: true
+    # The paper's plant is ideal: no friction, a perfect actuator (docs/simulation.md; the
+    # demo's default rig case sets these from core.family.realistic_rig()).
+    cart_coulomb: 0.0
+    cart_viscous: 0.0
+    pole_damping: 0.0
+    actuation_delay: 0.0
+    actuation_lag: 0.0
+    force_limit: 200.0
 
 fdtsmc_controller:
   ros__parameters:
