@@ -358,7 +358,8 @@ def refine(rec: Record, grid: Grid, start: dict, g: float = 9.81, iterations: in
     cov = bread @ (scores.T @ scores) @ bread * n_w / max(1, n_w - n_p)
     se = {k: float(math.sqrt(max(0.0, cov[i, i]))) for i, k in enumerate(free)}
     se.update({k: 0.0 for k in fixed})
-    identified = {k: (k in fixed) or 2.0 * se[k] <= max(REL_TOL[k] * abs(p[k]), ABS_TOL[k])
+    identified = {k: bool((k in fixed) or
+                          2.0 * se[k] <= max(REL_TOL[k] * abs(p[k]), ABS_TOL[k]))
                   for k in PARAMS}
     # Figure of merit: every window from its measured start (held-out ones never fitted).
     sim_all = simulate_windows([p], windows, grid.t, rec.t_cmd, rec.u_cmd, g, stride)[0]

@@ -1,0 +1,104 @@
+"""``fdtsmc identify`` end to end on real MCAP bags, its refusals, and its YAML.
+
+The bags are written by the package's BagWriter and read through the mcap library; the
+YAML must load into both nodes' configurations.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+
+import numpy as np
+import pytest
+import yaml
+
+from fdtsmc_ros import identify
+from fdtsmc_ros.core.config import controller_config, sim_config
+from fdtsmc_ros.core.family import realistic_rig
+from fdtsmc_ros.ident.bagdata import Record
+from fdtsmc_ros.ident.excitation import ExcitationDesign
+from fdtsmc_ros.ident.rehearse import rehearse, write_bag
+
+
+def run(argv: list[str]) -> int:
+    p = argparse.ArgumentParser()
+    identify.add_arguments(p)
+    return identify.run(p.parse_args(argv))
+
+
+@pytest.fixture(scope='module')
+def excitation_bag(tmp_path_factory):
+    path = tmp_path_factory.mktemp('ident') / 'bag'
+    rec = rehearse(realistic_rig(), ExcitationDesign(duration=25.0), command_jitter=0.0005)
+    write_bag(rec, path)
+    return path
+
+
+def test_identify_writes_table_yaml_and_png(excitation_bag, tmp_path, capsys):
+    out = tmp_path / 'ident.yaml'
+    assert run([str(excitation_bag), '--out', str(out), '--params', 'config/rig.yaml',
+                '--friction-compensation', '--summary', str(tmp_path / 's.json')]) == 0
+    text = capsys.readouterr().out
+    assert 'cart mass m_c' in text and 'held-out' in text
+    data = yaml.safe_load(out.read_text())
+    ctl = data['fdtsmc_controller']['ros__parameters']
+    sim = data['cartpole_sim']['ros__parameters']
+    assert ctl['m_c'] == pytest.approx(0.411, rel=0.02)
+    assert ctl['m_p'] == pytest.approx(0.078, rel=0.05)
+    assert ctl['L'] == pytest.approx(0.175, rel=0.02)
+    assert ctl['friction_coulomb'] == pytest.approx(0.5, rel=0.1)
+    base = yaml.safe_load(open('config/rig.yaml'))['fdtsmc_controller']['ros__parameters']
+    assert ctl['law'] == base['law']          # the base file's other values are kept
+    assert 'can_bridge' in data
+    # Loadable directly: both configurations validate what was written.
+    controller_config(ctl)
+    cfg = sim_config(sim)
+    assert cfg.plant.m_c == pytest.approx(ctl['m_c'])
+    assert sim['actuation_delay'] == pytest.approx(0.0025 + 0.0005 + 0.00075, abs=0.001)
+    png = (tmp_path / 'ident.png').read_bytes()
+    assert png[:8] == b'\x89PNG\r\n\x1a\n' and len(png) > 10000
+
+
+def _bag(tmp_path, t, u, pole=None, cart=None, name='bad'):
+    n = len(t)
+    rec = Record(t, np.full(n, math.pi) if pole is None else pole,
+                 np.zeros(n) if cart is None else cart, t[::5], u[::5], {}, name)
+    path = tmp_path / name
+    write_bag(rec, path)
+    return path
+
+
+def test_bad_input_is_one_error_line_and_exit_1(tmp_path, capsys):
+    out = str(tmp_path / 'x.yaml')
+    t = np.arange(0.0, 20.0, 1e-3)
+    cases = [
+        (tmp_path / 'nothing', 'no such bag'),
+        (_bag(tmp_path, t[:4000], np.sin(t[:4000]), cart=0.01 * np.sin(t[:4000]),
+              name='short'), 'too short'),
+        (_bag(tmp_path, t, np.zeros_like(t), name='still'), 'no excitation'),
+        (_bag(tmp_path, t, 5.0 * np.sign(np.sin(3 * t) + 1e-9), cart=0.1 * np.sin(t),
+              name='saturated'), 'saturated throughout'),
+    ]
+    for path, text in cases:
+        assert run([str(path), '--out', out]) == 1
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith('error:') and text in err[0], err
+    assert not (tmp_path / 'x.yaml').exists()
+
+
+def test_a_bag_without_the_effort_topic(tmp_path, capsys):
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+
+    from fdtsmc_ros.bag import BagWriter
+    path = tmp_path / 'js_only'
+    with BagWriter(path) as w:
+        w.add_topic('/joint_states', 'sensor_msgs/msg/JointState')
+        for k in range(100):
+            m = JointState()
+            m.name = ['slider_to_cart', 'cart_to_pole']
+            m.position = [0.0, math.pi]
+            w.write('/joint_states', serialize_message(m), 1_000_000_000 + k * 1_000_000)
+    assert run([str(path), '--out', str(tmp_path / 'x.yaml')]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.startswith('error:') and 'no /effort_controller/commands' in err
