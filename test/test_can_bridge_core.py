@@ -457,6 +457,12 @@ def test_estop_disarm_and_external_fault_frames() -> None:
                                                        for n in (0, 1)]
     assert rig.core.fault == 'e-stop requested'
     assert _is_disarm(rig.core.disarm(rig.t))
+    # a second fault while disarmed sends the frames again but keeps the first reason
+    faults = rig.core.faults
+    assert _is_disarm(rig.core.external_fault(rig.t, 'later'))
+    assert rig.core.faults == faults and rig.core.fault == 'e-stop requested'
+    rig.arm(effort=0.1)
+    assert rig.core.request_arm(rig.t) == ([], None)      # already armed: nothing again
 
 
 # ---------------------------------------------------------------- stall policy
@@ -511,6 +517,15 @@ def test_excused_time_is_capped_per_age() -> None:
     assert core.age(1.04, 1.10) == pytest.approx(0.06 - 0.04)
     assert core.age(None, 1.0) == math.inf
     assert BridgeCore(bridge_config({'stall_ride_through': 0.0})).age(0.5, 1.0) == 0.5
+    assert core.excuse(2.0, 2.0) == [] and len(core.stalls) == 2     # nothing to excuse
+    core.excuse(5.0, 5.02)                   # the old ones are forgotten
+    assert core.stalls == [(5.0, 5.02)] and core.stalled_s == pytest.approx(0.09)
+
+
+def test_estimates_frames_update_the_monitor_but_make_no_sample() -> None:
+    core = BridgeCore(bridge_config({}))
+    assert core.on_frame(p.encoder_estimates(0, 1.5, -2.0), 0.1) == ([], None)
+    assert core.monitors[0].vel_rev_s == pytest.approx(-2.0) and core.rx == 1
 
 
 # ---------------------------------------------------------------- the runner's threads
