@@ -33,7 +33,7 @@ from fdtsmc_ros.demo_cases import (
     pole_step,
     rig_case,
 )
-from fdtsmc_ros.procs import start_node
+from fdtsmc_ros.procs import raise_priority, start_node
 
 F = {name: i for i, name in enumerate(STATUS_FIELDS)}
 
@@ -91,10 +91,21 @@ def run(args: argparse.Namespace) -> int:
         base = ['--params-file', str(case.params)]
         if not args.no_record:
             children.append(start_node('recorder_node', base + ['-p', f'output:={bag}'], out))
-        children.append(start_node('controller_node', base, out))
         wait = 1 if args.no_record else 2  # controller (and recorder) on /joint_states
+        # The loop's processes real-time where permitted (SCHED_FIFO 10, else nice -10), as
+        # on the rig: on a busy machine a starved sim leaves 30 ms gaps in /joint_states,
+        # and the controller goes stale (25 ms at the rig defaults) and lets go.
         children.append(start_node('sim_node', base + ['-p', f'wait_for_subscribers:={wait}'],
-                                   out))
+                                   out, preexec=raise_priority))
+        # The controller last, once the recorder listens (it subscribes when it sees the
+        # sim's publisher): the sim then lets go at the first command. A controller started
+        # earlier acts on the held pose for as long as the recorder takes, and a law with
+        # integral action or an effort-fed observer winds up against the hold.
+        if not args.no_record:
+            _wait_for_listener(monitor, children, 30.0)
+        # Real-time from the start, as fdtsmc hil starts it: its own rt_priority comes after
+        # rclpy.init, too late for the DDS threads that deliver its joint states.
+        children.append(start_node('controller_node', base, out, preexec=raise_priority))
         print(f'demo: {case.title}', flush=True)
         print(f'demo: sim, controller{"" if args.no_record else ", recorder"} started '
               f'({case.params}); logs in {out}', flush=True)
@@ -123,6 +134,18 @@ def run(args: argparse.Namespace) -> int:
     if not args.no_record and (bag / 'metadata.yaml').exists():
         print(f'bag: {bag}  (fdtsmc bag info {bag})')
     return code
+
+
+def _wait_for_listener(monitor, children, timeout: float) -> None:
+    """Until the recorder subscribes to /joint_states (or a child dies, or timeout)."""
+    import rclpy
+
+    from fdtsmc_ros.core.names import JOINT_STATES_TOPIC
+    end = time.monotonic() + timeout
+    while time.monotonic() < end and all(c.alive() for c in children):
+        if monitor.count_subscribers(JOINT_STATES_TOPIC) >= 1:
+            return
+        rclpy.spin_once(monitor, timeout_sec=0.05)
 
 
 def _watch(monitor, children, duration: float) -> int:
