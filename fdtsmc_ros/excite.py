@@ -249,7 +249,8 @@ def summary(node, bag: Path, ended: str) -> None:
     u = [abs(x[1]) for x in node.log]
     t = node.log[-1][0]
     print(f'excite: {ended or "stopped"} after {t:.1f} s, {len(u)} commands, peak |u| '
-          f'{max(u):.2f} N')
+          f'{max(u):.2f} N' + (f', {node.blind} sent as zero for stale joint states'
+                               if node.blind else ''))
 
 
 def main(argv: list[str] | None = None) -> int:

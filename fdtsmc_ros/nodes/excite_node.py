@@ -21,8 +21,8 @@ from fdtsmc_ros.ident.bagdata import DESCRIPTION_TOPIC
 from fdtsmc_ros.ident.excitation import Excitation
 
 BRIDGE = 'can_bridge'
-STALE_S = 0.3        # no joint state for this long: fault, zero effort (a loaded host
-#                      stalls 0.1 s; the sim zeroes the force itself after its command_timeout)
+STALE_S = 0.05       # no joint state for this long: zero effort until they come back
+ABORT_S = 2.0        # ... and for this long: the run ends (a loaded host stalls ~1 s)
 
 
 class ExciteFault(RuntimeError):
@@ -89,6 +89,7 @@ class ExciteNode:
                             for k in ('arm', 'disarm')}
         self.log: list[tuple[float, float, str]] = []   # (t, u, segment)
         self.armed = False
+        self.blind = 0          # ticks sent as zero effort for want of a fresh joint state
 
     # ------------------------------------------------------------------ plumbing
     def spin(self, seconds: float) -> None:
@@ -157,12 +158,17 @@ class ExciteNode:
             if t >= duration:
                 return 'done'
             s = self.sample
-            if s is None or now - s[0] > STALE_S:
-                age = 'none' if s is None else f'{now - s[0]:.3f} s old'
-                raise ExciteFault(f'joint states stale ({age}): zero effort')
             if self.rig and self.diag is not None and self.diag[1] >= 2:
                 raise ExciteFault(f'bridge fault: {self.diag[2]}')
-            u, seg = exc.command(t, s[1], s[2])
+            if s is None or now - s[0] > STALE_S:
+                # Blind: zero effort until samples return; give up if they do not.
+                age = math.inf if s is None else now - s[0]
+                if age > ABORT_S:
+                    raise ExciteFault(f'no joint states for {age:.2f} s: zero effort')
+                u, seg = 0.0, 'blind'
+                self.blind += 1
+            else:
+                u, seg = exc.command(t, s[1], s[2])
             if not math.isfinite(u):
                 raise ExciteFault('non-finite effort computed')
             self.publish(u)

@@ -1,0 +1,130 @@
+"""``fdtsmc excite`` end to end over ROS 2, its bag identified; Ctrl-C; the rig's refusal.
+
+sim_node, recorder_node and the excite node as real processes; Ctrl-C ends in zero effort;
+the rig path refuses a bridge that does not report a healthy, disarmed drive.
+
+Run inside the private network namespace (README); each test starts real processes.
+"""
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import yaml
+
+from fdtsmc_ros.core.family import load_family
+from fdtsmc_ros.excite import default_sim_params
+from fdtsmc_ros.ident.bagdata import read_record
+from fdtsmc_ros.ident.excitation import GUARD_END
+
+
+def sim_params(path: Path) -> dict:
+    case = load_family().sample(3, 4)[2]
+    p = case.plant
+    v = default_sim_params()
+    v.update({k: float(x) for k, x in (('m_c', p.m_c), ('m_p', p.m_p), ('L', p.L),
+                                       ('cart_coulomb', p.cart_coulomb),
+                                       ('cart_viscous', p.cart_viscous),
+                                       ('pole_damping', p.pole_damping),
+                                       ('actuation_delay', case.delay),
+                                       ('actuation_lag', case.lag))})
+    path.write_text(yaml.safe_dump({'cartpole_sim': {'ros__parameters': v}}))
+    return v
+
+
+def excite(args: list[str], env: dict, timeout: float = 240.0) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, '-m', 'fdtsmc_ros.excite', *args], env=env,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def test_excite_in_simulation_then_identify(tmp_path, ros_env):
+    sim_params(tmp_path / 'plant.yaml')
+    bag = tmp_path / 'bag'
+    r = excite(['--duration', '25', '--bag', str(bag), '--sim-params',
+                str(tmp_path / 'plant.yaml'), '--u-max', '4'], ros_env)
+    print(r.stdout, r.stderr)
+    assert r.returncode == 0, r.stderr
+    assert 'done after 25' in r.stdout
+    rec = read_record(bag)
+    assert rec.description['kind'] == 'fdtsmc excite'
+    assert rec.description['design']['u_max'] == 4.0
+    assert rec.simulated
+    # Bounds held: effort within u_max, the cart inside the guard (true positions too).
+    assert np.max(np.abs(rec.u_cmd)) <= 4.0 + 1e-12
+    assert rec.u_cmd[-1] == 0.0                    # it ends in zero effort
+    assert np.max(np.abs(rec.cart)) < GUARD_END * 0.35
+    assert rec.duration > 20.0 and np.ptp(rec.cart) > 0.01
+    assert np.max(np.abs(rec.pole - math.pi)) > 0.3
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    true_cart = []
+    with open(next(bag.glob('*.mcap')), 'rb') as f:
+        for _, _, _, m in make_reader(f, decoder_factories=[DecoderFactory()]
+                                      ).iter_decoded_messages(['/cartpole_sim/ground_truth']):
+            true_cart.append(m.position[0])
+    assert len(true_cart) > 1000 and np.max(np.abs(true_cart)) < GUARD_END * 0.35
+    assert (bag / 'excitation.json').is_file()
+    # Identify it. On a loaded shared machine the sim publishes at half rate with gaps, so
+    # fewer windows survive: the bar is that what is called identified meets the issue's
+    # goal, and that the length and the Coulomb friction (the best excited) are.
+    out = tmp_path / 'ident.yaml'
+    r = subprocess.run([sys.executable, '-m', 'fdtsmc_ros.identify', str(bag), '--out',
+                        str(out), '--truth', str(tmp_path / 'plant.yaml'), '--summary',
+                        str(tmp_path / 's.json')], env=ros_env, capture_output=True,
+                       text=True, timeout=600)
+    print(r.stdout, r.stderr)
+    assert r.returncode == 0, r.stderr
+    import json
+    s = json.loads((tmp_path / 's.json').read_text())
+    assert s['identified']['L'] and s['identified']['cart_coulomb']
+    for k, ok in s['within_goal'].items():
+        if s['identified'][k]:
+            assert ok, (k, s['values'][k], s['truth'][k])
+
+
+def test_ctrl_c_ends_in_zero_effort(tmp_path, ros_env):
+    bag = tmp_path / 'bag'
+    proc = subprocess.Popen([sys.executable, '-m', 'fdtsmc_ros.excite', '--duration', '60',
+                             '--bag', str(bag)], env=ros_env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        end = time.monotonic() + 120
+        line = ''
+        while 'exciting for' not in line and time.monotonic() < end:
+            line = proc.stdout.readline()
+            if not line and proc.poll() is not None:
+                break
+        assert 'exciting for' in line, proc.stderr.read()
+        time.sleep(3.0)
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err
+    assert 'interrupted: zero effort' in err
+    rec = read_record(bag)
+    assert np.max(np.abs(rec.u_cmd)) > 0.5 and rec.u_cmd[-1] == 0.0
+
+
+def test_rig_refuses_without_a_healthy_drive(tmp_path, ros_env):
+    rig = yaml.safe_load(Path('config/rig.yaml').read_text())
+    rig['can_bridge']['ros__parameters'].update({'interface': 'virtual',
+                                                 'channel': f'h5_nodrive_{os.getpid()}'})
+    params = tmp_path / 'rig.yaml'
+    params.write_text(yaml.safe_dump(rig))
+    r = excite(['--rig', '--duration', '5', '--bag', str(tmp_path / 'bag'), '--params',
+                str(params)], ros_env)
+    assert r.returncode == 1, r.stdout + r.stderr
+    errors = [ln for ln in r.stderr.splitlines() if ln.startswith('error:')]
+    assert errors and 'refusing to start' in errors[0], r.stderr
+    assert 'armed' not in r.stdout
+    r = excite(['--rig', '--duration', '5', '--bag', str(tmp_path / 'b2')], ros_env)
+    assert r.returncode == 2 and 'needs --params' in r.stderr
+    assert not (tmp_path / 'b2').exists()
