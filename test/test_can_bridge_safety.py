@@ -73,7 +73,9 @@ def rig(tmp_path_factory):
     except OSError:
         old = None
     rclpy.init()
-    r = Rig(env, tmp_path_factory.mktemp('can_bridge_safety'), drive_watchdog=0.2)
+    logdir = tmp_path_factory.mktemp('can_bridge_safety')
+    r = Rig(env, logdir, drive_watchdog=0.2, bridge_params=(f'can_log:={logdir / "can.log"}',))
+    r.can_log = logdir / 'can.log'
     try:
         r.wait(lambda: len(r.joint_states) > 20, 30.0, 'joint states')
         r.wait(r.settled, 20.0, 'a steady 500 Hz joint state stream')
@@ -87,6 +89,24 @@ def rig(tmp_path_factory):
 
 def _torques_since(rig: Rig, t0: float) -> list[float]:
     return [e['torque'] for e in rig.snapshot() if e.get('event') == 'plant' and e['t'] >= t0]
+
+
+def test_rig_latency_from_the_bridges_own_log(rig: Rig) -> None:
+    """from_candump on the real log: this process's 500 Hz effort, one torque per arrival."""
+    import can
+
+    from fdtsmc_ros.can.rig_latency import analyse
+    rig.arm_steadily(effort=0.05)
+    time.sleep(1.0)
+    ok, _ = rig.call('disarm')
+    assert ok
+    time.sleep(0.5)                         # the log writer's buffer reaches the file
+    r = analyse(can.CanutilsLogReader(str(rig.can_log)))
+    s = r.summary()
+    print(f'bridge log: {s}, torques {r.torques}, samples {r.samples}')
+    assert r.torques > 300                  # about 500 a second while armed
+    assert s['n'] > 150 and 0.0 < s['p50_us'] < 2000.0   # newest sample: under a poll period
+    assert r.samples > r.torques            # polled all along, armed only part of the time
 
 
 def _quiet_graph(rig: Rig, timeout: float = 10.0) -> None:
