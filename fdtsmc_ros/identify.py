@@ -36,6 +36,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help='params file whose cartpole_sim section is the true plant (a '
                         'rehearsal): adds truth and error columns')
     p.add_argument('--summary', default=None, help='also write the numbers as JSON here')
+    p.add_argument('--family-out', default=None,
+                   help='also write a rig family centred on the identified plant (for '
+                        'fdtsmc tune --family)')
     p.add_argument('--iterations', type=int, default=15, help='refinement iterations (15)')
 
 
@@ -92,6 +95,9 @@ def run(args: argparse.Namespace) -> int:
         print(f'note: {n}')
     report.plot(res, plot_path)
     print(f'params: {out}\nplot: {plot_path}')
+    if args.family_out:
+        Path(args.family_out).write_text(report.family_yaml(res))
+        print(f'family: {args.family_out}  (fdtsmc tune --family {args.family_out} ...)')
     if args.summary:
         summary = {'values': res.values, 'se': res.se, 'identified': res.identified,
                    'fit_pct': res.fit_pct, 'train_fit_pct': res.train_fit_pct,

@@ -37,7 +37,8 @@ def excitation_bag(tmp_path_factory):
 def test_identify_writes_table_yaml_and_png(excitation_bag, tmp_path, capsys):
     out = tmp_path / 'ident.yaml'
     assert run([str(excitation_bag), '--out', str(out), '--params', 'config/rig.yaml',
-                '--friction-compensation', '--summary', str(tmp_path / 's.json')]) == 0
+                '--friction-compensation', '--summary', str(tmp_path / 's.json'),
+                '--family-out', str(tmp_path / 'family.yaml')]) == 0
     text = capsys.readouterr().out
     assert 'cart mass m_c' in text and 'held-out' in text
     data = yaml.safe_load(out.read_text())
@@ -55,6 +56,11 @@ def test_identify_writes_table_yaml_and_png(excitation_bag, tmp_path, capsys):
     cfg = sim_config(sim)
     assert cfg.plant.m_c == pytest.approx(ctl['m_c'])
     assert sim['actuation_delay'] == pytest.approx(0.0025 + 0.0005 + 0.00075, abs=0.001)
+    from fdtsmc_ros.core.family import load_family
+    fam = load_family(tmp_path / 'family.yaml')   # validated as the tuner reads it
+    assert fam.nominal['m_c'] == pytest.approx(ctl['m_c'], rel=1e-4)
+    lo, hi = fam.ranges['cart_coulomb']
+    assert lo <= 0.5 <= hi and hi - lo < 0.1
     png = (tmp_path / 'ident.png').read_bytes()
     assert png[:8] == b'\x89PNG\r\n\x1a\n' and len(png) > 10000
 

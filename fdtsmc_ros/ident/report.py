@@ -175,3 +175,30 @@ def tolerance_met(k: str, est: float, truth: float) -> bool:
     if k == 'delay':
         return err <= 0.002
     return math.isfinite(est)
+
+
+def family_yaml(res: FitResult, base_family: dict | None = None) -> str:
+    """A rig family centred on the identified plant, for ``fdtsmc tune --family``.
+
+    Masses and length: nominal the estimate, spread the larger of its 95 % interval
+    (relative) and 2 %. Friction, damping and delay: their 95 % interval (clipped at 0).
+    The rest (encoder zeros, pole start, track, sensing) as in the package family.
+    """
+    from fdtsmc_ros.core.family import FAMILY_FILE
+    from fdtsmc_ros.resources import config_file
+    fam = base_family or yaml.safe_load(config_file(FAMILY_FILE).read_text(encoding='utf-8'))
+    fam = dict(fam)
+    v, se = res.values, res.se
+    fam['nominal'] = {**(fam.get('nominal') or {}),
+                      **{k: round(v[k], 5) for k in ('m_c', 'm_p', 'L')}}
+    fam['spread'] = {k: round(min(0.5, max(0.02, 2 * se[k] / v[k])), 4)
+                     for k in ('m_c', 'm_p', 'L')}
+    ranges = dict(fam.get('ranges') or {})
+    for k, name in (('cart_coulomb', 'cart_coulomb'), ('cart_viscous', 'cart_viscous'),
+                    ('pole_damping', 'pole_damping'), ('delay', 'delay')):
+        lo, hi = max(0.0, v[k] - 2 * se[k]), max(0.0, v[k] + 2 * se[k])
+        ranges[name] = [round(lo, 6), round(hi, 6)]
+    ranges['lag'] = [0.0, 0.0]            # folded into the identified delay
+    fam['ranges'] = ranges
+    return ('# A rig family centred on the plant fdtsmc identify found (95 % intervals):\n'
+            '# fdtsmc tune --family THIS_FILE ...\n' + yaml.safe_dump(fam, sort_keys=False))

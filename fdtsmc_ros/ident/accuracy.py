@@ -1,0 +1,84 @@
+"""How well identification recovers known plants: ``python -m fdtsmc_ros.ident.accuracy``.
+
+Draws rigs from the family (config/rig_family.yaml, seeded), runs the excitation on each
+without ROS (ident.rehearse: the core plant, actuator and encoders as sim_node steps them,
+whole counts), identifies, and prints per draw the error of each parameter against the
+truth, whether the truth lies in the stated 95 % interval, and whether the issue's goal
+(5 % masses and length, friction 20 % or 0.05 N / 0.1 N s/m, delay 2 ms) is met; then a
+summary. The delay's truth is transport delay + lag (+ the mean wait for the next physics
+tick when commands arrive with jitter).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import numpy as np
+
+from fdtsmc_ros.core.family import load_family
+from fdtsmc_ros.ident.excitation import ExcitationDesign
+from fdtsmc_ros.ident.fit import identify
+from fdtsmc_ros.ident.rehearse import rehearse
+from fdtsmc_ros.ident.report import tolerance_met
+
+KEYS = ('m_c', 'm_p', 'L', 'cart_coulomb', 'cart_viscous', 'pole_damping', 'delay')
+SHORT = {'m_c': 'm_c', 'm_p': 'm_p', 'L': 'L', 'cart_coulomb': 'F_c', 'cart_viscous': 'b_c',
+         'pole_damping': 'b_p', 'delay': 'delay'}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog='python -m fdtsmc_ros.ident.accuracy',
+                                description=__doc__.splitlines()[0])
+    p.add_argument('--n', type=int, default=8, help='family draws (8)')
+    p.add_argument('--seed', type=int, default=11, help='family seed (11)')
+    p.add_argument('--duration', type=float, default=60.0, help='excitation, s (60)')
+    p.add_argument('--jitter', type=float, default=0.0005,
+                   help='command arrival jitter, s (0.0005; uniform)')
+    a = p.parse_args(argv)
+    cases = load_family().sample(a.n, a.seed)
+    rows = []
+    print('draw  ' + '  '.join(f'{SHORT[k]:>14s}' for k in KEYS) + '   fit pole/cart  s')
+    for i, case in enumerate(cases):
+        t0 = time.monotonic()
+        rec = rehearse(case, ExcitationDesign(duration=a.duration), seed=i,
+                       command_jitter=a.jitter)
+        res = identify(rec)
+        pl = case.plant
+        # A command arriving within a tick acts from the next one: + (h - mean jitter).
+        wait = 1e-3 - a.jitter / 2.0 if a.jitter else 0.0
+        truth = {'m_c': pl.m_c, 'm_p': pl.m_p, 'L': pl.L, 'cart_coulomb': pl.cart_coulomb,
+                 'cart_viscous': pl.cart_viscous, 'pole_damping': pl.pole_damping,
+                 'delay': case.delay + case.lag + wait}
+        cells, row = [], {}
+        for k in KEYS:
+            v, se, tv = res.values[k], res.se[k], truth[k]
+            err = v - tv
+            inside = abs(err) <= 2 * se
+            goal = tolerance_met(k, v, tv)
+            row[k] = (err, inside, goal, res.identified[k], tv)
+            txt = (f'{err * 1e3:+.2f}ms' if k == 'delay' else
+                   f'{100 * err / tv:+.1f}%' if abs(tv) > 1e-9 else f'{err:+.3g}')
+            flag = ('' if goal else '!') + ('' if inside else '*') + \
+                   ('' if res.identified[k] else '?')
+            cells.append(f'{txt + flag:>14s}')
+        rows.append(row)
+        print(f'{i:4d}  ' + '  '.join(cells) + f'   {res.fit_pct["pole"]:5.1f}/'
+              f'{res.fit_pct["cart"]:5.1f}  {time.monotonic() - t0:4.0f}', flush=True)
+    print('\n(! misses the goal, * truth outside the 95 % interval, ? flagged unidentifiable)')
+    print(f'{"":6s}' + '  '.join(f'{SHORT[k]:>14s}' for k in KEYS))
+    for label, j in (('goal met', 2), ('in 95 % interval', 1), ('identified', 3)):
+        print(f'{label:16s}' + ''.join(f'{sum(r[k][j] for r in rows):>5d}/{len(rows):<10d}'
+                                       for k in KEYS))
+    worst = []
+    for k in KEYS:
+        errs = [abs(r[k][0]) * (1e3 if k == 'delay' else 1.0) /
+                (1.0 if k == 'delay' or r[k][4] < 1e-9 else r[k][4] / 100) for r in rows]
+        worst.append(f'{SHORT[k]} {np.median(errs):.2f}/{max(errs):.2f}'
+                     f'{" ms" if k == "delay" else " %"}')
+    print('median/worst |error|: ' + ', '.join(worst))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
