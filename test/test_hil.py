@@ -68,7 +68,8 @@ def test_hil_balances_the_realistic_rig_over_the_cross_process_bus(tmp_path: Pat
                                  'tail_effort_tv_n_per_s')})
     assert s['plant']['case'] == 'realistic' and s['plant']['cart_coulomb'] == 0.5
     assert 'hil: rig realistic: m_c 0.411' in out
-    assert s['armed'] and s['balanced'] and s['balanced_s'] >= 7.9
+    assert s['armed'] and s['balanced'] and s['balanced_s'] >= 7.9, s
+    assert s['tight'], s                         # RIG_GOAL over the last 4 s
     assert s['pole_max_abs_rad'] < 0.15          # engaged at 0.05 rad, 500 count encoder
     assert s['pole_rms_rad'] < 0.05
     assert s['cart_max_abs_m'] < 0.2
@@ -78,7 +79,8 @@ def test_hil_balances_the_realistic_rig_over_the_cross_process_bus(tmp_path: Pat
     torques = [f for f in frames if f.arbitration_id == 0x00E and not f.is_rx]
     counts = [f for f in frames if f.arbitration_id in (0x00A, 0x02A) and f.is_rx
               and not f.is_remote_frame]
-    assert len(torques) > 3200 and len(counts) > 6400   # 500 Hz for 8 s
+    # torque on each effort (the controller's 200 Hz), counts polled at 500 Hz, for 8 s
+    assert len(torques) > 1400 and len(counts) > 6400
     assert (bag / 'metadata.yaml').exists() and list(bag.glob('*.mcap'))
 
 
@@ -98,7 +100,7 @@ def test_hil_balances_the_worst_corner_of_the_family(tmp_path: Path) -> None:
     assert code == 0, out
     assert s['plant']['case'] == 'worst' and s['plant']['cart_coulomb'] == 1.5
     assert s['plant']['actuation_delay'] == 0.006
-    assert s['armed'] and s['balanced'] and s['balanced_s'] >= 7.9
+    assert s['armed'] and s['balanced'] and s['balanced_s'] >= 7.9, s
     assert s['cart_max_abs_m'] < 0.35 and s['pole_max_abs_rad'] < 0.2
     assert s['drive_final_state'] == 'IDLE' and s['drive_final_input_torque_nm'] == 0.0
 
@@ -114,7 +116,7 @@ def test_hil_controller_crash_ends_in_idle_within_100ms(tmp_path: Path) -> None:
     print(f"controller-crash: fault to IDLE {s['fault_to_idle_ms']:.1f} ms, "
           f"/diagnostics after {s['fault_to_diagnostics_ms']:.1f} ms: "
           f"{s['diagnostics_reason']}")
-    assert s['balanced'] and s['balanced_s'] >= 1.4            # balancing until the kill
+    assert s['balanced'] and s['balanced_s'] >= 1.4, s         # balancing until the kill
     assert s['fault_to_idle_ms'] < 100.0
     assert s['fault_to_idle_ms'] > 45.0                        # the 50 ms stale limit
     assert 'effort commands stale' in s['diagnostics_reason']
