@@ -34,7 +34,7 @@ from std_srvs.srv import Trigger  # noqa: E402
 from fdtsmc_ros.nodes.common import reliable_qos, sensor_qos  # noqa: E402
 
 LIMIT = 0.100
-STALL_WORDS = ('no fresh encoder counts', 'stale', 'silent')
+STALL_WORDS = ('no fresh encoder counts', 'stale', 'silent', 'no heartbeat')
 
 
 def level(st) -> int:
