@@ -35,7 +35,7 @@ from fdtsmc_ros.paper.tune_family import (
 )
 
 PLANTS, DURATION = 48, 60.0
-QUICK_PLANTS, QUICK_DURATION = 6, 20.0
+QUICK_PLANTS, QUICK_DURATION = 4, 10.0
 ESTIMATOR_COLUMNS = ('first_difference', 'lowpass', 'observer')
 REMEDIES = ('friction_coulomb', 'friction_viscous', 'cart_integral', 'observer_disturbance')
 
