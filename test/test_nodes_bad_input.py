@@ -182,8 +182,8 @@ def test_fuzzed_joint_states_never_kill_the_controller(ros_node):
         assert all(r[F['u']] == 0.0 for r in probe.rows_after(t_end + STALE_S + 0.2))
         expect_recovery(probe, procs[0])
     probe.check_bounded()
-    s = np.array(probe.status)
-    assert np.all(np.isfinite(s[:, [F['u'], F['x1'], F['x2'], F['x3'], F['x4']]]))
+    s = np.array(probe.status)[:, [F['u'], F['x1'], F['x2'], F['x3'], F['x4']]]
+    assert np.all(np.isfinite(s)), s[~np.all(np.isfinite(s), axis=1)][:5]
     assert procs[0].returncode == 0, procs[0].output()[-3000:]
 
 

@@ -10,6 +10,7 @@ from rosproc import CONFIG, CONTROLLER, SIM, NodeProcess, nodes, spin_for, spin_
 from std_msgs.msg import Float64MultiArray
 
 from fdtsmc_ros.core.config import CONTROLLER_PARAMS
+from fdtsmc_ros.core.gains import LAWS
 from fdtsmc_ros.core.joints import STATUS_FIELDS
 from fdtsmc_ros.nodes.common import sensor_qos
 
@@ -126,6 +127,6 @@ def test_shipped_params_files_start(ros_node, name):
         client = AsyncParameterClient(ros_node, 'fdtsmc_controller')
         assert spin_until(ros_node, lambda: client.services_are_ready(), 20), p.output()
         law = call(ros_node, client.get_parameters(['law'])).values[0].string_value
-        assert law in ('FDTSMC12', 'FDTSMC13')
+        assert law in LAWS
     finally:
         assert p.stop() == 0, p.output()

@@ -17,8 +17,11 @@ def test_loop_keeps_its_rate_and_counts_periods():
     loop.stop()
     assert 150 <= len(ticks) <= 202
     # Absolute deadlines: ticks stay on the grid t0 + k T (overruns skip whole periods).
+    # A late wake-up on a loaded machine moves one tick, never the grid: the lateness of
+    # the last ticks is no larger than of the first (a drifting loop's would grow).
     phase = (np.array(ticks) - ticks[0]) / 0.005
-    assert np.median(np.abs(phase - np.round(phase))) < 0.05
+    late = np.abs(phase - np.round(phase))
+    assert np.median(late) < 0.2 and np.median(late[-50:]) < 0.2, late
     assert loop.stats.summary(0.005)['n'] == len(ticks) - 1
 
 

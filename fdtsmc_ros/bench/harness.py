@@ -146,15 +146,30 @@ def controller_run(rate: float, timer: str, seconds: float, work: Path, rt: int 
     first_use = np.r_[True, np.diff(s[:, F['sample_stamp']]) != 0] if len(s) else np.array([])
     rows = s[first_use.astype(bool) & np.isfinite(s[:, F['sample_stamp']])] if len(s) else s
     lat = (rows[:, F['stamp']] - rows[:, F['sample_stamp']]) * 1e6
-    return {'timer': timer, 'rate_hz': rate, 'sensor_rate_hz': sensor_rate, 'rt_priority': rt,
-            'period_err_us': _percentiles(err), 'latency_us': _percentiles(lat),
-            'sample_age_at_tick_us': _percentiles(rows[:, F['sample_age_s']] * 1e6),
-            'compute_us_p50': float(np.median(s[:, F['compute_s']]) * 1e6) if len(s)
+    return {'err': err, 'lat': lat, 'age': rows[:, F['sample_age_s']] * 1e6,
+            'compute': s[:, F['compute_s']] * 1e6, 'ticks': len(s), 'seconds': seconds,
+            'cpu': cpu}
+
+
+def _pooled(timer: str, rate: float, rt: int, parts: list[dict]) -> dict:
+    """Figures of one mode over its interleaved slices (see loop_and_latency)."""
+    cat = {k: np.concatenate([p[k] for p in parts]) for k in ('err', 'lat', 'age', 'compute')}
+    wall = sum(p['seconds'] for p in parts)
+    return {'timer': timer, 'rate_hz': rate, 'sensor_rate_hz': 1000.0, 'rt_priority': rt,
+            'period_err_us': _percentiles(cat['err']), 'latency_us': _percentiles(cat['lat']),
+            'sample_age_at_tick_us': _percentiles(cat['age']),
+            'compute_us_p50': float(np.median(cat['compute'])) if cat['compute'].size
             else math.nan,
-            'ticks_per_s': len(s) / seconds, 'cpu_fraction': cpu}
+            'ticks_per_s': sum(p['ticks'] for p in parts) / wall,
+            'cpu_fraction': sum(p['cpu'] * p['seconds'] for p in parts) / wall,
+            'slices': len(parts)}
 
 
 def dds_floor(seconds: float, work: Path) -> dict:
+    return _percentiles(dds_floor_samples(seconds, work))
+
+
+def dds_floor_samples(seconds: float, work: Path) -> np.ndarray:
     """Publish (stamped, one process) to a wait on the subscription (this process), 1 kHz.
 
     The subscriber waits on its one subscription through rclpy's wait set and takes the
@@ -186,7 +201,54 @@ def dds_floor(seconds: float, work: Path) -> dict:
     finally:
         pub.stop()
         node.destroy_node()
-    return _percentiles(np.array(lat[500:]) * 1e6)
+    return np.array(lat[500:]) * 1e6
+
+
+def tick_costs(quick: bool) -> dict:
+    """CPU per call (time.thread_time) of the tick's message handling, rclpy against tick_cdr.
+
+    A Float64MultiArray publish with a subscriber in this process, as a message and as
+    bytes from a template; a JointState turned into Python objects, and read from its CDR.
+    """
+    import rclpy
+    from rclpy.serialization import deserialize_message, serialize_message
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+    from fdtsmc_ros.nodes.common import sensor_qos
+    from fdtsmc_ros.nodes.tick_cdr import Float64ArrayWriter, JointStateView
+    n = 2000 if quick else 10000
+    node = rclpy.create_node('bench_tick_costs')
+    pub = node.create_publisher(Float64MultiArray, '/bench/tick_costs', sensor_qos())
+    node.create_subscription(Float64MultiArray, '/bench/tick_costs', lambda m: None,
+                             sensor_qos())
+    msg = Float64MultiArray()
+    k = len(STATUS_FIELDS)
+    msg.layout.dim = [MultiArrayDimension(label=','.join(STATUS_FIELDS), size=k, stride=k)]
+    write = Float64ArrayWriter(msg, k)
+    js = JointState(name=['slider_to_cart', 'cart_to_pole'], position=[0.1, 0.2])
+    raw = serialize_message(js)
+    values = [0.5] * k
+
+    def per_call(fn) -> float:
+        t0 = time.thread_time()
+        for _ in range(n):
+            fn()
+        return (time.thread_time() - t0) / n * 1e6
+
+    def publish_message() -> None:
+        msg.data = values
+        pub.publish(msg)
+    try:
+        time.sleep(0.5)
+        return {'publish_message_us': per_call(publish_message),
+                'publish_cdr_bytes_us': per_call(lambda: pub.publish(write(*values))),
+                'deserialize_to_python_us': per_call(lambda: deserialize_message(
+                    raw, JointState)),
+                'read_cdr_view_us': per_call(lambda: JointStateView(raw).positions),
+                'calls': n}
+    finally:
+        node.destroy_node()
 
 
 def rig_latency(quick: bool, work: Path) -> dict:
@@ -214,18 +276,32 @@ def rig_latency(quick: bool, work: Path) -> dict:
             'hil_exit': res.returncode, 'duration_s': 3.0 if quick else 10.0}
 
 
-def loop_and_latency(rate: float, seconds: float, work: Path, rt: int = 0) -> dict:
-    """Every mode at ``rate`` against a 1 kHz sensor, one after another in this run."""
-    runs = {}
-    for timer in MODES:
-        print(f'  {timer} ...', file=sys.stderr, flush=True)
-        runs[timer] = controller_run(rate, timer, seconds, work, rt)
-    out = {'rate_hz': rate, 'rt_priority': rt, 'by_mode': runs}
-    if rate == 1000.0 and not rt:
-        # The alternative to the executor thread: one executor pass after each tick.
-        print('  sample, executor between ticks ...', file=sys.stderr, flush=True)
-        out['sample_executor_between_ticks'] = controller_run(
-            rate, 'sample', seconds, work, rt, env={'FDTSMC_SAMPLE_EXECUTOR': 'between'})
+def loop_and_latency(rate: float, seconds: float, work: Path, rt: int = 0,
+                     rounds: int = 2) -> dict:
+    """Every mode at ``rate`` against a 1 kHz sensor, interleaved in ``rounds`` slices.
+
+    The machine's load drifts; slicing each mode into rounds (sample, deadline, rclpy,
+    [executor between ticks], [DDS floor], then again) puts every figure under the same
+    drift, so their ratios compare. At 1 kHz the DDS floor is measured in the same rounds.
+    """
+    parts: dict[str, list[dict]] = {m: [] for m in MODES}
+    between: list[dict] = []
+    floor: list[np.ndarray] = []
+    for k in range(rounds):
+        for timer in MODES:
+            print(f'  {timer} ({k + 1}/{rounds}) ...', file=sys.stderr, flush=True)
+            parts[timer].append(controller_run(rate, timer, seconds / rounds, work, rt))
+        if rate == 1000.0 and not rt:
+            # The alternative to the executor thread: one executor pass after each tick.
+            between.append(controller_run(rate, 'sample', seconds / rounds, work, rt,
+                                          env={'FDTSMC_SAMPLE_EXECUTOR': 'between'}))
+            floor.append(dds_floor_samples(seconds / rounds, work))
+    out = {'rate_hz': rate, 'rt_priority': rt,
+           'by_mode': {m: _pooled(m, rate, rt, p) for m, p in parts.items()}}
+    if between:
+        out['sample_executor_between_ticks'] = _pooled('sample', rate, rt, between)
+    if floor:
+        out['dds_floor_us'] = _percentiles(np.concatenate(floor))
     return out
 
 
@@ -338,13 +414,16 @@ def ros_figures(quick: bool, rt: int) -> dict:
     work = Path(tempfile.mkdtemp(prefix='fdtsmc-bench-'))
     rclpy.init()
     try:
-        seconds = 3.0 if quick else 10.0
-        out['latency_us'] = {'dds_floor': _section('DDS floor', dds_floor, seconds, work)}
-        loops = [_section(f'loop at {rate:g} Hz', loop_and_latency, rate, seconds, work, 0)
-                 for rate in (1000.0, 500.0)]
+        seconds, rounds = (4.0, 2) if quick else (12.0, 4)
+        loops = [_section(f'loop at {rate:g} Hz', loop_and_latency, rate, seconds, work, 0,
+                          rounds) for rate in (1000.0, 500.0)]
         if rt:
             loops.append(_section(f'loop at 1000 Hz, SCHED_FIFO {rt}', loop_and_latency,
-                                  1000.0, seconds, work, rt))
+                                  1000.0, seconds, work, rt, rounds))
+        if 'by_mode' not in loops[0]:
+            raise RuntimeError(f"loop figures not measured: {loops[0].get('error')}")
+        out['latency_us'] = {'dds_floor': loops[0].get('dds_floor_us', {'p50': math.nan,
+                                                                        'p99': math.nan})}
         first = loops[0]['by_mode']
         ours, timer = first['sample'], first['rclpy']
         out['loop'] = {'rate_hz': 1000.0, 'mode': 'sample', 'sensor_period_us': 1000.0,
@@ -366,6 +445,7 @@ def ros_figures(quick: bool, rt: int) -> dict:
         out['controller_cpu_fraction'] = ours['cpu_fraction']
         out['controller_cpu_fraction_by_mode'] = {m: r['cpu_fraction'] for m, r in first.items()}
         out['recorder'] = _section('recorder', recorder_ramp, quick, work)
+        out['tick_costs'] = _section('tick costs', tick_costs, quick)
     finally:
         rclpy.shutdown()
     out['rig_latency_us'] = _section('rig latency (fdtsmc hil)', rig_latency, quick, work)
@@ -459,6 +539,9 @@ def table(r: dict) -> str:
         add('controller_cpu_fraction', _get(r, 'controller_cpu_fraction'), '{:.2f}')
         add('recorder.msgs_per_s', _get(r, 'recorder.msgs_per_s'), '{:.0f}')
         add('recorder.dropped', _get(r, 'recorder.dropped'), '{:.0f}')
+    for key in ('publish_message_us', 'publish_cdr_bytes_us', 'deserialize_to_python_us',
+                'read_cdr_view_us'):
+        add(f'tick_costs.{key}', _get(r, f'tick_costs.{key}'), '{:.1f}')
     if 'rig_latency_us' in r:
         add('rig_latency_us.p50', _get(r, 'rig_latency_us.p50'), '{:.0f}')
         add('rig_latency_us.p99', _get(r, 'rig_latency_us.p99'), '{:.0f}')

@@ -11,19 +11,22 @@ accepted one is swapped in at the start of a tick. docs/controller.md has the re
 """
 from __future__ import annotations
 
+import math
 import os
+import struct
 import sys
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.logging import LoggingSeverity
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from fdtsmc_ros.core.config import CONTROLLER_PARAMS, PARAM_NAMES, controller_config
-from fdtsmc_ros.core.control_core import ControlCore
+from fdtsmc_ros.core.control_core import ZERO_DIAG, ControlCore
 from fdtsmc_ros.core.joints import STATE_JOINTS, STATUS_FIELDS
 from fdtsmc_ros.core.params import ParameterError
 from fdtsmc_ros.core.supervisor import ENGAGED, STALE, Supervisor
@@ -46,6 +49,7 @@ from fdtsmc_ros.nodes.common import (
     sensor_qos,
 )
 from fdtsmc_ros.nodes.sample_loop import SampleClockedLoop
+from fdtsmc_ros.nodes.tick_cdr import Float64ArrayWriter, JointStateView
 
 NODE_NAME = 'fdtsmc_controller'
 USE_SIM_TIME = 'use_sim_time'
@@ -100,7 +104,8 @@ class ControllerNode(Node):
         self._new_sample = False  # taken since the last step
         self._fresh = None        # the last sample measure() accepted (same layout)
         self._pending = None      # a validated configuration for the loop to swap in
-        self._index = None        # cached (names tuple, i1, i3)
+        self.faults = 0           # ticks whose computation failed (zero effort each)
+        self._index = None        # cached (raw names, i1, i3, name count)
         self._last_tick = None
         self._compute = 0.0
         self.effort_pub = self.create_publisher(Float64MultiArray, EFFORT_TOPIC, reliable_qos())
@@ -121,6 +126,8 @@ class ControllerNode(Node):
         self._status.layout.dim = [MultiArrayDimension(label=','.join(STATUS_FIELDS),
                                                        size=len(STATUS_FIELDS),
                                                        stride=len(STATUS_FIELDS))]
+        self._effort_cdr = Float64ArrayWriter(self._effort, 1)
+        self._status_cdr = Float64ArrayWriter(self._status, len(STATUS_FIELDS))
         self._last_state = self.supervisor.state    # WAITING: the first change logs from it
         self._say = hot_logger(self, 'control tick')
         self.failed: str | None = None
@@ -196,25 +203,31 @@ class ControllerNode(Node):
             self.loop.set_rate(new.rate_hz)
 
     # --- sensing ------------------------------------------------------------------------
-    def _on_joint_state(self, msg: JointState, received: float) -> None:
-        names = tuple(msg.name)
+    def _on_joint_state(self, raw: bytes, received: float) -> None:
+        """Keep the newest sample from a serialized JointState (tick_cdr: no Python message)."""
+        try:
+            msg = JointStateView(raw)
+        except (ValueError, struct.error):
+            self.get_logger().error('joint state not readable as CDR; dropped',
+                                    throttle_duration_sec=5.0)
+            return
         idx = self._index
-        if idx is None or idx[0] != names:
+        if idx is None or idx[0] != msg.names_key:
+            names = msg.names()
             j1, j3 = STATE_JOINTS[self.config.system]
             try:
-                idx = (names, names.index(j1), names.index(j3))
+                idx = (msg.names_key, names.index(j1), names.index(j3), len(names))
             except ValueError:
                 self.get_logger().error(f'joint state lacks {j1!r} or {j3!r}: {names}',
                                         throttle_duration_sec=5.0)
                 return
             self._index = idx
-        pos = msg.position
+        pos = msg.positions
         if len(pos) <= max(idx[1], idx[2]):
-            self.get_logger().error(f'joint state has {len(pos)} positions for {len(names)} '
+            self.get_logger().error(f'joint state has {len(pos)} positions for {idx[3]} '
                                     'names; dropped', throttle_duration_sec=5.0)
             return
-        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-        self._sample = (received, stamp, pos[idx[1]], pos[idx[2]])
+        self._sample = (received, msg.stamp, pos[idx[1]], pos[idx[2]])
         self._new_sample = True
 
     # --- the loop -----------------------------------------------------------------------
@@ -222,7 +235,7 @@ class ControllerNode(Node):
         """Take what the sensor subscription holds (depth 1: the newest) without an executor."""
         handle = self._sensor_sub.handle
         with handle:
-            while (taken := handle.take_message(JointState, False)) is not None:
+            while (taken := handle.take_message(JointState, True)) is not None:
                 self._on_joint_state(taken[0], time.perf_counter())
 
     def _tick(self, now: float) -> None:
@@ -242,6 +255,32 @@ class ControllerNode(Node):
         period = now - self._last_tick if self._last_tick is not None else 0.0
         self._last_tick = now
         sample = self._sample
+        try:
+            x, state, sample_stamp, age = self._sense(now, sample)
+            u, d = self.core.act(x, state == ENGAGED)
+        except (ArithmeticError, ValueError) as exc:
+            # A computation the core could not do (an estimator or observer fed something
+            # it cannot take): zero effort now, a fresh core, and say so; never a dead loop.
+            self.faults += 1
+            x = self._restart_core().state   # the failed estimate is neither used nor shown
+            u, d = 0.0, ZERO_DIAG
+            state, sample_stamp, age = 'fault', float('nan'), float('nan')
+            self._fresh = None        # nothing to act on until a new good sample
+            self._say(f'tick failed ({type(exc).__name__}: {exc}); zero effort, core '
+                      f'restarted ({self.faults} so far)', LoggingSeverity.ERROR)
+        if state != self._last_state:
+            self._say(f'state {self._last_state} -> {state}: {self.supervisor.reason}')
+            self._last_state = state
+        self.effort_pub.publish(self._effort_cdr(u))
+        compute = time.perf_counter() - t0
+        self._compute = compute
+        stamp = time.time()      # the ROS clock: use_sim_time is refused on this node
+        self.status_pub.publish(self._status_cdr(
+            stamp, sample_stamp, x[0], x[1], x[2], x[3], u, d['sigma1'], d['sigma2'], d['z'],
+            1.0 if state == ENGAGED else 0.0, period, compute, age))
+
+    def _sense(self, now: float, sample) -> tuple:
+        """Measure a new sample (if any), then supervise: (x, state, sample stamp, age)."""
         core = self.core
         if self._new_sample:
             self._new_sample = False
@@ -253,28 +292,14 @@ class ControllerNode(Node):
                 x = core.measure(sample[1], sample[2], sample[3])
             if core.fresh:
                 self._fresh = sample
+            if not all(map(math.isfinite, x)):   # e.g. a rate over a nanosecond-apart pair
+                raise ValueError(f'state estimate not finite: {x}')
         else:
             x = core.state
         fresh = self._fresh
         if fresh is None:
-            state = self.supervisor.update(now, None, 0.0, 0.0)
-            sample_stamp = age = float('nan')
-        else:
-            state = self.supervisor.update(now, fresh[0], x[0], x[2])
-            sample_stamp, age = fresh[1], now - fresh[0]
-        u, d = core.act(x, state == ENGAGED)
-        if state != self._last_state:
-            self._say(f'state {self._last_state} -> {state}: {self.supervisor.reason}')
-            self._last_state = state
-        self._effort.data = [u]
-        self.effort_pub.publish(self._effort)
-        compute = time.perf_counter() - t0
-        self._compute = compute
-        stamp = time.time()      # the ROS clock: use_sim_time is refused on this node
-        self._status.data = [stamp, sample_stamp, x[0], x[1], x[2], x[3], u, d['sigma1'],
-                             d['sigma2'], d['z'], 1.0 if state == ENGAGED else 0.0, period,
-                             compute, age]
-        self.status_pub.publish(self._status)
+            return x, self.supervisor.update(now, None, 0.0, 0.0), float('nan'), float('nan')
+        return x, self.supervisor.update(now, fresh[0], x[0], x[2]), fresh[1], now - fresh[0]
 
     def _restart_core(self) -> ControlCore:
         """Take a stream up afresh whose stamps went back, once it has gone stale.
@@ -310,6 +335,7 @@ class ControllerNode(Node):
                   'period_err_max_us': f"{timing['max_us']:.1f}",
                   'overruns': str(timing.get('overruns', 0)),
                   'compute_us': f'{self._compute * 1e6:.1f}',
+                  'tick_faults': str(self.faults),
                   **{f'rejected_{k}': str(v) for k, v in self.core.rejected.items()}}
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()
@@ -320,9 +346,8 @@ class ControllerNode(Node):
         self.diag_pub.publish(msg)
 
     def _zero(self) -> None:
-        self._effort.data = [0.0]
         for _ in range(3):
-            self.effort_pub.publish(self._effort)
+            self.effort_pub.publish(self._effort_cdr(0.0))
 
     def close(self) -> None:
         """Stop the loop and leave a zero command behind."""

@@ -32,7 +32,10 @@ PLL_GAIN = 0.1          # of the phase error per tick: settles in tens of ticks
 
 
 class SampleClockedLoop:
-    """``step(now)`` on the first sample after each control instant; FixedRateLoop's face."""
+    """``step(now)`` on the first sample after each control instant; FixedRateLoop's face.
+
+    ``on_sample(raw, arrival)`` gets each taken message serialized (``raw=True``).
+    """
 
     def __init__(self, context, subscription, msg_type, rate_hz: float,
                  on_sample: Callable[[object, float], None], step: Callable[[float], None],
@@ -62,11 +65,20 @@ class SampleClockedLoop:
         """Ticks in the calling thread; ``idle`` (the executor's spin_once) in a second one."""
         sys.setswitchinterval(min(sys.getswitchinterval(), SWITCH_INTERVAL_S))
 
+        asked = [0.0]
+
         def done() -> bool:
-            return self._stop.is_set() or should_stop()
+            # should_stop asks rclpy (about 18 us a call): every 10 ms is soon enough
+            if self._stop.is_set():
+                return True
+            now = time.perf_counter()
+            if now - asked[0] < 0.01:
+                return False
+            asked[0] = now
+            return should_stop()
 
         def spin() -> None:
-            while not done():
+            while not (self._stop.is_set() or should_stop()):
                 idle(0.05)
         if self.executor == 'thread':
             self._spinner = threading.Thread(target=spin, name='fdtsmc-executor', daemon=True)
@@ -80,12 +92,12 @@ class SampleClockedLoop:
                 self._spinner.join(1.0)
 
     def _take(self, arrival: float) -> bool:
-        took = False
-        handle = self._sub.handle
-        while (taken := handle.take_message(self._type, False)) is not None:
-            self._on_sample(taken[0], arrival)
-            took = True
-        return took
+        """One take per wake-up (depth 1: the newest); a later one wakes the wait again."""
+        taken = self._sub.handle.take_message(self._type, True)
+        if taken is None:
+            return False
+        self._on_sample(taken[0], arrival)
+        return True
 
     def _loop(self, done: Callable[[], bool], between: Callable[[float], object] | None
               ) -> None:
