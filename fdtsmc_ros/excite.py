@@ -23,7 +23,7 @@ import yaml
 from fdtsmc_ros.core.names import DIAGNOSTICS_TOPIC, EFFORT_TOPIC, JOINT_STATES_TOPIC
 from fdtsmc_ros.ident.bagdata import DESCRIPTION_TOPIC, SIM_TRUTH_TOPIC
 from fdtsmc_ros.ident.excitation import CUTOFF, Excitation, ExcitationDesign
-from fdtsmc_ros.procs import start_node
+from fdtsmc_ros.procs import raise_priority, start_node
 
 SIM_TRACK_LIMIT = 0.35   # m: the family's track when the sim params give none
 HANGING = [math.pi, 0.0, 0.0, 0.0]
@@ -171,6 +171,8 @@ def run(args: argparse.Namespace) -> int:
         if args.params:
             rec_args = ['--params-file', str(Path(args.params).resolve())] + rec_args
         children['recorder'] = start_node('recorder_node', rec_args, out, name='recorder')
+        if args.rig:
+            raise_priority()  # the bridge faults on 50 ms without a command: keep up with it
         node = ExciteNode(Excitation(design), args.rate, rig=args.rig, check=check,
                           description=desc)
         node.describe()
@@ -180,8 +182,9 @@ def run(args: argparse.Namespace) -> int:
                 bridge += ['-p', f'interface:={args.can_interface}']
             if args.can_channel:
                 bridge += ['-p', f'channel:={args.can_channel}']
+            # Real-time where permitted, as fdtsmc hil runs it: its watchdogs are 50 ms.
             children['bridge'] = start_node('can_bridge_node', bridge, out, name='can_bridge',
-                                            new_session=True)
+                                            new_session=True, preexec=raise_priority)
             try:
                 node.wait_for(lambda: node.diag is not None, 15.0, 'bridge diagnostics')
                 node.wait_for(lambda: node.samples > 0, 5.0, 'joint states from the bridge')
@@ -207,6 +210,7 @@ def run(args: argparse.Namespace) -> int:
                       children['recorder'].output(), 30.0,
                       'the recorder to subscribe to the description')
         if args.rig:
+            node.stream_zero(0.5)     # the bridge arms only while commands are flowing
             ok, msg = node.call('arm', 5.0)
             if not ok:
                 raise ExciteFault(f'arming refused: {msg}')

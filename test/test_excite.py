@@ -128,3 +128,44 @@ def test_rig_refuses_without_a_healthy_drive(tmp_path, ros_env):
     r = excite(['--rig', '--duration', '5', '--bag', str(tmp_path / 'b2')], ros_env)
     assert r.returncode == 2 and 'needs --params' in r.stderr
     assert not (tmp_path / 'b2').exists()
+
+
+def test_rig_path_over_the_can_hub(tmp_path, ros_env):
+    """The emulated ODrive behind the pty hub, as fdtsmc hil runs it.
+
+    excite arms through the bridge's checks, excites, and every ending is zero torque then
+    IDLE. On a loaded shared host the bridge's 50 ms watchdogs may end the run early: that
+    ending must be a bridge fault reported as such, never a silent one.
+    """
+    from fdtsmc_ros.procs import raise_priority, start
+    py = sys.executable
+    hub = start('pty_hub', [py, '-m', 'fdtsmc_ros.can.pty_hub', '--ports', '2'], tmp_path,
+                env=ros_env, stdout_pipe=True, preexec=raise_priority)
+    try:
+        paths = [hub.proc.stdout.readline().strip() for _ in range(2)]
+        assert all(p.startswith('/dev/') for p in paths), paths
+        emu = start('emulator', [py, '-m', 'fdtsmc_ros.can.emulator', '--interface',
+                                 'slcan-fast', '--channel', paths[1], '--rig', 'realistic',
+                                 '--hold-until-armed'], tmp_path, env=ros_env,
+                    preexec=raise_priority)
+        try:
+            time.sleep(1.0)
+            bag = tmp_path / 'bag'
+            r = excite(['--rig', '--params', 'config/rig.yaml', '--duration', '15', '--bag',
+                        str(bag), '--can-interface', 'slcan-fast', '--can-channel',
+                        paths[0], '--out', str(tmp_path)], ros_env)
+            print(r.stdout, r.stderr)
+        finally:
+            emu.stop()
+    finally:
+        hub.stop()
+    assert 'armed (' in r.stdout, r.stdout + r.stderr
+    if r.returncode != 0:
+        assert r.returncode == 1 and 'error: bridge fault' in r.stderr, r.stderr
+    rec = read_record(bag)
+    assert len(rec.t_js) > 100 and np.max(np.abs(rec.u_cmd)) <= 5.0
+    assert rec.u_cmd[-1] == 0.0
+    # The bridge's own last word: zero torque and IDLE.
+    assert 'zero torque and IDLE sent' in (tmp_path / 'can_bridge.log').read_text()
+    # The pole hangs: the bridge reports it near +-pi (0 upright).
+    assert abs(abs(rec.pole[0]) - math.pi) < 0.05

@@ -116,14 +116,25 @@ class ExciteNode:
                 raise ExciteFault(f'timed out after {timeout:g} s waiting for {text}')
             self.spin(0.02)
 
+    def stream_zero(self, seconds: float) -> None:
+        """Publish zero effort at the command rate (the bridge arms only with a live stream)."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.publish(0.0)
+            self.spin(self.period)
+
     def call(self, name: str, timeout: float = 5.0) -> tuple[bool, str]:
+        """Call ``/can_bridge/<name>`` while streaming zero effort; (success, message)."""
         client = self.clients[name]
-        if not client.wait_for_service(timeout_sec=0.0):
-            return False, 'service not available'
-        future = client.call_async(self.Trigger.Request())
         end = time.monotonic() + timeout
+        while not client.wait_for_service(timeout_sec=0.0):
+            if time.monotonic() > end:
+                return False, 'service not available'
+            self.spin(0.02)
+        future = client.call_async(self.Trigger.Request())
         while not future.done() and time.monotonic() < end:
-            self.rclpy.spin_once(self.node, timeout_sec=0.01)
+            self.publish(0.0)
+            self.rclpy.spin_once(self.node, timeout_sec=self.period)
         if not future.done():
             return False, 'no answer'
         res = future.result()
