@@ -1,6 +1,7 @@
 """The recorder node writes bags an independent reader (rosbags, mcap_ros2) reads back whole."""
 from __future__ import annotations
 
+import math
 from pathlib import Path
 import signal
 import time
@@ -9,7 +10,7 @@ from builtin_interfaces.msg import Time
 from mcap_ros2.reader import read_ros2_messages
 import pytest
 from rosbags.highlevel import AnyReader
-from rosproc import RECORDER, NodeProcess, spin_for, spin_until
+from rosproc import CONFIG, RECORDER, SIM, NodeProcess, spin_for, spin_until
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from visualization_msgs.msg import MarkerArray
@@ -181,3 +182,44 @@ def test_chunk_duration_out_of_range_is_refused(tmp_path: Path):
     code = rec.proc.wait(timeout=60)
     assert code == 2, rec.output()
     assert 'chunk_duration must be in (0, 60] s' in rec.output()
+
+
+def test_sim_markers_recorded_match_its_joint_states(tmp_path: Path):
+    """sim_node's MarkerArray, recorded beside its joint states: the drawing is the state."""
+    bag = tmp_path / 'sim'
+    params = ['--params-file', str(CONFIG / 'cartpole_sim.yaml')]
+    rec = NodeProcess(RECORDER, params + ['-p', f'output:={bag}', '-p',
+                                          f'topics:=[/joint_states,{MARKERS_TOPIC}]'])
+    time.sleep(2.0)
+    sim = NodeProcess(SIM, params + ['-p', 'wait_for_subscribers:=1', '-p',
+                                     'hold_until_command:=false'])
+    end = time.monotonic() + 60
+    while 'released from x0' not in sim.output() and time.monotonic() < end:
+        time.sleep(0.1)
+    time.sleep(1.5)                                   # about 45 marker arrays at 30 Hz
+    sim.stop()
+    assert rec.stop(signal.SIGINT) == 0, rec.output()
+    markers, states = [], []
+    with AnyReader([bag]) as reader:
+        for conn, t, raw in reader.messages():
+            m = reader.deserialize(raw, conn.msgtype)
+            (markers if conn.topic == MARKERS_TOPIC else states).append((t, m))
+    assert len(markers) > 20 and len(states) > 100, (len(markers), len(states), sim.output())
+    errors = []
+    for t, arr in markers:
+        track, cart, pole, _force = arr.markers
+        assert {m.header.frame_id for m in arr.markers} == {MARKER_FRAME}
+        assert track.scale.x > 0
+        # The joint state received just before this array holds (nearly) the drawn state;
+        # a falling pole turns up to several rad/s, so compare the typical error.
+        _ts, js = max((s for s in states if s[0] <= t), key=lambda s: s[0],
+                      default=states[0])
+        x3 = js.position[list(js.name).index('slider_to_cart')]
+        x1 = js.position[list(js.name).index('cart_to_pole')]
+        angle = -2.0 * math.atan2(pole.pose.orientation.y, pole.pose.orientation.w)
+        errors.append((abs(cart.pose.position.x - x3),
+                       abs(math.remainder(angle - x1, 2 * math.pi))))
+    cart_err = sorted(e[0] for e in errors)
+    pole_err = sorted(e[1] for e in errors)
+    assert cart_err[len(errors) // 2] < 0.01 and pole_err[len(errors) // 2] < 0.05, errors
+    assert pole_err[-1] < 0.5, errors
