@@ -3,7 +3,9 @@
 The recorder node, ``fdtsmc bag info/play/replay-controller/plot/recover/animate`` and the
 tests use this API. Modules: ``writer`` (mcap Writer, chunks closed by size and time),
 ``rosbag2`` (metadata.yaml, QoS profiles), ``scan`` (one file, damage found and counted),
-``reader`` (the bag across files), ``info``, ``recover``, ``msgdef`` (schema text).
+``reader`` (the bag across files), ``info``, ``recover``, ``msgdef`` (schema text),
+``replay``/``plot``/``animate``/``play`` (the commands), ``foxglove`` (the layout),
+``throughput`` (for ``fdtsmc bench``).
 """
 from fdtsmc_ros.bag.errors import (
     BagError,
