@@ -108,3 +108,41 @@ def test_a_bag_without_the_effort_topic(tmp_path, capsys):
     assert run([str(path), '--out', str(tmp_path / 'x.yaml')]) == 1
     err = capsys.readouterr().err.strip()
     assert err.startswith('error:') and 'no /effort_controller/commands' in err
+
+
+def test_the_yaml_loads_into_both_nodes(excitation_bag, tmp_path, ros_env, ros_node):
+    """sim_node and controller_node start from the written file and hold its values."""
+    import time
+
+    from rcl_interfaces.srv import GetParameters
+    import rclpy
+
+    from fdtsmc_ros.procs import start_node
+    out = tmp_path / 'ident.yaml'
+    assert run([str(excitation_bag), '--out', str(out), '--params', 'config/rig.yaml']) == 0
+    data = yaml.safe_load(out.read_text())
+    ctl = data['fdtsmc_controller']['ros__parameters']
+    sim = data['cartpole_sim']['ros__parameters']
+    base = ['--params-file', str(out)]
+    children = [start_node('sim_node', base, tmp_path, env=ros_env),
+                start_node('controller_node', base + ['-p', 'rt_priority:=0'], tmp_path,
+                           env=ros_env)]
+    try:
+        client = ros_node.create_client(GetParameters, '/fdtsmc_controller/get_parameters')
+        assert client.wait_for_service(timeout_sec=60.0)
+        req = GetParameters.Request()
+        req.names = ['m_c', 'm_p', 'L']
+        future = client.call_async(req)
+        rclpy.spin_until_future_complete(ros_node, future, timeout_sec=30.0)
+        got = [v.double_value for v in future.result().values]
+        assert got == pytest.approx([ctl['m_c'], ctl['m_p'], ctl['L']])
+        end = time.monotonic() + 60
+        while 'plant m_c' not in children[0].output() and time.monotonic() < end:
+            time.sleep(0.1)
+        line = children[0].output()
+        assert f"plant m_c {sim['m_c']:g} kg" in line, line
+        assert f"cart Coulomb {sim['cart_coulomb']:g} N" in line, line
+        assert all(c.alive() for c in children)
+    finally:
+        for c in children:
+            c.stop()
