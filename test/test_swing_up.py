@@ -74,7 +74,7 @@ def test_pumping_force_hand_computed():
     s, c = math.sin(x1), math.cos(x1)
     f = (a * (4 * M_T - 3 * 0.078 * c * c)
          - s * (3 * 0.078 * 9.81 * c - 4 * 0.078 * 0.175 * x2 * x2)) / 4.0
-    f += 0.75 * math.tanh(x4 / 0.05)                               # friction compensation
+    f += 0.75 * math.tanh(x4 / 0.05) + 1.5 * x4                    # friction compensation
     assert e == pytest.approx(-1.404254, abs=1e-6)
     assert a == pytest.approx(4.8)
     lw = law()
@@ -84,7 +84,7 @@ def test_pumping_force_hand_computed():
 
 def test_energy_above_target_is_taken_out():
     # Upright-ish at 8 rad/s: e = 64 / 84.09 + cos(0.5) - 1 > 0: pump opposes x2 cos x1.
-    lw = law(cart_gain=0.0, cart_damping=0.0, friction_coulomb=0.0)
+    lw = law(cart_gain=0.0, cart_damping=0.0, friction_coulomb=0.0, friction_viscous=0.0)
     a, e, brake = lw.accel((0.5, 8.0, 0.0, 0.0))
     assert e > 0.5 and not brake
     assert a == pytest.approx(-6.0)

@@ -221,3 +221,18 @@ def test_bad_values_refused_with_the_name(values, name):
 def test_other_parameters_ignored_and_live_change_checked_alike():
     c = swing_up_config({'law': 'LQR', 'swing_up': True, 'swing_up_accel': 4}, 0.35)
     assert c.enabled and c.accel == 4.0
+
+
+@pytest.mark.parametrize('x, ok', [
+    ((0.2, -1.0, 0.0, 0.0), True),      # coming up
+    ((0.2, 0.3, 0.0, 0.0), True),       # all but still
+    ((0.2, 2.0, 0.0, 0.0), False),      # falling away from upright
+    ((-0.2, -2.0, 0.0, 0.0), False),
+    ((0.2, -1.0, -0.15, 0.0), False),   # leans to -x3 with the cart already 0.15 m out there
+    ((0.2, -1.0, 0.15, 0.0), True),     # the cart out on the other side: room to move
+    ((-0.2, 1.0, 0.15, 0.0), False),
+    ((0.2, -1.0, 0.0, 0.6), False),     # cart racing
+    ((0.31, -1.0, 0.0, 0.0), False),
+])
+def test_catch_window(x, ok):
+    assert modes(catch_cart=0.1, catch_cart_rate=0.5).catchable(x) is ok

@@ -10,8 +10,9 @@ wrapped to [-pi, pi) (0 upright). The modes and what acts in each:
   within ``start_cart`` of the middle: zero effort. A pole already inside the catch window
   (raised by hand, as before swing-up existed) goes to CATCH at once instead.
 * SWING_UP: the energy law (core.swing_up) acts.
-* CATCH: the pole entered the catch window (|x1| <= catch_angle, |x2| <= catch_rate, the
-  cart slower than catch_cart_rate):
+* CATCH: the pole entered the catch window (``catchable``: |x1| <= catch_angle, |x2| <=
+  catch_rate, not falling away, the cart slower than catch_cart_rate and not more than
+  catch_cart out on the side the pole leans to):
   the balancing law acts, starting fresh. Inside ``balance_angle`` for ``hold`` seconds the
   catch is confirmed (BALANCE).
 * BALANCE: the balancing law acts.
@@ -38,6 +39,7 @@ BALANCE = 'balance'
 MODES = (DISARMED, WAIT_REST, SWING_UP, CATCH, BALANCE)
 LAW_ACTS = (CATCH, BALANCE)          # the balancing law's modes
 MODE_CODE = {m: i for i, m in enumerate(MODES)}   # a number for the status topic
+APPROACH_RATE = 0.5   # rad/s: slower than this the pole counts as at rest for the catch
 
 
 @dataclass(frozen=True)
@@ -80,8 +82,7 @@ class SwingUpModes:
                 self._to(now, DISARMED, 'not armed: zero effort')
                 self._rest_since = self._inside_since = None
             return self.mode
-        in_window = (abs(x1) <= c.catch_angle and abs(x2) <= c.catch_rate
-                     and abs(x[3]) <= c.catch_cart_rate)
+        in_window = self.catchable(x)
         if mode == DISARMED:
             if in_window:
                 return self._catch(now, x1, x2)
@@ -128,6 +129,22 @@ class SwingUpModes:
             else:
                 self._inside_since = None
         return self.mode
+
+    def catchable(self, x: Sequence[float]) -> bool:
+        """The catch window: near upright, slow, not moving away, the cart with room.
+
+        The pole leans towards -x3 for x1 > 0, so the catch must move the cart that way; a
+        cart already more than catch_cart out on that side, or racing, would be lost.
+        """
+        c = self.config
+        x1, x2, x3, x4 = x[0], x[1], x[2], x[3]
+        if not (abs(x1) <= c.catch_angle and abs(x2) <= c.catch_rate
+                and abs(x4) <= c.catch_cart_rate):
+            return False
+        if x1 * x2 > 0.0 and abs(x2) > APPROACH_RATE:
+            return False                                     # falling away from upright
+        lean_side = -x3 if x1 > 0.0 else x3
+        return lean_side <= c.catch_cart
 
     @property
     def law_acts(self) -> bool:

@@ -44,7 +44,7 @@ SWING_UP_PARAMS: tuple[Param, ...] = (
           0.0, 1000.0),
     Param('swing_up_friction_coulomb', 0.75, 'Coulomb friction the swing-up adds to its force '
           'in the direction the cart moves, N (>= 0; the family spans 0-1.5)', 0.0, 20.0),
-    Param('swing_up_friction_viscous', 0.0, 'viscous friction the swing-up adds, N s/m (>= 0)',
+    Param('swing_up_friction_viscous', 1.5, 'viscous friction the swing-up adds, N s/m (>= 0)',
           0.0, 50.0),
     Param('swing_up_track_limit', 0.25, 'swing-up track: the cart is braked so that it stops '
           'inside +-this, m (> 0, below track_limit)', 0.0, 10.0),
@@ -55,6 +55,8 @@ SWING_UP_PARAMS: tuple[Param, ...] = (
     Param('swing_up_catch_angle', 0.3, 'hand over to the law when |pole angle| <= this, rad',
           0.0, PI),
     Param('swing_up_catch_rate', 3.0, '... and |pole rate| <= this, rad/s (> 0)', 0.0, 1000.0),
+    Param('swing_up_catch_cart', 0.1, '... and the cart not more than this out on the side the '
+          'pole leans to, m (> 0): room for the catch law to move under it', 0.0, 10.0),
     Param('swing_up_catch_cart_rate', 0.5, '... and |cart rate| <= this, m/s (> 0): a pole that '
           'comes up with the cart racing goes round again rather than into a lost catch', 0.0,
           100.0),
@@ -99,12 +101,13 @@ class SwingUpConfig:
     cart_gain: float = 6.0
     cart_damping: float = 3.0
     friction_coulomb: float = 0.75
-    friction_viscous: float = 0.0
+    friction_viscous: float = 1.5
     track_limit: float = 0.25
     brake_accel: float = 6.0
     brake_delay: float = 0.012
     catch_angle: float = 0.3
     catch_rate: float = 3.0
+    catch_cart: float = 0.1
     catch_cart_rate: float = 0.5
     catch_q: tuple[float, float, float, float] = (100.0, 1.0, 50.0, 5.0)
     catch_r: float = 0.1
@@ -138,6 +141,7 @@ _RULES: dict[str, Rule] = {
     'swing_up_brake_delay': NON_NEGATIVE,
     'swing_up_catch_angle': ANGLE,
     'swing_up_catch_rate': POSITIVE,
+    'swing_up_catch_cart': POSITIVE,
     'swing_up_catch_cart_rate': POSITIVE,
     'swing_up_catch_r': POSITIVE,
     'swing_up_release_angle': ANGLE,

@@ -173,10 +173,24 @@ def basin(params: str | Path | None = None, overrides: dict[str, Any] | None = N
     return out
 
 
+def pivot_accel(case: RigCase) -> float:
+    """Least mean cart acceleration that can pump the pole over the top against its pivot.
+
+    Energy balance over one pass from upright to upright on the upright energy level
+    (x2^2 = 2 w0^2 (1 - cos x1)): bang-bang acceleration a gains at most m_p L a 4 (the
+    integral of |cos x1| dx1 over a turn), the pivot takes b_p times the integral of x2 dx1,
+    8 w0. So a >= 2 b_p w0 / (m_p L), before friction takes its share of the force.
+    """
+    p = case.plant
+    w0 = math.sqrt(3.0 * p.g / (4.0 * p.L))
+    return 2.0 * p.pole_damping * w0 / (p.m_p * p.L)
+
+
 def _one(args: tuple) -> dict[str, Any]:
     case, ctrl, su, duration = args
     r = verdict(run_case(case, ctrl, su, duration), window=min(WINDOW, duration / 2.0))
     r['rig'] = case.describe()
+    r['pivot_accel'] = pivot_accel(case)
     return r
 
 
@@ -222,7 +236,7 @@ def summary(rows: list[dict]) -> dict[str, Any]:
             'tv_median': float(np.median([r['tv_per_s'] for r in rows])),
             'failures': [{'rig': r['rig'], **{k: r[k] for k in (
                 'catch_s', 'falls', 'peak_cart_m', 'pole_counts', 'cart_tail_m', 'tv_per_s',
-                'held')}} for r in rows if not r['ok']]}
+                'held', 'pivot_accel')}} for r in rows if not r['ok']]}
 
 
 def _commit() -> str:
@@ -269,7 +283,8 @@ def markdown(res: dict) -> str:
     if s['failures']:
         lines.append('Failures:')
         for f in s['failures']:
-            lines.append(f"- {f['rig']}: catch {_fmt(f['catch_s'])} s, falls {f['falls']}, "
+            lines.append(f"- {f['rig']} (pivot needs {f['pivot_accel']:.1f} m/s^2): catch "
+                         f"{_fmt(f['catch_s'])} s, falls {f['falls']}, "
                          f"cart peak {_fmt(f['peak_cart_m'], 100, 1)} cm, pole "
                          f"{f['pole_counts']:.1f} counts, cart {_fmt(f['cart_tail_m'], 100, 1)} "
                          f"cm, {f['tv_per_s']:.1f} N/s, held {f['held']}")
