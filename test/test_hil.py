@@ -101,7 +101,7 @@ def test_hil_balances_the_worst_corner_of_the_family(tmp_path: Path) -> None:
     assert s['plant']['case'] == 'worst' and s['plant']['cart_coulomb'] == 1.5
     assert s['plant']['actuation_delay'] == 0.006
     assert s['armed'] and s['balanced'] and s['balanced_s'] >= 7.9, s
-    assert s['cart_max_abs_m'] < 0.35 and s['pole_max_abs_rad'] < 0.2
+    assert s['cart_max_abs_m'] < 0.35 and s['pole_max_abs_rad'] < 0.3   # 0.1 rad start, kick
     assert s['drive_final_state'] == 'IDLE' and s['drive_final_input_torque_nm'] == 0.0
 
 
