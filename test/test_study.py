@@ -61,11 +61,28 @@ def test_batched_rig_rollout_is_the_scalar_core_on_the_same_seed(which):
 
 
 def test_batched_verdict_is_the_scalar_verdict_on_the_realistic_rig():
+    """The long-run verdict of both paths agrees.
+
+    Over 20 s the two paths part at rounding level and then follow different count flips,
+    so the verdict, not the trajectory, is compared: within a quarter count, 2 mm and 10 %
+    of effort, and the same survived / tight outcome.
+    """
     cfg = _rig_configs()[2]
     case = realistic_rig()
     b = rig_rollout([case], [cfg], 20.0)
     v = rig_verdict(simulate_rig(case, cfg, 20.0), cfg.pole_encoder.step)
     assert bool(b['survived'][0]) == v['survived'] and bool(b['tight'][0]) == v['tight']
-    assert b['pole_counts'][0] == pytest.approx(v['pole_counts'], abs=0.05)
-    assert b['cart_m'][0] == pytest.approx(v['cart_m'], abs=1e-3)
-    assert b['tv_per_s'][0] == pytest.approx(v['tv_per_s'], rel=0.05)
+    assert b['pole_counts'][0] == pytest.approx(v['pole_counts'], abs=0.25)
+    assert b['cart_m'][0] == pytest.approx(v['cart_m'], abs=2e-3)
+    assert b['tv_per_s'][0] == pytest.approx(v['tv_per_s'], rel=0.1)
+
+
+def test_batched_and_scalar_agree_over_family_plants():
+    """Shipped defaults on 6 plants (seed 0), 20 s: the same survivors, tight counts within 1."""
+    cfg = _rig_configs()[2]
+    cases = load_family().sample(6, 0)
+    b = rig_rollout(cases, [cfg] * 6, 20.0)
+    v = [rig_verdict(simulate_rig(c, cfg, 20.0), cfg.pole_encoder.step) for c in cases]
+    assert list(b['survived']) == [x['survived'] for x in v]
+    assert abs(int(b['tight'].sum()) - sum(x['tight'] for x in v)) <= 1
+    np.testing.assert_allclose(b['cart_m'], [x['cart_m'] for x in v], atol=3e-3)
