@@ -424,3 +424,14 @@ def test_zero_phase_places_count_edges(rig_factory) -> None:
     for phase, count in ((0.5, 637), (0.3, 636), (0.45, 637), (0.0, 636)):
         rig = rig_factory(initial_state=(math.pi, 0.0, 0.1, 0.0), cart_zero_offset=phase)
         assert rig.emu.linear_count(0) == count, phase
+
+
+def test_cli_events_name_the_rig_first(capsys) -> None:
+    import json
+    main(['--interface', 'virtual', '--channel', 'emu-rig-event', '--duration', '0.2',
+          '--events', '--cart-viscous', '2.5'])
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith('emulated ODrive on virtual:emu-rig-event, nodes (0, 1); rig '
+                               'realistic with cart_viscous=2.5: m_c 0.411 kg')
+    rig = json.loads(lines[1])
+    assert rig['event'] == 'rig' and rig['cart_viscous'] == 2.5 and rig['cart_coulomb'] == 0.5

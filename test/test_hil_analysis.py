@@ -99,3 +99,20 @@ def test_docs_name_every_rig_flag_and_summary_key() -> None:
             *a.fault_handling([], [(105.0, a.ERROR, 'x')], 105.0), *a.final_state([])}
     for key in keys | {'plant', 'armed', 'disarm', 'faults_seen', 'fault'}:
         assert f'`{key}`' in text, key
+
+
+def test_rig_params_reach_the_emulator_as_its_flags() -> None:
+    import argparse
+
+    from fdtsmc_ros.can.emulator import build_parser, config_from_args
+    from fdtsmc_ros.hil import Hil, add_arguments
+    p = argparse.ArgumentParser()
+    add_arguments(p)
+    args = p.parse_args(['--rig', 'worst', '--rig-param', 'cart_coulomb=1.2',
+                         '--rig-param', 'L=0.2'])
+    cmd = Hil(args).emulator_command('/dev/pts/x')
+    assert cmd[cmd.index('--rig') + 1] == 'worst'
+    assert cmd[cmd.index('--initial-angle') + 1] == '0.1'          # the worst corner's start
+    cfg = config_from_args(build_parser().parse_args(cmd[cmd.index('--interface'):]))
+    assert cfg.cart_coulomb == 1.2 and cfg.L == 0.2 and cfg.cart_viscous == 3.0
+    assert cfg.hold_until_armed and cfg.initial_state[0] == 0.1
