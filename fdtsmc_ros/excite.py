@@ -16,7 +16,6 @@ import math
 from pathlib import Path
 import sys
 import tempfile
-import time
 
 import yaml
 
@@ -102,17 +101,6 @@ def design_from(args: argparse.Namespace, params: dict, sim: dict) -> Excitation
         track = min([v for v in candidates if v > 0] + [SIM_TRACK_LIMIT])
     return ExcitationDesign(duration=args.duration, u_max=args.u_max, track_limit=track,
                             seed=args.seed, **nominal)
-
-
-def _wait_log(child, text: str, timeout: float) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if text in child.output():
-            return True
-        if not child.alive():
-            return False
-        time.sleep(0.05)
-    return False
 
 
 def run(args: argparse.Namespace) -> int:
@@ -203,12 +191,10 @@ def run(args: argparse.Namespace) -> int:
                 '-p', 'hold_until_command:=true', '-p', 'wait_for_subscribers:=2'], out,
                 name='sim')
             node.wait_for(lambda: node.samples > 0, 30.0, 'joint states from sim_node')
-        node.wait_for(lambda: _wait_log(children['recorder'], f'recording {EFFORT_TOPIC}', 0)
-                      or node.effort_pub.get_subscription_count() >= 2, 30.0,
-                      'the recorder to subscribe')
-        node.wait_for(lambda: f'recording {DESCRIPTION_TOPIC}' in
-                      children['recorder'].output(), 30.0,
-                      'the recorder to subscribe to the description')
+        # Nothing moves before the recorder takes the commands and the description.
+        for topic in (EFFORT_TOPIC, DESCRIPTION_TOPIC, JOINT_STATES_TOPIC):
+            node.wait_for(lambda t=topic: f'recording {t}' in children['recorder'].output(),
+                          30.0, f'the recorder to subscribe to {topic}')
         if args.rig:
             node.stream_zero(0.5)     # the bridge arms only while commands are flowing
             ok, msg = node.call('arm', 5.0)
