@@ -387,10 +387,22 @@ def make_executor(args: argparse.Namespace) -> tuple[Executor | None, Any]:
         return None, lambda: None
     import multiprocessing
     pool = ProcessPoolExecutor(args.workers, mp_context=multiprocessing.get_context('spawn'))
-    return pool, pool.shutdown
+    return pool, lambda: stop_pool(pool)
+
+
+def stop_pool(pool: ProcessPoolExecutor) -> None:
+    """Shut a pool down without waiting on rollouts nobody will read (interrupt, error)."""
+    procs = list((getattr(pool, '_processes', None) or {}).values())  # shutdown forgets them
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in procs:
+        if proc.is_alive():
+            proc.terminate()
 
 
 def run(args: argparse.Namespace) -> int:
+    import signal
+    if signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:  # stop like Ctrl-C: pool workers too
+        signal.signal(signal.SIGTERM, signal.default_int_handler)
     try:
         executor, close = make_executor(args)
     except (OSError, ValueError, TimeoutError) as e:
