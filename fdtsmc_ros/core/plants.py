@@ -28,8 +28,9 @@ PAPER_DISTURBANCE_BOUND = 0.0873
 # a function of the state alone (no stick/slip state). Below the breakaway force the cart
 # creeps at v_c atanh(|F| / F_c), under 3 mm/s for |F| < 0.5 F_c: it sticks for a
 # controller that sees 0.16 mm counts at 200 Hz. The stiffness it adds, F_c / v_c, times
-# the cart's inverse mass (2.3 /kg on the rig) stays below 1.5 / dt for F_c <= 1.5 N at a
-# 1 ms RK4 step (stability limit 2.8 / dt), so the package's one integrator needs no change.
+# the cart's inverse mass (2.3 /kg on the rig, 3.1 /kg for the family's lightest) stays
+# below 0.93 / dt for F_c <= 1.5 N at a 1 ms RK4 step (stability limit 2.8 / dt), so the
+# package's one integrator needs no change.
 COULOMB_VELOCITY = 0.005
 
 
