@@ -72,7 +72,9 @@ def run(args: argparse.Namespace) -> int:
     try:
         rec = read_record(args.bag)
         rec = with_command_timeout(rec, args.command_timeout)
-        res = identify(rec, iterations=args.iterations)
+        ctl = ((base or {}).get('fdtsmc_controller') or {}).get('ros__parameters') or {}
+        nominal = {k: float(ctl[k]) for k in ('m_p', 'L') if k in ctl}
+        res = identify(rec, iterations=args.iterations, nominal=nominal)
     except IdentError as exc:
         print(f'error: {exc}', file=sys.stderr)
         return 1

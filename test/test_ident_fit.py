@@ -70,3 +70,27 @@ def test_refusals_name_what_is_missing():
         identify(_record(t, square, cart=0.1 * np.sin(t)))
     with pytest.raises(IdentError, match='the cart moved'):
         identify(_record(t, np.sin(t)))
+
+
+def test_a_balancing_run_flags_the_pole_and_finds_the_cart():
+    """An ordinary balancing run (LQR, rig sensing at 200 Hz).
+
+    The pole moves a few counts, so its mass, length and damping must come out
+    unidentifiable; the cart's friction is excited by the balancing itself and is found.
+    """
+    from fdtsmc_ros.core.config import controller_config
+    from fdtsmc_ros.core.simulate import rig_sensing, simulate
+    case = realistic_rig()
+    law = controller_config({'system': 'cartpole', 'law': 'LQR', 'm_c': 0.411, 'm_p': 0.078,
+                             'L': 0.175, 'u_max': 10.0, 'lqr_q': (100.0, 1.0, 10.0, 1.0),
+                             'lqr_r': 0.1}).make_law()
+    run = simulate(case.plant, law, (0.08, 0.0, 0.0, 0.0), 30.0, control_rate=200.0,
+                   sensing=rig_sensing(estimator='lowpass', tau=0.03))
+    assert np.max(np.abs(run.x[:, 0])) < 0.2       # it balanced
+    rec = Record(run.t, run.measured[:, 0], run.measured[:, 2], run.t, run.u, {}, 'balance')
+    res = identify(rec)
+    print(table(res))
+    for k in ('m_p', 'L', 'pole_damping'):
+        assert not res.identified[k], k
+    for k, v in (('cart_coulomb', 0.5), ('cart_viscous', 1.0)):
+        assert res.identified[k] and tolerance_met(k, res.values[k], v), k

@@ -358,7 +358,7 @@ def refine(rec: Record, grid: Grid, start: dict, g: float = 9.81, iterations: in
     cov = bread @ (scores.T @ scores) @ bread * n_w / max(1, n_w - n_p)
     se = {k: float(math.sqrt(max(0.0, cov[i, i]))) for i, k in enumerate(free)}
     se.update({k: 0.0 for k in fixed})
-    identified = {k: bool((k in fixed) or
+    identified = {k: bool((k not in fixed) and
                           2.0 * se[k] <= max(REL_TOL[k] * abs(p[k]), ABS_TOL[k]))
                   for k in PARAMS}
     # Figure of merit: every window from its measured start (held-out ones never fitted).
@@ -370,11 +370,29 @@ def refine(rec: Record, grid: Grid, start: dict, g: float = 9.81, iterations: in
                      sim_all, meas_all, grid, iterations=it)
 
 
-def identify(rec: Record, g: float = 9.81, iterations: int = 12) -> FitResult:
-    """The whole estimate from a Record (IdentError on unusable input)."""
+POLE_PARAMS = ('m_p', 'L', 'pole_damping')
+
+
+def identify(rec: Record, g: float = 9.81, iterations: int = 12,
+             nominal: dict[str, float] | None = None) -> FitResult:
+    """The whole estimate from a Record (IdentError on unusable input).
+
+    When the pole's mass or length comes out unidentifiable (a balancing run: the pole
+    moves a few counts), their wild values would leak into the cart's estimates through
+    the coupling; the fit is then repeated with the pole's parameters held at ``nominal``
+    (the base params file's, else Table 1; pivot damping 0), and says so.
+    """
+    from fdtsmc_ros.core.family import TABLE1
     grid = make_grid(rec)
     check_excitation(rec, grid)
     start, notes = equation_error(rec, grid, g)
     res = refine(rec, grid, start, g, iterations)
+    if not (res.identified['m_p'] and res.identified['L']):
+        nom = {'m_p': TABLE1['m_p'], 'L': TABLE1['L'], **(nominal or {}), 'pole_damping': 0.0}
+        held = {**res.values, **{k: float(nom[k]) for k in POLE_PARAMS}}
+        res = refine(rec, grid, held, g, iterations, fixed=POLE_PARAMS)
+        notes.append('the pole barely moved: m_p, L and the pivot damping are held at '
+                     f"{nom['m_p']:g} kg, {nom['L']:g} m, 0 N m s while the rest is fitted "
+                     '(their intervals are conditional on these)')
     res.notes = notes + res.notes
     return res

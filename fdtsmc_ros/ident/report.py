@@ -42,7 +42,8 @@ def table(res: FitResult, truth: dict[str, float] | None = None) -> str:
         v, se = res.values[k], res.se[k]
         est, unit = _fmt(k, v)
         ci, _ = _fmt(k, 2.0 * se)
-        status = 'identified' if res.identified[k] else 'UNIDENTIFIABLE'
+        status = 'identified' if res.identified[k] else \
+            ('UNIDENT. (held)' if res.se[k] == 0.0 else 'UNIDENTIFIABLE')
         line = f'{LABELS[k]:26s} {est:>10s} {ci:>9s} {unit:6s} {status:15s}'
         if truth and k in truth:
             tv = truth[k]
