@@ -21,9 +21,9 @@ demo: $(STAMP)
 test: $(STAMP)
 	scripts/netns $(PY) -m pytest -q test
 
-# The pure tests (no ROS 2 processes), in about 20 s.
+# The pure tests (no ROS 2 process, nothing slow).
 test-fast: $(STAMP)
-	scripts/netns $(PY) -m pytest -q -m "not ros" test
+	scripts/netns $(PY) -m pytest -q -m "not ros and not slow" test
 
 paper: $(STAMP)
 	$(VENV)/bin/fdtsmc paper --out out/paper

@@ -7,17 +7,23 @@ import random
 import pytest
 
 
-# Tiers, by module: `pytest -m "not ros"` (make test-fast) runs the pure tests in seconds;
+# Tiers, by module: `pytest -m "not ros and not slow"` (make test-fast) runs the pure tests;
 # the README's test command runs everything. A module not listed as pure counts as `ros`,
 # so a new test that starts ROS 2 can never slip into the fast tier by omission.
 PURE_MODULES = {
     'test_bag_play_logic', 'test_can_arming', 'test_can_bridge_core', 'test_can_emulator',
     'test_can_hub', 'test_encoder', 'test_gains', 'test_launch_files', 'test_laws',
     'test_lint', 'test_paper', 'test_plants', 'test_readme', 'test_resources',
-    'test_simulate', 'test_timing',
+    'test_simulate', 'test_timing', 'test_rig_latency', 'test_markers', 'test_bag_damage',
+    'test_bag_animate', 'test_bag_throughput', 'test_foxglove_layout', 'test_bag_docs',
+    'test_actuator', 'test_family', 'test_observer', 'test_remedies', 'test_supervisor_core',
+    'test_swing_up', 'test_swing_up_modes', 'test_swing_up_study', 'test_tick_cdr',
+    'test_hil_analysis', 'test_ident_excitation', 'test_ident_fit', 'test_ident_model',
+    'test_tune_family', 'test_study',
 }
-SLOW_MODULES = {'test_hil', 'test_demo', 'test_study', 'test_paper', 'test_bench',
-                'test_bag_samples'}
+SLOW_MODULES = {'test_hil', 'test_hil_soak', 'test_demo', 'test_study', 'test_paper',
+                'test_bench', 'test_bag_samples', 'test_swing_up_study', 'test_tune_family',
+                'test_excite', 'test_identify'}
 # Tests whose assertions depend on wall-clock timing on a shared machine.
 REALTIME_MODULES = {'test_timing', 'test_bag_play', 'test_nodes_loop', 'test_hil',
                     'test_can_bridge', 'test_bench'}
