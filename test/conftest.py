@@ -6,7 +6,6 @@ import random
 
 import pytest
 
-
 # Tiers, by module: `pytest -m "not ros and not slow"` (make test-fast) runs the pure tests;
 # the README's test command runs everything. A module not listed as pure counts as `ros`,
 # so a new test that starts ROS 2 can never slip into the fast tier by omission.
