@@ -67,9 +67,9 @@ SWING_UP_PARAMS: tuple[Param, ...] = (
           'law acts, rad (> catch angle: the hysteresis)', 0.0, PI),
     Param('swing_up_balance_angle', 0.05, 'hand-over: |pole angle| <= this (and the three '
           'below) for swing_up_hold seconds turns CATCH into BALANCE, rad', 0.0, PI),
-    Param('swing_up_balance_rate', 0.5, '... with |pole rate| <= this, rad/s', 0.0, 1000.0),
-    Param('swing_up_balance_cart', 0.05, '... with |cart position| <= this, m', 0.0, 10.0),
-    Param('swing_up_balance_cart_rate', 0.1, '... and |cart rate| <= this, m/s', 0.0, 100.0),
+    Param('swing_up_balance_rate', 1.5, '... with |pole rate| <= this, rad/s', 0.0, 1000.0),
+    Param('swing_up_balance_cart', 0.1, '... with |cart position| <= this, m', 0.0, 10.0),
+    Param('swing_up_balance_cart_rate', 0.2, '... and |cart rate| <= this, m/s', 0.0, 100.0),
     Param('swing_up_hold', 1.0, 'time inside swing_up_balance_angle that confirms a catch, s',
           0.0, 1000.0),
     Param('swing_up_dwell', 0.5, 'least time in swing-up after a fall-back before the next '
@@ -113,9 +113,9 @@ class SwingUpConfig:
     catch_r: float = 0.1
     release_angle: float = 0.8
     balance_angle: float = 0.05
-    balance_rate: float = 0.5
-    balance_cart: float = 0.05
-    balance_cart_rate: float = 0.1
+    balance_rate: float = 1.5
+    balance_cart: float = 0.1
+    balance_cart_rate: float = 0.2
     hold: float = 1.0
     dwell: float = 0.5
     rest_angle: float = 0.1
