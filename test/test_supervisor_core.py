@@ -139,3 +139,25 @@ def test_reconfigure_keeps_estimator_history_and_swaps_the_law():
     c.reconfigure(controller_config({'rate_hz': 50.0, 'estimator': 'lowpass',
                                      'velocity_tau': 0.01, 'lambda1': 3.0}))
     assert c.config.rate_hz == 50.0 and c.config.gains.lambda1 == 3.0
+
+
+def test_remedies_engage_and_reset_with_the_law():
+    """Observer with a disturbance state, friction compensation, cart integral.
+
+    The paths that add to the effort still end in zero when not engaged and stay within
+    u_max.
+    """
+    c = core(law='LQR', estimator='observer', observer_disturbance=1.0, friction_coulomb=1.0,
+             friction_viscous=0.5, cart_integral=0.5, u_max=5.0)
+    u_seen = []
+    for k in range(50):
+        x = c.measure(1.0 + 0.01 * k, 0.05, 0.01 * k)
+        u, _ = c.act(x, True)
+        u_seen.append(u)
+        assert all(map(math.isfinite, x))
+    assert max(abs(u) for u in u_seen) <= 5.0 and any(u != 0.0 for u in u_seen)
+    assert c.act(c.state, False)[0] == 0.0
+    assert c.observer.d == 0.0
+    c.reconfigure(controller_config({'rate_hz': 100.0, 'law': 'LQR', 'estimator': 'observer',
+                                     'observer_disturbance': 1.0, 'observer_force': 3.0}))
+    assert c.observer is not None and c.observer.x is not None    # the estimate carried over

@@ -146,18 +146,24 @@ def controller_run(rate: float, timer: str, seconds: float, work: Path, rt: int 
     first_use = np.r_[True, np.diff(s[:, F['sample_stamp']]) != 0] if len(s) else np.array([])
     rows = s[first_use.astype(bool) & np.isfinite(s[:, F['sample_stamp']])] if len(s) else s
     lat = (rows[:, F['stamp']] - rows[:, F['sample_stamp']]) * 1e6
+    # What of the latency is the way there: stamp to arrival at the controller (latency
+    # less the tick's compute and the wait from arrival to the tick), sample mode's floor.
+    transit = lat - (rows[:, F['compute_s']] + rows[:, F['sample_age_s']]) * 1e6
     return {'err': err, 'lat': lat, 'age': rows[:, F['sample_age_s']] * 1e6,
-            'compute': s[:, F['compute_s']] * 1e6, 'ticks': len(s), 'seconds': seconds,
-            'cpu': cpu}
+            'compute': s[:, F['compute_s']] * 1e6, 'transit': transit, 'ticks': len(s),
+            'seconds': seconds, 'cpu': cpu}
 
 
 def _pooled(timer: str, rate: float, rt: int, parts: list[dict]) -> dict:
     """Figures of one mode over its interleaved slices (see loop_and_latency)."""
-    cat = {k: np.concatenate([p[k] for p in parts]) for k in ('err', 'lat', 'age', 'compute')}
+    cat = {k: np.concatenate([p[k] for p in parts])
+           for k in ('err', 'lat', 'age', 'compute', 'transit')}
     wall = sum(p['seconds'] for p in parts)
     return {'timer': timer, 'rate_hz': rate, 'sensor_rate_hz': 1000.0, 'rt_priority': rt,
             'period_err_us': _percentiles(cat['err']), 'latency_us': _percentiles(cat['lat']),
             'sample_age_at_tick_us': _percentiles(cat['age']),
+            'sim_to_controller_transit_us': _percentiles(cat['transit'][np.isfinite(
+                cat['transit'])]),
             'compute_us_p50': float(np.median(cat['compute'])) if cat['compute'].size
             else math.nan,
             'ticks_per_s': sum(p['ticks'] for p in parts) / wall,
@@ -521,6 +527,11 @@ def table(r: dict) -> str:
                 add(f'loop.{hz}.{mode}.latency_p50_us', _get(run, 'latency_us.p50'), '{:.0f}')
                 add(f'loop.{hz}.{mode}.latency_p99_us', _get(run, 'latency_us.p99'), '{:.0f}')
                 add(f'loop.{hz}.{mode}.cpu_fraction', _get(run, 'cpu_fraction'), '{:.2f}')
+                if mode == 'sample':
+                    add(f'loop.{hz}.sample.sim_to_controller_transit_p50_us',
+                        _get(run, 'sim_to_controller_transit_us.p50'), '{:.0f}')
+                    add(f'loop.{hz}.sample.sim_to_controller_transit_p99_us',
+                        _get(run, 'sim_to_controller_transit_us.p99'), '{:.0f}')
         add('loop.period_err_p99_us (sample, 1 kHz)', _get(r, 'loop.period_err_p99_us'),
             '{:.0f}')
         add('loop.rclpy_timer_period_err_p99_us', _get(r, 'loop.rclpy_timer_period_err_p99_us'),
