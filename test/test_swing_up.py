@@ -179,3 +179,19 @@ def test_no_effort_unless_armed_and_engaged():
         assert core.act(t, core.state, engaged=True, armed=False)[0] == 0.0
         assert core.act(t, core.state, engaged=False, armed=True)[0] == 0.0
     assert core.mode == 'disarmed'
+
+
+def test_observer_is_fed_the_swing_up_effort_and_reconfigure_keeps_the_mode():
+    core = rig_core(estimator='observer')
+    u = 0.0
+    for k in range(1, 130):                     # hanging still: wait_rest, then the first push
+        t = 0.005 * k
+        x = core.measure(t, wrap_angle(math.pi), 0.0)
+        u, _ = core.act(t, x, engaged=True, armed=True)
+    assert core.mode == 'swing_up' and u != 0.0
+    assert core.core._u == u                    # what the observer predicts with next
+    core.reconfigure(swing_up_config({'swing_up': True, 'swing_up_accel': 3.0}, 0.35))
+    assert core.mode == 'swing_up' and core.swing.config.accel == 3.0
+    x = core.measure(0.65, wrap_angle(math.pi), 0.0)
+    u2, _ = core.act(0.65, x, engaged=True, armed=True)
+    assert abs(u2) < abs(u)                     # the lower limit acts at once
