@@ -15,6 +15,10 @@ SUBCOMMANDS = {
     'study': ('fdtsmc_ros.paper.study', 'realistic-sensing study: encoders, rates, chattering'),
     'tune': ('fdtsmc_ros.paper.tune_family', 'search gains and estimator settings against a '
              'rig family; writes a params YAML and a report'),
+    'excite': ('fdtsmc_ros.excite', 'excitation run for identification (sim, or the rig with '
+               '--rig), recorded to a bag'),
+    'identify': ('fdtsmc_ros.identify', 'identify masses, length, friction and delay from a '
+                 'bag; writes a params YAML'),
     'demo': ('fdtsmc_ros.demo', 'closed loop: sim, controller and recorder as ROS 2 processes'),
     'hil': ('fdtsmc_ros.hil', 'hardware-in-the-loop rehearsal over CAN with an emulated ODrive'),
     'bag': ('fdtsmc_ros.bag.cli', 'inspect, play, plot and replay recorded bags'),

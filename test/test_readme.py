@@ -1,13 +1,15 @@
-"""The README stays true to the code: Quick start shape, parameter tables, CI wiring."""
+"""The README and docs/ stay true to the code: Quick start, links, parameter tables, CI."""
 from __future__ import annotations
 
 from pathlib import Path
 import re
 
+from fdtsmc_ros.cli import SUBCOMMANDS
 from fdtsmc_ros.core.config import CONTROLLER_PARAMS, SIM_PARAMS
 
 ROOT = Path(__file__).resolve().parent.parent
 README = (ROOT / 'README.md').read_text()
+DOCS = ROOT / 'docs'
 
 
 def test_quick_start_has_exactly_two_one_line_commands():
@@ -27,5 +29,32 @@ def test_ci_runs_the_readme_test_command_in_a_namespace():
 
 
 def test_every_node_parameter_is_documented():
-    for p in (*CONTROLLER_PARAMS, *SIM_PARAMS):
-        assert f'| `{p.name}` |' in README, p.name
+    controller = (DOCS / 'controller.md').read_text()
+    sim = (DOCS / 'simulation.md').read_text()
+    missing = [p.name for p in CONTROLLER_PARAMS if f'| `{p.name}` |' not in controller]
+    missing += [p.name for p in SIM_PARAMS if f'| `{p.name}` |' not in sim]
+    assert missing == []
+
+
+def test_readme_is_a_newcomers_page_whose_links_resolve():
+    assert len(README.encode()) < 10_000, 'reference belongs in docs/, not the README'
+    links = re.findall(r'\]\(([^)#]+)\)', README)
+    assert 'docs/controller.md' in links
+    assert [link for link in links if not (ROOT / link).is_file()] == []
+    # every page in docs/ is reachable from the README
+    assert sorted(p.name for p in DOCS.glob('*.md')) == sorted(
+        Path(link).name for link in links if link.startswith('docs/'))
+
+
+def test_docs_links_resolve():
+    broken = []
+    for page in DOCS.glob('*.md'):
+        for link in re.findall(r'\]\(([^)#:]+)(?:#[^)]*)?\)', page.read_text()):
+            if not (page.parent / link).exists():
+                broken.append(f'{page.name}: {link}')
+    assert broken == []
+
+
+def test_readme_commands_exist():
+    used = set(re.findall(r'^fdtsmc ([a-z]+)', README, re.M))
+    assert used and used <= set(SUBCOMMANDS), used - set(SUBCOMMANDS)
