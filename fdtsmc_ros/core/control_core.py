@@ -17,6 +17,10 @@ from fdtsmc_ros.core.integrate import saturate
 ZERO_DIAG = {'sigma1': 0.0, 'sigma2': 0.0, 'z': 0.0}
 # Anti-windup: the cart integral never shifts the law's cart position by more than this (m).
 INTEGRAL_LIMIT = 0.1
+# A gap between samples longer than this restarts the observer from the counts: one RK4
+# prediction over a long gap under a stale effort diverges (seen: -2688 rad/s after 0.3 s,
+# and a math domain error after 5 s, when a loaded host stalled the sensor stream).
+OBSERVER_RESTART_GAP = 0.05
 
 
 class ControlCore:
@@ -99,8 +103,10 @@ class ControlCore:
         if obs is None:
             self.state = (p1, v1, p3, v3)
         else:
-            if obs.x is None:  # start from the counts and the low-pass rates
-                obs.x = (p1, v1, p3, v3)
+            if obs.x is None or dt > OBSERVER_RESTART_GAP:
+                obs.x = (p1, v1, p3, v3)  # start from the counts and the low-pass rates
+                if obs.with_disturbance:
+                    obs.d = 0.0
                 x = obs.x
             else:
                 x = obs.update(p1, p3, self._u, dt)
