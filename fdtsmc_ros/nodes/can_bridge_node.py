@@ -106,10 +106,18 @@ class CanBridgeNode(Node):
         # publish (the controller's DDS source stamp) to torque written, us: the bridge's part
         self._effort_lat_us: deque[float] = deque(maxlen=2000)
         self._gate_lock = threading.Lock()
-        self._cmd_node = rclpy.create_node(f'{NODE_NAME}_cmd', context=self.context)
-        self._effort_sub = self._cmd_node.create_subscription(
+        # The effort input is this node's own (``ros2 node info`` lists it, topic remaps
+        # apply); the effort thread takes it through its own wait set. The helper node only
+        # serves disarm/e-stop and the graph check in a thread of its own; it takes no
+        # global arguments, so a launch remap (``__node:=``, ``__ns:=``) renames this node
+        # alone and the helper keeps a distinct name beside it.
+        self._effort_sub = self.create_subscription(
             Float64MultiArray, EFFORT_TOPIC, self._on_effort, reliable_qos(),
             callback_group=NeverSpun())
+        self._cmd_node = rclpy.create_node(f'{self.get_name()}_cmd', context=self.context,
+                                           namespace=self.get_namespace(),
+                                           use_global_arguments=False,
+                                           start_parameter_services=False)
         base = self.get_fully_qualified_name()
         self._cmd_node.create_service(Trigger, f'{base}/disarm', self._on_disarm)
         self._cmd_node.create_service(Trigger, f'{base}/estop', self._on_estop)
@@ -185,7 +193,7 @@ class CanBridgeNode(Node):
 
     def _writers(self) -> tuple[list[bytes], int]:
         """GIDs of every publisher the graph shows on the effort topic, and DDS matches."""
-        infos = self._cmd_node.get_publishers_info_by_topic(EFFORT_TOPIC)
+        infos = self._cmd_node.get_publishers_info_by_topic(self._effort_sub.topic_name)
         return [bytes(i.endpoint_gid) for i in infos], self._effort_sub.get_publisher_count()
 
     def _on_effort(self, msg: Float64MultiArray, info: dict) -> None:

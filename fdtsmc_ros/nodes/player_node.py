@@ -30,7 +30,8 @@ PARAMS: dict[str, tuple[Any, str]] = {
     'path': ('', 'bag directory or .mcap file to play (required)'),
     'rate': (1.0, 'playback rate: 2.0 plays twice as fast'),
     'loop': (False, 'start again at the end'),
-    'topics': (Parameter.Type.STRING_ARRAY, 'topics to play (default: every readable topic)'),
+    # A value, not just a type: `ros2 param dump`/`load` and get-all need one to round-trip.
+    'topics': (['*'], "topics to play (['*']: every readable topic)"),
     'start': (0.0, 'skip this many seconds from the start of the bag'),
     'duration': (0.0, 'play this many seconds of bag time (0: to the end)'),
     'clock': (0.0, 'publish /clock at this rate, Hz, for use_sim_time (0: off)'),
@@ -55,7 +56,8 @@ class PlayerNode(Node):
         if not v['path']:
             raise StartupError(f'{NODE_NAME}: parameter path is required (-p path:=BAG)')
         self.options = PlayOptions(rate=float(v['rate']), loop=bool(v['loop']),
-                                   topics=list(v['topics'] or []), start=float(v['start']),
+                                   topics=[t for t in v['topics'] if t != '*'],
+                                   start=float(v['start']),
                                    duration=float(v['duration']), clock_hz=float(v['clock']),
                                    delay=float(v['delay']),
                                    wait_for_subscribers=float(v['wait_for_subscribers']))
@@ -97,7 +99,7 @@ class PlayerNode(Node):
         self.clock_pub = None
         if self.options.clock_hz > 0:
             self.clock_pub = self.create_publisher(Clock, '/clock', QoSProfile(depth=10))
-        self._clock = Clock()
+        self._clock_msg = Clock()
         self._stop = threading.Event()
         self.player = Player(self.bag, playable, self.options, self._publish,
                              self._publish_clock if self.clock_pub else None, self._ready,
@@ -113,8 +115,8 @@ class PlayerNode(Node):
         self.pubs[topic].publish(data)
 
     def _publish_clock(self, ns: int) -> None:
-        self._clock.clock.sec, self._clock.clock.nanosec = divmod(ns, 1_000_000_000)
-        self.clock_pub.publish(self._clock)
+        self._clock_msg.clock.sec, self._clock_msg.clock.nanosec = divmod(ns, 1_000_000_000)
+        self.clock_pub.publish(self._clock_msg)
 
     def _ready(self) -> bool:
         return all(p.get_subscription_count() > 0 for p in self.pubs.values())
