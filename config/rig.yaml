@@ -8,7 +8,7 @@ fdtsmc_controller:
     m_p: 0.078
     L: 0.175
     g: 9.81
-    # The rig defaults (issue 9, docs/rig_robustness.md): chosen on the rig family
+    # The rig defaults (docs/rig_robustness.md): chosen on the rig family
     # (config/rig_family.yaml: friction, delay, lag, model error, encoder zeros) by
     # `fdtsmc tune` / `fdtsmc study`. LQR on the nominal model with a stiff cart weight,
     # rates from the state observer fed by counts and the applied effort, Coulomb friction

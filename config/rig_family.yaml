@@ -1,4 +1,4 @@
-# The family of plausible rigs (issue 9), stated once: `fdtsmc tune`, `fdtsmc study` and
+# The family of plausible rigs, stated once: `fdtsmc tune`, `fdtsmc study` and
 # core.family read it. Each draw is uniform within the ranges below (seeded sampler).
 # Masses and length are relative to Table 1; the law keeps the nominal values (model error).
 nominal:

@@ -12,7 +12,7 @@ import sys
 
 SUBCOMMANDS = {
     'paper': ('fdtsmc_ros.paper.reproduce', "the paper's Section 4: figures, table, JSON"),
-    'study': ('fdtsmc_ros.paper.study', 'realistic-sensing study: encoders, rates, chattering'),
+    'study': ('fdtsmc_ros.paper.study', 'laws x estimators on plants drawn from the rig family'),
     'tune': ('fdtsmc_ros.paper.tune_family', 'search gains and estimator settings against a '
              'rig family; writes a params YAML and a report'),
     'excite': ('fdtsmc_ros.excite', 'excitation run for identification (sim, or the rig with '

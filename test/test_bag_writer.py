@@ -370,4 +370,5 @@ def test_misuse_errors(tmp_path: Path) -> None:
 def test_bag_package_does_not_import_rclpy() -> None:
     code = ('import sys, fdtsmc_ros.bag as b; b.BagWriter; '
             'sys.exit(1 if "rclpy" in sys.modules else 0)')
-    assert subprocess.run([sys.executable, '-c', code], check=False).returncode == 0
+    assert subprocess.run([sys.executable, '-c', code], check=False,
+                          timeout=120).returncode == 0

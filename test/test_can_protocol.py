@@ -230,5 +230,6 @@ def test_can_layer_imports_without_ros() -> None:
             '"pty_hub", "buses", "loop_bench"):\n'
             '    importlib.import_module("fdtsmc_ros.can." + m)\n'
             'print(sorted(k for k in sys.modules if k.split(".")[0] == "rclpy"))')
-    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, check=True)
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, check=True,
+                         timeout=120)
     assert out.stdout.strip() == '[]'

@@ -24,7 +24,7 @@ def _ruff() -> list[str]:
 def test_ruff_flake8_and_pep257_rules_pass() -> None:
     paths = [p for p in ('fdtsmc_ros', 'test', 'bench', 'setup.py') if (ROOT / p).exists()]
     result = subprocess.run(_ruff() + ['check', '--no-cache', *paths], cwd=ROOT,
-                            capture_output=True, text=True)
+                            capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stdout + result.stderr
 
 
@@ -32,6 +32,6 @@ def test_ruff_really_checks_docstrings(tmp_path: Path) -> None:
     bad = tmp_path / 'bad.py'
     bad.write_text('def f():\n    """no period at the end"""\n    return "double quotes"\n')
     result = subprocess.run(_ruff() + ['check', '--no-cache', '--config', str(ROOT / 'ruff.toml'),
-                                       str(bad)], capture_output=True, text=True)
+                                       str(bad)], capture_output=True, text=True, timeout=60)
     assert result.returncode != 0
     assert 'D400' in result.stdout and 'Q000' in result.stdout

@@ -132,7 +132,7 @@ def test_non_finite_or_absurd_position_goes_stale_and_recovers(ros_node, bad, ti
 
 @pytest.mark.parametrize('timer', ['deadline', 'sample'])
 def test_frozen_stamp_goes_stale_while_messages_keep_coming(ros_node, timer):
-    """The probe of issue 10: a stream repeating one stamp is not fresh sensing."""
+    """A stream repeating one stamp is not fresh sensing."""
     probe = Probe(ros_node, timer)
     with nodes((CONTROLLER, probe.args)) as procs:
         engage(probe, procs[0])

@@ -130,7 +130,7 @@ def test_rates_is_terms_inlined():
                                        rtol=1e-12, atol=1e-12)
 
 
-# --- friction (issue 9) -------------------------------------------------------------------
+# --- friction -------------------------------------------------------------------------
 
 FRICTION = dict(m_c=0.411, m_p=0.078, L=0.175, cart_coulomb=0.8, cart_viscous=2.0,
                 pole_damping=0.002)

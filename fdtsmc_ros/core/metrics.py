@@ -63,7 +63,7 @@ def metrics(run: Run, band: float = SETTLE_BAND) -> Metrics:
     )
 
 
-# --- the rig goal (issue 9) -----------------------------------------------------------------
+# --- the rig goal -----------------------------------------------------------------------
 
 RIG_GOAL = {'pole_counts': 2.0, 'cart_m': 0.03, 'tv_per_s': 50.0, 'window_s': 30.0,
             'fell_rad': 0.5, 'track_m': 0.35}

@@ -10,7 +10,7 @@ distribution over the same 48 plants drawn from config/rig_family.yaml with seed
 (``--quick``: 6 plants, 20 s), 60 s each, through
 ``paper.batch.rig_rollout`` (ControlCore's arithmetic on arrays, 1 ms RK4, the plant with
 friction, actuator delay and lag, encoder zeros off-centre): the same check ``fdtsmc tune``
-quotes. Goal (issue 9): all survive 60 s, >= 90 % tight over the last 30 s (pole within 2
+quotes. The rig goal: all survive 60 s, >= 90 % tight over the last 30 s (pole within 2
 counts, cart within 3 cm, sum abs(du) <= 50 N/s), no fewer tight than LQR.
 """
 from __future__ import annotations

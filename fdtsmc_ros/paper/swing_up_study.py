@@ -8,7 +8,7 @@ bridge publishes it, at the params file's rate; the supervisor checks sensing an
 limit but not the pole angle (what it does with swing-up on). The force passes through the
 rig's actuator (delay, lag) and is integrated with the package's RK4 at 1 ms.
 
-The goal (issue 12): caught within ``CATCH_BY`` s, the cart never beyond ``CART_GOAL``, no
+The swing-up goal: caught within ``CATCH_BY`` s, the cart never beyond ``CART_GOAL``, no
 catch that falls back, and the rig-robustness tight criteria (core.metrics.RIG_GOAL: pole
 within 2 counts, cart 3 cm, sum |du| <= 50 N/s over the last 30 s of 60 s) after the catch.
 """
