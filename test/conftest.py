@@ -19,6 +19,7 @@ PURE_MODULES = {
     'test_swing_up', 'test_swing_up_modes', 'test_swing_up_study', 'test_tick_cdr',
     'test_hil_analysis', 'test_ident_excitation', 'test_ident_fit', 'test_ident_model',
     'test_tune_family', 'test_study', 'test_layers',
+    'test_paper_tools',
 }
 SLOW_MODULES = {'test_hil', 'test_hil_soak', 'test_demo', 'test_study', 'test_paper',
                 'test_bench', 'test_bag_samples', 'test_swing_up_study', 'test_tune_family',

@@ -16,6 +16,7 @@ import subprocess
 import sys
 import threading
 import time
+import warnings
 
 import can
 import pytest
@@ -198,10 +199,13 @@ class Rig:
         self.control('home')
         self.effort = effort
         time.sleep(0.1)
-        for _ in range(3):     # a scheduling stall on this shared machine is not the point
+        for attempt in range(2):  # one repeat after a scheduling stall, reported; two fail
             ok, message = self.call('arm')
             if ok or not any(w in message for w in STALL_WORDS):
                 break
+            if attempt == 0:
+                warnings.warn(f'arm repeated once after a scheduling stall: {message}',
+                              stacklevel=2)
             time.sleep(0.2)
         assert ok, message
         assert self.wait(lambda: self.motor_state() == 'CLOSED_LOOP_CONTROL', 1.0, 'armed')
@@ -214,16 +218,20 @@ class Rig:
     def arm_steadily(self, effort: float, hold: float = 0.3) -> float:
         """Arm and stay armed for `hold` s; returns the arm time.
 
-        Retried when a scheduling stall of 50+ ms (seen on this shared 2-core machine)
-        trips a watchdog before the fault under test is injected.
+        Repeated once, with a warning, when a scheduling stall of 50+ ms (seen on this shared
+        2-core machine) trips a watchdog before the fault under test is injected; a second
+        trip fails the test.
         """
-        for _ in range(3):
+        for attempt in range(2):
             self.arm(effort)
             t0 = time.monotonic()
             time.sleep(hold)
             if self.steady_since(t0):
                 return t0
-        pytest.fail('could not stay armed for 0.3 s three times: scheduling stalls')
+            if attempt == 0:
+                warnings.warn('armed run repeated once: a watchdog tripped before the fault '
+                              'under test', stacklevel=2)
+        pytest.fail('could not stay armed for 0.3 s twice: scheduling stalls')
 
     def close(self) -> None:
         self.effort = None

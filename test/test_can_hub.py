@@ -80,9 +80,10 @@ def test_malformed_lines_get_bel_and_are_counted() -> None:
 
 def test_two_processes_exchange_frames() -> None:
     result = bench(pings=100, burst=1000)
+    # Behaviour only: every frame arrives and every ping is answered; the hub's speed
+    # (frames/s, round trip) is a figure of `fdtsmc bench`, not a test threshold.
     assert result['burst_received'] == 1000 and result['dropped'] == 0
-    assert 0.0 < result['rtt_median_ms'] < 50.0
-    assert result['rx_frames_per_s'] > 200.0
+    assert result['rtt_median_ms'] > 0.0
 
 
 def test_emulator_process_arms_and_moves_over_slcan() -> None:
@@ -200,4 +201,4 @@ def test_slcan_fast_interoperates_with_stock_slcan() -> None:
 def test_two_processes_with_slcan_fast() -> None:
     result = bench(pings=100, burst=2000, interface='slcan-fast')
     assert result['burst_received'] == 2000 and result['dropped'] == 0
-    assert 0.0 < result['rtt_median_ms'] < 50.0
+    assert result['rtt_median_ms'] > 0.0   # speed: fdtsmc bench
