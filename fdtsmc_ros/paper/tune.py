@@ -138,20 +138,28 @@ def de_minimise(fun, lo: np.ndarray, hi: np.ndarray, x0: np.ndarray | None = Non
     fx = fun(x)
     history = [float(fx.min())]
     for gen in range(gens):
-        idx = np.array([rng.choice([j for j in range(pop) if j != i], 3, replace=False)
-                        for i in range(pop)])
-        mutant = x[idx[:, 0]] + f * (x[idx[:, 1]] - x[idx[:, 2]])
-        cross = rng.random((pop, dim)) < cr
-        cross[np.arange(pop), rng.integers(0, dim, pop)] = True
-        trial = np.clip(np.where(cross, mutant, x), lo, hi)
-        ft = fun(trial)
-        better = ft <= fx
-        x[better], fx[better] = trial[better], ft[better]
+        x, fx = de_generation(fun, x, fx, lo, hi, rng, f, cr)
         history.append(float(fx.min()))
         if log:
             log(f'gen {gen + 1}/{gens}: best {fx.min():.3f}')
     i = int(np.argmin(fx))
     return x[i].copy(), float(fx[i]), history
+
+
+def de_generation(fun, x, fx, lo, hi, rng, f: float = 0.7, cr: float = 0.9):
+    """One rand/1/bin generation; returns new arrays (the caller's stay as they were)."""
+    pop, dim = x.shape
+    idx = np.array([rng.choice([j for j in range(pop) if j != i], 3, replace=False)
+                    for i in range(pop)])
+    mutant = x[idx[:, 0]] + f * (x[idx[:, 1]] - x[idx[:, 2]])
+    cross = rng.random((pop, dim)) < cr
+    cross[np.arange(pop), rng.integers(0, dim, pop)] = True
+    trial = np.clip(np.where(cross, mutant, x), lo, hi)
+    ft = fun(trial)
+    better = ft <= fx
+    x, fx = x.copy(), fx.copy()
+    x[better], fx[better] = trial[better], ft[better]
+    return x, fx
 
 
 def es_refine(fun, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray, lam: int = 32,

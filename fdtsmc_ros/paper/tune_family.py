@@ -33,6 +33,7 @@ from fdtsmc_ros.core.metrics import RIG_GOAL
 from fdtsmc_ros.core.params import ParameterError
 from fdtsmc_ros.paper.batch import rig_rollout
 from fdtsmc_ros.paper.progress import Progress
+from fdtsmc_ros.paper.tune import de_generation
 
 NODE = 'fdtsmc_controller'
 STUDY_SEED = 0          # the study's 48 plants: the check every tuned set is quoted on
@@ -268,7 +269,7 @@ def search(args: argparse.Namespace, executor: Executor | None) -> dict[str, Any
             x, fx = np.array(state['x']), np.array(state['fx'])
             rng.bit_generator.state = state['rng']
         for gen in range(done, gens):
-            x, fx = _de_generation(fun, x, fx, space.lo, space.hi, rng)
+            x, fx = de_generation(fun, x, fx, space.lo, space.hi, rng)
             _save(state_path, key, gen + 1, x, fx, rng)
             bar.advance(0.0, f'gen {gen + 1}/{gens} best {fx.min():.3f}')
         i = int(np.argmin(fx))
@@ -278,20 +279,6 @@ def search(args: argparse.Namespace, executor: Executor | None) -> dict[str, Any
             'cases': cases, 'evaluator': ev}
 
 
-def _de_generation(fun, x, fx, lo, hi, rng, f: float = 0.7, cr: float = 0.9):
-    """One rand/1/bin generation (as paper.tune.de_minimise), the rng carried in state."""
-    pop, dim = x.shape
-    idx = np.array([rng.choice([j for j in range(pop) if j != i], 3, replace=False)
-                    for i in range(pop)])
-    mutant = x[idx[:, 0]] + f * (x[idx[:, 1]] - x[idx[:, 2]])
-    cross = rng.random((pop, dim)) < cr
-    cross[np.arange(pop), rng.integers(0, dim, pop)] = True
-    trial = np.clip(np.where(cross, mutant, x), lo, hi)
-    ft = fun(trial)
-    better = ft <= fx
-    x, fx = x.copy(), fx.copy()
-    x[better], fx[better] = trial[better], ft[better]
-    return x, fx
 
 
 def _save(path: Path, key: str, gen: int, x, fx, rng) -> None:
