@@ -83,8 +83,8 @@ def sim_parameters(case: Any, controller: dict[str, Any]) -> dict[str, Any]:
         'pole_cpr': int(controller.get('pole_cpr', 500)),
         'cart_cpr': int(controller.get('cart_cpr', 500)),
         'pulley_radius': float(controller.get('pulley_radius', 0.0125)), 'centred': False,
-        'pole_zero_offset': -float(case.pole_zero_offset),
-        'cart_zero_offset': -float(case.cart_zero_offset),
+        'pole_zero_offset': float(case.pole_zero_offset),
+        'cart_zero_offset': float(case.cart_zero_offset),
         'disturbance_bound': 0.0, 'track_limit': RIG_TRACK_HALF_LENGTH,
         'force_limit': RIG_FORCE_LIMIT, 'hold_until_command': True,
     }

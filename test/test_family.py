@@ -70,3 +70,21 @@ def test_unreadable_family_file(tmp_path):
     p.write_text('ranges: [unclosed')
     with pytest.raises(ParameterError, match='readable YAML'):
         load_family(p)
+
+
+def test_sim_parameters_quantise_as_the_family_does() -> None:
+    """sim_node's pole/cart_zero_offset are the family's zero phases: one encoder model."""
+    import numpy as np
+
+    from fdtsmc_ros.core.config import sim_config
+    from fdtsmc_ros.core.params import ParameterError
+    case = realistic_rig()
+    sim = sim_config({'pole_zero_offset': case.pole_zero_offset,
+                      'cart_zero_offset': case.cart_zero_offset})
+    pole, cart = case.encoders(500, 500, 0.0125)
+    xs = np.linspace(-0.05, 0.05, 401)
+    assert [sim.pole_encoder.measure(x) for x in xs] == [pole.measure(x) for x in xs]
+    assert [sim.cart_encoder.measure(x) for x in xs] == [cart.measure(x) for x in xs]
+    for bad in (-0.2, 1.0):
+        with pytest.raises(ParameterError, match='pole_zero_offset'):
+            sim_config({'pole_zero_offset': bad})

@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 from typing import Any
 
-from fdtsmc_ros.core.encoder import TWO_PI, Encoder
+from fdtsmc_ros.core.encoder import Encoder
 from fdtsmc_ros.core.estimators import ESTIMATORS, VelocityEstimator
 from fdtsmc_ros.core.gains import LAWS, SYSTEMS, Gains, validate
 from fdtsmc_ros.core.laws import Law, make_law
@@ -233,9 +233,10 @@ SIM_PARAMS: tuple[Param, ...] = (
     Param('pole_damping', 0.0, 'pole pivot viscous damping, N m s', 0.0, 10.0),
     Param('actuation_delay', 0.0, 'transport delay from command to force, s', 0.0, 1.0),
     Param('actuation_lag', 0.0, 'first-order lag of the force after the delay, s', 0.0, 1.0),
-    Param('pole_zero_offset', 0.0, 'where the pole encoder zero lands, in counts (0-1: not '
-          'calibrated to a count edge or its middle)', -1.0, 1.0),
-    Param('cart_zero_offset', 0.0, 'where the cart encoder zero lands, in counts', -1.0, 1.0),
+    Param('pole_zero_offset', 0.0, 'where inside a count the pole encoder zero landed, [0, 1) '
+          '(core.encoder zero_phase, as the rig family: 0 floor, 0.5 centred)', 0.0, 1.0),
+    Param('cart_zero_offset', 0.0, 'where inside a count the cart encoder zero landed, [0, 1)',
+          0.0, 1.0),
     Param('force_limit', 200.0, 'largest force the actuator can apply, N (commands beyond it '
           'are clamped with a warning)', 0.0, 1e6),
 )
@@ -284,13 +285,15 @@ def sim_config(values: dict[str, Any]) -> SimConfig:
     pole = cart = None
     if v['quantize']:
         for name in ('pole_zero_offset', 'cart_zero_offset'):
-            if not (_finite(v[name]) and -1.0 <= v[name] <= 1.0):
-                raise ParameterError(name, 'within [-1, 1] counts', v[name])
+            if not (_finite(v[name]) and 0.0 <= v[name] < 1.0):
+                raise ParameterError(name, 'in [0, 1) of a count', v[name])
+            if v['centred'] and v[name]:
+                raise ParameterError(name, '0 with centred (centred is the phase 0.5)', v[name])
         radius = POSITIVE.check('pulley_radius', v['pulley_radius'])
         pole = Encoder(cpr=v['pole_cpr'], centred=bool(v['centred']),
-                       zero_offset=v['pole_zero_offset'] * TWO_PI / v['pole_cpr'])
+                       zero_phase=float(v['pole_zero_offset']))
         cart = Encoder(cpr=v['cart_cpr'], centred=bool(v['centred']), scale=radius,
-                       zero_offset=v['cart_zero_offset'] * TWO_PI * radius / v['cart_cpr'])
+                       zero_phase=float(v['cart_zero_offset']))
     return SimConfig(system, plant, x0, phys, every, pole, cart,
                      NON_NEGATIVE.check('disturbance_bound', v['disturbance_bound']),
                      int(v['disturbance_seed']),
