@@ -22,6 +22,7 @@ import yaml
 from fdtsmc_ros.core.names import DIAGNOSTICS_TOPIC, EFFORT_TOPIC, JOINT_STATES_TOPIC
 from fdtsmc_ros.ident.bagdata import DESCRIPTION_TOPIC, SIM_TRUTH_TOPIC
 from fdtsmc_ros.ident.excitation import CUTOFF, Excitation, ExcitationDesign
+from fdtsmc_ros.ident.report import read_params_file
 from fdtsmc_ros.procs import raise_priority, start_node
 
 SIM_TRACK_LIMIT = 0.35   # m: the family's track when the sim params give none
@@ -52,18 +53,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help='with --rig: override the bridge interface (a rehearsal: slcan-fast)')
     p.add_argument('--can-channel', default=None,
                    help='with --rig: override the bridge channel (a pty of fdtsmc pty_hub)')
-
-
-def _load(path: str | None) -> dict:
-    if path is None:
-        return {}
-    try:
-        data = yaml.safe_load(Path(path).read_text(encoding='utf-8')) or {}
-    except (OSError, yaml.YAMLError) as exc:
-        raise ValueError(f'cannot read {path}: {str(exc).splitlines()[0]}') from exc
-    if not isinstance(data, dict):
-        raise ValueError(f'{path}: not a params file (a mapping of node sections)')
-    return data
 
 
 def _section(data: dict, node: str) -> dict:
@@ -119,8 +108,8 @@ def run(args: argparse.Namespace) -> int:
         print(f'error: {bag} exists; choose another --bag', file=sys.stderr)
         return 2
     try:
-        params = _load(args.params)
-        sim_file = _load(args.sim_params)
+        params = read_params_file(args.params) if args.params else {}
+        sim_file = read_params_file(args.sim_params, 'sim params') if args.sim_params else {}
         sim = _section(sim_file, 'cartpole_sim') if args.sim_params else default_sim_params()
         if args.sim_params and not sim:
             raise ValueError(f'{args.sim_params}: no cartpole_sim section')

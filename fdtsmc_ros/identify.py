@@ -16,8 +16,6 @@ from pathlib import Path
 import sys
 import time
 
-import yaml
-
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('bag', help='bag directory (rosbag2 MCAP) or .mcap file')
@@ -42,16 +40,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--iterations', type=int, default=15, help='refinement iterations (15)')
 
 
-def _load_yaml(path: str, what: str) -> dict:
-    try:
-        data = yaml.safe_load(Path(path).read_text(encoding='utf-8')) or {}
-    except (OSError, yaml.YAMLError) as exc:
-        raise ValueError(f'{what} {path}: {str(exc).splitlines()[0]}') from exc
-    if not isinstance(data, dict):
-        raise ValueError(f'{what} {path}: not a params file')
-    return data
-
-
 def run(args: argparse.Namespace) -> int:
     from fdtsmc_ros.ident import report
     from fdtsmc_ros.ident.bagdata import IdentError, read_record, with_command_timeout
@@ -60,10 +48,10 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     plot_path = Path(args.plot) if args.plot else out.with_suffix('.png')
     try:
-        base = _load_yaml(args.params, 'params file') if args.params else None
+        base = report.read_params_file(args.params, 'params file') if args.params else None
         truth = None
         if args.truth:
-            sec = (_load_yaml(args.truth, 'truth file').get('cartpole_sim') or {})
+            sec = (report.read_params_file(args.truth, 'truth file').get('cartpole_sim') or {})
             truth = report.truth_from_sim_params(sec.get('ros__parameters') or {})
     except ValueError as exc:
         print(f'error: {exc}', file=sys.stderr)

@@ -27,6 +27,17 @@ SIM_NAMES = {'m_c': 'm_c', 'm_p': 'm_p', 'L': 'L', 'cart_coulomb': 'cart_coulomb
              'delay': 'actuation_delay'}
 
 
+def read_params_file(path: str | Path, what: str = 'params file') -> dict:
+    """A ROS params file as a mapping of node sections; ValueError (one line) if it is not."""
+    try:
+        data = yaml.safe_load(Path(path).read_text(encoding='utf-8')) or {}
+    except (OSError, yaml.YAMLError) as exc:
+        raise ValueError(f'{what} {path}: {str(exc).splitlines()[0]}') from exc
+    if not isinstance(data, dict):
+        raise ValueError(f'{what} {path}: not a params file (a mapping of node sections)')
+    return data
+
+
 def _fmt(k: str, v: float) -> tuple[str, str]:
     s, unit = SCALE.get(k, (1.0, UNITS[k]))
     return f'{v * s:.4g}', unit
