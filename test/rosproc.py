@@ -44,3 +44,22 @@ def spin_until(node, predicate, timeout: float) -> bool:
 
 def spin_for(node, seconds: float) -> None:
     spin_until(node, lambda: False, seconds)
+
+
+def ask(node, send, timeout: float = 20.0, resend_after: float = 4.0, wait=None):
+    """The result of a service call; ``send()`` makes the (idempotent) call, returns its future.
+
+    Fast DDS can drop a reply while the client's reply reader is still being matched, just
+    after the service shows ready (the server logs "failed to send response"): a call that is
+    not answered within ``resend_after`` s is asked again. ``wait(predicate, seconds)`` spins
+    (default: spin ``node``), so a caller that must keep publishing meanwhile can say how.
+    """
+    wait = wait or (lambda predicate, seconds: spin_until(node, predicate, seconds))
+    end = time.monotonic() + timeout
+    while True:
+        future = send()
+        left = end - time.monotonic()
+        if wait(future.done, min(resend_after, max(left, 0.0))):
+            return future.result()
+        if time.monotonic() >= end:
+            raise AssertionError(f'service did not answer within {timeout:g} s')

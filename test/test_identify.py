@@ -7,10 +7,10 @@ from __future__ import annotations
 
 import argparse
 import math
-import warnings
 
 import numpy as np
 import pytest
+from rosproc import ask
 import yaml
 
 from fdtsmc_ros import identify
@@ -116,7 +116,6 @@ def test_the_yaml_loads_into_both_nodes(excitation_bag, tmp_path, ros_env, ros_n
     import time
 
     from rcl_interfaces.srv import GetParameters
-    import rclpy
 
     from fdtsmc_ros.procs import start_node
     out = tmp_path / 'ident.yaml'
@@ -133,16 +132,8 @@ def test_the_yaml_loads_into_both_nodes(excitation_bag, tmp_path, ros_env, ros_n
         assert client.wait_for_service(timeout_sec=60.0)
         req = GetParameters.Request()
         req.names = ['m_c', 'm_p', 'L']
-        future = client.call_async(req)
-        rclpy.spin_until_future_complete(ros_node, future, timeout_sec=15.0)
-        if not future.done():
-            # Fast DDS can drop the first reply while the client's reply reader is still being
-            # matched ("failed to send response (timeout)" in the node's log): ask once more.
-            warnings.warn('get_parameters asked twice: the first reply was lost', stacklevel=1)
-            future = client.call_async(req)
-            rclpy.spin_until_future_complete(ros_node, future, timeout_sec=15.0)
-        assert future.done(), children[1].output()
-        got = [v.double_value for v in future.result().values]
+        result = ask(ros_node, lambda: client.call_async(req), timeout=30.0)
+        got = [v.double_value for v in result.values]
         assert got == pytest.approx([ctl['m_c'], ctl['m_p'], ctl['L']])
         end = time.monotonic() + 60
         while 'plant m_c' not in children[0].output() and time.monotonic() < end:

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
-from rosproc import CONFIG, CONTROLLER, nodes, spin_for, spin_until
+from rosproc import CONFIG, CONTROLLER, ask, nodes, spin_for, spin_until
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
@@ -194,9 +194,9 @@ def test_live_rate_change_retimes_the_loop_and_the_stale_timeout(ros_node):
         engage(probe, procs[0])
         client = AsyncParameterClient(ros_node, 'fdtsmc_controller')
         assert spin_until(ros_node, client.services_are_ready, 20)
-        future = client.set_parameters([Parameter('rate_hz', value=100.0)])
-        assert probe.hold_until(future.done, pole=0.05)
-        assert future.result().results[0].successful
+        res = ask(ros_node, lambda: client.set_parameters([Parameter('rate_hz', value=100.0)]),
+                  wait=lambda done, seconds: probe.hold_until(done, seconds, pole=0.05))
+        assert res.results[0].successful
         t_set = time.time()
         assert probe.hold_until(lambda: len(probe.rows_after(t_set + 0.1)) >= 60, pole=0.05)
         periods = np.array([r[F['period_s']] for r in probe.rows_after(t_set + 0.1)])

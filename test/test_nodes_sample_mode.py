@@ -10,7 +10,7 @@ import time
 import numpy as np
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
-from rosproc import CONFIG, CONTROLLER, nodes, spin_for, spin_until
+from rosproc import CONFIG, CONTROLLER, ask, nodes, spin_for, spin_until
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
@@ -34,13 +34,16 @@ def test_sample_mode_ticks_on_samples_keeps_the_rate_and_goes_stale_without_them
     msg = JointState()
     msg.name = ['slider_to_cart', 'cart_to_pole']
 
-    def publish_for(seconds: float, rate: float) -> None:
+    def publish_for(seconds: float, rate: float, until=lambda: False) -> bool:
         end = time.monotonic() + seconds
         while time.monotonic() < end:
+            if until():
+                return True
             msg.header.stamp = ros_node.get_clock().now().to_msg()
             msg.position = [0.0, 0.05]
             pub.publish(msg)
             spin_for(ros_node, 1.0 / rate)
+        return until()
     with nodes((CONTROLLER, ARGS)) as procs:
         # No sensor at all: the deadline still ticks (zero effort, waiting).
         assert spin_until(ros_node, lambda: len(status) > 40, 20), procs[0].output()
@@ -63,9 +66,9 @@ def test_sample_mode_ticks_on_samples_keeps_the_rate_and_goes_stale_without_them
         # Parameters work while the loop waits on samples (executor in its own thread).
         client = AsyncParameterClient(ros_node, 'fdtsmc_controller')
         assert spin_until(ros_node, client.services_are_ready, 10)
-        future = client.set_parameters([Parameter('u_max', value=0.3)])
-        publish_for(0.3, 400.0)
-        assert future.done() and future.result().results[0].successful
+        res = ask(ros_node, lambda: client.set_parameters([Parameter('u_max', value=0.3)]),
+                  wait=lambda done, seconds: publish_for(seconds, 400.0, until=done))
+        assert res.results[0].successful
         t_set = time.monotonic()
         publish_for(0.5, 400.0)
         after = [u for at, u in efforts if at > t_set + 0.05]

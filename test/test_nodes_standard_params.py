@@ -13,7 +13,7 @@ import pytest
 from rcl_interfaces.msg import ParameterValue
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
-from rosproc import CONFIG, CONTROLLER, ROOT, SIM, NodeProcess, spin_for, spin_until
+from rosproc import CONFIG, CONTROLLER, ROOT, SIM, NodeProcess, ask, spin_for, spin_until
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
@@ -24,9 +24,9 @@ RIG = ['--params-file', str(CONFIG / 'rig.yaml'), '-p', 'stale_periods:=25']
 READ_ONLY = 'Trying to set a read-only parameter'
 
 
-def call(node, future, timeout=10.0):
-    assert spin_until(node, future.done, timeout), 'parameter service did not answer'
-    return future.result()
+def call(node, send):
+    """A parameter service's answer (asked again if a reply is lost, see rosproc.ask)."""
+    return ask(node, send)
 
 
 def node_args(kind: str, tmp: Path) -> tuple[str, str, list[str]]:
@@ -60,18 +60,18 @@ def test_dump_then_load_round_trip(ros_node, tmp_path, kind):
         spin_for(ros_node, 0.5)
         graph = ros_node.get_node_names_and_namespaces()
         assert graph.count((name, '/')) == 1, graph     # unique under launch's __node remap
-        names = call(ros_node, client.list_parameters([], 0)).result.names
+        names = call(ros_node, lambda: client.list_parameters([], 0)).result.names
         assert 'use_sim_time' in names
-        values = call(ros_node, client.get_parameters(names)).values
+        values = call(ros_node, lambda: client.get_parameters(names)).values
         if len(values) != len(names):      # rclpy answers nothing if one has no value
             unset = [n for n in names
-                     if not call(ros_node, client.get_parameters([n])).values]
+                     if not call(ros_node, lambda n=n: client.get_parameters([n])).values]
             pytest.fail(f'{name}: get of every parameter (ros2 param dump) answers nothing: '
                         f'declared without a value: {unset}')
         dumped = [Parameter(n, value=_python(v)) for n, v in zip(names, values)]
-        descs = call(ros_node, client.describe_parameters(names)).descriptors
+        descs = call(ros_node, lambda: client.describe_parameters(names)).descriptors
         assert len(descs) == len(names)
-        results = call(ros_node, client.set_parameters(dumped)).results
+        results = call(ros_node, lambda: client.set_parameters(dumped)).results
         for param, desc, res in zip(dumped, descs, results):
             if desc.read_only:      # rclpy refuses any set of a read-only one, as ros2 param
                 assert not res.successful and READ_ONLY in res.reason   # load reports it
@@ -79,7 +79,7 @@ def test_dump_then_load_round_trip(ros_node, tmp_path, kind):
                 assert res.successful, (param.name, res.reason)
         writable = [p.name for p, d in zip(dumped, descs) if not d.read_only]
         assert 'use_sim_time' in writable
-        again = call(ros_node, client.get_parameters(names)).values
+        again = call(ros_node, lambda: client.get_parameters(names)).values
         assert [_python(v) for v in again] == [_python(v) for v in values]
         assert proc.alive(), proc.output()
     finally:
@@ -92,10 +92,11 @@ def test_controller_refuses_sim_time_with_the_reason(ros_node):
     try:
         client = AsyncParameterClient(ros_node, 'fdtsmc_controller')
         assert spin_until(ros_node, client.services_are_ready, 20), proc.output()
-        res = call(ros_node, client.set_parameters([Parameter('use_sim_time', value=True)]))
+        res = call(ros_node, lambda: client.set_parameters([Parameter('use_sim_time', value=True)]))
         assert not res.results[0].successful
         assert 'steady clock' in res.results[0].reason
-        res = call(ros_node, client.set_parameters([Parameter('use_sim_time', value=False)]))
+        res = call(ros_node,
+                   lambda: client.set_parameters([Parameter('use_sim_time', value=False)]))
         assert res.results[0].successful
     finally:
         proc.stop()
@@ -148,9 +149,9 @@ def test_remapped_controller_is_one_node_and_live_tuning_reaches_the_loop(ros_no
         assert [(i.node_name, i.node_namespace) for i in infos] == [(name, ns)]
         hold(1.0)
         assert max(abs(u) for u in efforts[-50:]) > 0.3, proc.output()   # engaged and acting
-        res = call(ros_node, client.set_parameters([Parameter('u_max', value=0.2)]))
+        res = call(ros_node, lambda: client.set_parameters([Parameter('u_max', value=0.2)]))
         assert res.results[0].successful, res.results[0].reason
-        got = call(ros_node, client.get_parameters(['u_max'])).values[0].double_value
+        got = call(ros_node, lambda: client.get_parameters(['u_max'])).values[0].double_value
         assert got == 0.2
         n = len(efforts)
         hold(1.0)
@@ -205,7 +206,7 @@ def test_whole_number_for_a_double_is_taken(ros_node):
     try:
         client = AsyncParameterClient(ros_node, 'fdtsmc_controller')
         assert spin_until(ros_node, client.services_are_ready, 20), p.output()
-        v = call(ros_node, client.get_parameters(['rate_hz'])).values[0]
+        v = call(ros_node, lambda: client.get_parameters(['rate_hz'])).values[0]
         assert v.double_value == 250.0
     finally:
         assert p.stop() == 0, p.output()
