@@ -111,8 +111,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              'window: 0.1)')
     parser.add_argument('--interface', default='slcan-fast', choices=('slcan', 'slcan-fast'),
                         help='python-can interface on the pty hub (default slcan-fast)')
-    parser.add_argument('--drive-watchdog', type=float, default=0.06,
-                        help="the drive's own watchdog timeout, s (default 0.06)")
+    parser.add_argument('--drive-watchdog', type=float, default=0.15,
+                        help="the drive's own watchdog timeout, s (default 0.15: above the "
+                             "bridge's 0.1 s stall ride-through, as docs/rig_safety.md sets "
+                             'the ODrive)')
     parser.add_argument('--json', metavar='FILE', help='also write the summary as JSON')
 
 
