@@ -10,7 +10,8 @@ import pytest
 # the README's test command runs everything. A module not listed as pure counts as `ros`,
 # so a new test that starts ROS 2 can never slip into the fast tier by omission.
 PURE_MODULES = {
-    'test_bag_play_logic', 'test_can_arming', 'test_can_bridge_core', 'test_can_emulator',
+    'test_bag_play_logic', 'test_param_sources', 'test_can_arming', 'test_can_bridge_core',
+    'test_can_emulator',
     'test_can_hub', 'test_encoder', 'test_gains', 'test_launch_files', 'test_laws',
     'test_lint', 'test_paper', 'test_plants', 'test_readme', 'test_resources',
     'test_simulate', 'test_timing', 'test_rig_latency', 'test_markers', 'test_bag_damage',

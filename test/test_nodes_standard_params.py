@@ -16,6 +16,7 @@ from rclpy.parameter_client import AsyncParameterClient
 from rosproc import CONFIG, CONTROLLER, ROOT, SIM, NodeProcess, ask, spin_for, spin_until
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
+import yaml
 
 from fdtsmc_ros.nodes.common import reliable_qos, sensor_qos
 
@@ -85,6 +86,19 @@ def test_dump_then_load_round_trip(ros_node, tmp_path, kind):
     finally:
         code = proc.stop()
     assert code == 0, proc.output()
+    # ros2 param dump > f, then ros2 run ... --params-file f: every dumped name is accepted.
+    dumped_values = {p.name: p.value for p in dumped}
+    if kind == 'recorder':
+        dumped_values['output'] = str(tmp_path / 'bag2')
+    dump = tmp_path / 'dump.yaml'
+    dump.write_text(yaml.safe_dump({f'/{name}': {'ros__parameters': dumped_values}}))
+    again_proc = NodeProcess(exe, ['-r', f'__node:={name}', '--params-file', str(dump)])
+    try:
+        client = AsyncParameterClient(ros_node, name)
+        assert spin_until(ros_node, client.services_are_ready, 20), again_proc.output()
+    finally:
+        code = again_proc.stop()
+    assert code == 0, again_proc.output()
 
 
 def test_controller_refuses_sim_time_with_the_reason(ros_node):
@@ -199,6 +213,36 @@ def test_unknown_name_in_a_params_file_is_refused(tmp_path):
     p = NodeProcess(CONTROLLER, ['--params-file', str(f)])
     assert p.proc.wait(20) == 2
     assert "unknown parameter 'lamda1' (did you mean 'lambda1'?)" in p.output()
+
+
+def test_wildcard_sections_are_shared_named_sections_are_the_nodes_own(ros_node, tmp_path):
+    """One file for a launch of several nodes: '/**' names another node has are not typos."""
+    f = tmp_path / 'launch.yaml'
+    f.write_text('/**:\n  ros__parameters:\n    use_sim_time: false\n    lambda1: 2.5\n'
+                 '    physics_rate_hz: 2000.0\n'
+                 'fdtsmc_controller:\n  ros__parameters:\n    rate_hz: 250.0\n')
+    p = NodeProcess(CONTROLLER, ['--params-file', str(f)])
+    try:
+        client = AsyncParameterClient(ros_node, 'fdtsmc_controller')
+        assert spin_until(ros_node, client.services_are_ready, 20), p.output()
+        got = call(ros_node, lambda: client.get_parameters(['lambda1', 'rate_hz'])).values
+        assert [v.double_value for v in got] == [2.5, 250.0]     # rcl applied both sections
+    finally:
+        assert p.stop() == 0, p.output()
+    assert f"physics_rate_hz from the '/**' section of {f}" in p.output()
+    # The same misspelling in the section naming the node is the node's own: refused.
+    f.write_text('/**:\n  ros__parameters:\n    physics_rate_hz: 2000.0\n'
+                 '/fdtsmc_controller:\n  ros__parameters:\n    lamda1: 2.5\n')
+    p = NodeProcess(CONTROLLER, ['--params-file', str(f)])
+    assert p.proc.wait(20) == 2, p.output()
+    assert "unknown parameter 'lamda1' (did you mean 'lambda1'?)" in p.output()
+    # Under a namespace and a remapped name, '/**/ctl' names the node: its own section.
+    f.write_text('/**/ctl:\n  ros__parameters:\n    lamda1: 2.5\n'
+                 '/other/fdtsmc_controller:\n  ros__parameters:\n    typo: 1.0\n')
+    p = NodeProcess(CONTROLLER, ['--params-file', str(f), '-r', '__ns:=/rig', '-r',
+                                 '__node:=ctl'])
+    assert p.proc.wait(20) == 2, p.output()
+    assert "ctl: unknown parameter 'lamda1'" in p.output()      # not 'typo': not for it
 
 
 def test_whole_number_for_a_double_is_taken(ros_node):

@@ -33,6 +33,7 @@ from fdtsmc_ros.core.names import (  # noqa: F401 - re-exported: nodes import th
     MARKERS_TOPIC,
     STATUS_TOPIC,
 )
+from fdtsmc_ros.nodes.param_sources import GivenParameters, given_parameters, node_fqn
 
 # Parameters every rclpy node declares by itself; accepted on every node of the package.
 ROS_OWN_PARAMS = ('use_sim_time', 'start_type_description_service')
@@ -61,8 +62,6 @@ def declare(node: Node, name: str, default: Any, description: str,
     a value of the wrong type or out of range is a StartupError naming the rule, not
     rclpy's exception text.
     """
-    if not any(n is node for n in _NODES_DECLARING):
-        _NODES_DECLARING.append(node)
     desc = ParameterDescriptor(name=name, description=description, read_only=read_only)
     if low is not None and high is not None:
         if isinstance(default, bool):
@@ -108,25 +107,36 @@ def _kind(default: Any) -> str:
     return f'of type {type(default).__name__}'
 
 
-# Nodes that called declare() in this process: run() checks their overrides even when the
-# node's constructor failed part way (a misspelt name is often why a value is missing).
-_NODES_DECLARING: list[Node] = []
 _KNOWN: set[str] = set()     # the parameter table node_main was given (``--help`` lines)
+_NODE_NAME: list[str] = []   # and the node's name (the default, before ``-r __node:=``)
 
 
-def unknown_parameters(node: Node, known: Iterable[str] = ()) -> list[str]:
-    """Names set for this node (params file, ``-p``) that it never declared."""
-    declared = set(node._parameters) | set(known) | set(ROS_OWN_PARAMS)
-    return sorted(set(node._parameter_overrides) - declared)
-
-
-def unknown_message(node: Node, names: list[str], known: Iterable[str] = ()) -> str:
+def unknown_message(node_name: str, names: list[str], known: Iterable[str]) -> str:
     """One line: the first unknown name and the closest known one."""
-    choices = sorted(set(node._parameters) | set(known))
-    close = difflib.get_close_matches(names[0], choices, n=1, cutoff=0.6)
+    close = difflib.get_close_matches(names[0], sorted(known), n=1, cutoff=0.6)
     hint = f"did you mean '{close[0]}'?" if close else 'see --help for the parameters'
     more = f' (and {len(names) - 1} more: {", ".join(names[1:])})' if len(names) > 1 else ''
-    return f"{node.get_name()}: unknown parameter '{names[0]}' ({hint}){more}"
+    return f"{node_name}: unknown parameter '{names[0]}' ({hint}){more}"
+
+
+def check_given_names(argv: list[str]) -> GivenParameters | None:
+    """The names given to the node (nodes.param_sources); StartupError for one it lacks.
+
+    Before the node is built, from its ``--help`` table: nothing is opened or declared
+    with a misspelt configuration. None when not started through node_main.
+    """
+    if not _NODE_NAME:
+        return None
+    fqn = node_fqn(argv, _NODE_NAME[0])
+    try:
+        given = given_parameters(argv, fqn)
+    except ValueError as exc:
+        raise StartupError(str(exc)) from exc
+    known = _KNOWN | set(ROS_OWN_PARAMS)
+    unknown = sorted(set(given.own) - known)
+    if unknown:
+        raise StartupError(unknown_message(fqn.rsplit('/', 1)[-1], unknown, _KNOWN))
+    return given
 
 
 def hot_logger(node: Node, where: str) -> Callable[..., None]:
@@ -190,12 +200,13 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
     code = 0
     executor = SingleThreadedExecutor()
     try:
-        try:
-            node = make_node()
-        except StartupError:
-            _refuse_unknown(_NODES_DECLARING[-1] if _NODES_DECLARING else None)
-            raise
-        _refuse_unknown(node)
+        given = check_given_names(argv)
+        node = make_node()
+        others = sorted((n, where) for n, where in (given.shared if given else {}).items()
+                        if n not in node._parameters)
+        if others:
+            node.get_logger().info('left to the nodes that have them (wildcard sections): '
+                                   + ', '.join(f'{n} from {where}' for n, where in others))
         executor.add_node(node)
 
         def stopped() -> bool:
@@ -228,10 +239,6 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
                 close()
             executor.remove_node(node)
             node.destroy_node()
-        for partial in _NODES_DECLARING:
-            if partial is not node:
-                partial.destroy_node()
-        _NODES_DECLARING.clear()
         if rclpy.ok():
             rclpy.shutdown()
     return code
@@ -239,15 +246,6 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
 
 class StartupError(RuntimeError):
     """A configuration the node refuses to start with; the message says which and why."""
-
-
-def _refuse_unknown(node: Node | None) -> None:
-    """StartupError for a parameter name given to the node that it does not have."""
-    if node is None:
-        return
-    names = unknown_parameters(node, _KNOWN)
-    if names:
-        raise StartupError(unknown_message(node, names, _KNOWN))
 
 
 def wants_help(argv: list[str]) -> bool:
@@ -270,6 +268,7 @@ def node_main(executable: str, node_name: str, doc: str, help_lines: dict[str, s
         return 0
     _KNOWN.clear()
     _KNOWN.update(help_lines)
+    _NODE_NAME[:] = [node_name]
     return start(argv)
 
 
