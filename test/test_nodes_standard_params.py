@@ -197,6 +197,8 @@ def test_unknown_type_and_range_errors_exit_2_with_one_line(kind):
     assert len(err) == 1 and f"unknown parameter '{typo}'" in err[0], p.output()
     close = 'lambda1' if typo == 'lamda1' else good
     assert f"did you mean '{close}'?" in err[0], err
+    if kind == 'bridge':     # refused before the node is built: the bus was never opened
+        assert 'Hz, nodes motor' not in p.output() and 'IDLE sent' not in p.output()
     p = NodeProcess(exe, [*base, '-p', f'{good}:={wrong_type}'])
     assert p.proc.wait(20) == 2, p.output()
     assert f'bad parameter: {good} must be ' in p.output(), p.output()
