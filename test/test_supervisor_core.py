@@ -58,6 +58,23 @@ def test_every_supervisor_branch_in_order():
     assert s.update(1.23, 1.22, 0.05, 0.0) == ENGAGED
 
 
+def test_with_swing_up_the_angle_windows_are_skipped():
+    """ENGAGED with the pole hanging; WAITING, STALE and TRACK_LIMIT exactly as without."""
+    s = Supervisor(SafetyConfig(0.1, 0.5, 0.35, 0.05, swing_up=True))
+    assert s.update(1.0, None, math.pi, 0.0) == WAITING
+    assert s.update(1.0, 0.99, -math.pi, 0.0) == ENGAGED        # hanging
+    assert 'swing-up on: the mode logic gates the pole angle' in s.reason
+    assert s.update(1.01, 1.0, 1.0, 0.0) == ENGAGED             # past disengage_angle
+    assert s.update(1.02, 1.01, 0.0, 0.36) == TRACK_LIMIT
+    assert 'past the track limit +-0.350 m' in s.reason
+    assert s.update(1.03, 1.02, 2.0, 0.0) == ENGAGED
+    assert s.update(1.03 + 0.0501, 1.03, 2.0, 0.0) == STALE
+    assert s.update(1.2, 1.19, math.nan, 0.0) == STALE
+    assert s.update(1.21, 1.2, 3.0, -0.34) == ENGAGED
+    assert controller_config({'swing_up': True}).safety.swing_up
+    assert not controller_config({}).safety.swing_up
+
+
 def test_config_swap_takes_effect_at_the_next_update():
     s = Supervisor(CFG)
     assert s.update(1.0, 0.96, 0.05, 0.0) == ENGAGED      # 40 ms old, timeout 50

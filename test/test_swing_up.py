@@ -13,8 +13,7 @@ from fdtsmc_ros.core.encoder import wrap_angle
 from fdtsmc_ros.core.integrate import rk4_scalar
 from fdtsmc_ros.core.plants import CartPole
 from fdtsmc_ros.core.swing_up import EnergySwingUp, PoleUnwrap, from_hanging, pole_energy
-from fdtsmc_ros.core.swing_up_core import SwingUpCore
-from fdtsmc_ros.core.swing_up_params import SwingUpConfig, swing_up_config
+from fdtsmc_ros.core.swing_up_params import SwingUpConfig
 
 RIG = CartPole(m_c=0.411, m_p=0.078, L=0.175)
 M_T = 0.411 + 0.078
@@ -137,12 +136,15 @@ def test_unwrap_across_hanging():
     assert from_hanging(-math.pi + 0.1) == pytest.approx(0.1)
 
 
-def rig_core(**kw) -> SwingUpCore:
-    values = {'m_c': 0.411, 'm_p': 0.078, 'L': 0.175, 'rate_hz': 200.0, 'law': 'FDTSMC13',
-              'estimator': 'first_difference', 'u_max': 10.0, 'track_limit': 0.35}
+RIG_VALUES = {'m_c': 0.411, 'm_p': 0.078, 'L': 0.175, 'rate_hz': 200.0, 'law': 'FDTSMC13',
+              'estimator': 'first_difference', 'u_max': 10.0, 'track_limit': 0.35,
+              'swing_up': True}
+
+
+def rig_core(**kw) -> ControlCore:
+    values = dict(RIG_VALUES)
     values.update(kw)
-    cfg = controller_config(values)
-    return SwingUpCore(ControlCore(cfg), swing_up_config({'swing_up': True}, 0.35))
+    return ControlCore(controller_config(values))
 
 
 def test_rates_continuous_across_the_wrap():
@@ -160,12 +162,22 @@ def test_rates_continuous_across_the_wrap():
     assert max(abs(r) for r in rates_swing[1:]) < 6.0
 
 
+def test_without_swing_up_the_angle_is_not_unwrapped():
+    """swing_up off: measure is as before swing-up existed (the wrap reads as a jump)."""
+    core = rig_core(swing_up=False)
+    core.measure(0.005, 3.1, 0.0)
+    x = core.measure(0.010, -3.1, 0.0)
+    assert x[1] < -1000.0                       # -6.2 rad in 5 ms, first difference
+    assert core.mode is None
+
+
 def test_measure_not_taken_leaves_the_unwrap_alone():
     core = rig_core()
     core.measure(0.005, 3.1, 0.0)
     core.measure(0.010, -3.1, 0.0)              # across the wrap: continuous 3.183
     core.measure(0.008, 0.5, 0.0)               # stale stamp: rejected
-    assert core.core.rejected['stale_stamp'] == 1
+    core.measure(0.009, math.nan, 0.0)          # not finite: rejected
+    assert core.rejected == {'stale_stamp': 1, 'non_finite': 1}
     x = core.measure(0.015, -3.05, 0.0)
     assert abs(x[1]) < 20.0                     # 0.05 rad / 5 ms = 10 rad/s, not a 2 pi jump
 
@@ -176,22 +188,79 @@ def test_no_effort_unless_armed_and_engaged():
     for k, s in enumerate(rng.uniform([-4, -10, -0.3, -1], [4, 10, 0.3, 1], size=(300, 4))):
         t = 0.005 * (k + 1)
         core.measure(t, wrap_angle(s[0]), s[2])
-        assert core.act(t, core.state, engaged=True, armed=False)[0] == 0.0
-        assert core.act(t, core.state, engaged=False, armed=True)[0] == 0.0
+        assert core.act(core.state, True, t, armed=False)[0] == 0.0
+        assert core.act(core.state, False, t, armed=True)[0] == 0.0
     assert core.mode == 'disarmed'
+
+
+def hang_until_swinging(core: ControlCore) -> tuple[float, dict]:
+    u, diag = 0.0, {}
+    for k in range(1, 130):                     # hanging still: wait_rest, then the first push
+        t = 0.005 * k
+        x = core.measure(t, wrap_angle(math.pi), 0.0)
+        u, diag = core.act(x, True, t, armed=True)
+    return u, diag
 
 
 def test_observer_is_fed_the_swing_up_effort_and_reconfigure_keeps_the_mode():
     core = rig_core(estimator='observer')
-    u = 0.0
-    for k in range(1, 130):                     # hanging still: wait_rest, then the first push
-        t = 0.005 * k
-        x = core.measure(t, wrap_angle(math.pi), 0.0)
-        u, _ = core.act(t, x, engaged=True, armed=True)
+    u, diag = hang_until_swinging(core)
     assert core.mode == 'swing_up' and u != 0.0
-    assert core.core._u == u                    # what the observer predicts with next
-    core.reconfigure(swing_up_config({'swing_up': True, 'swing_up_accel': 3.0}, 0.35))
+    assert diag['mode'] == 2 and diag['energy'] == pytest.approx(-2.0, abs=1e-3)
+    assert core._u == u                         # what the observer predicts with next
+    core.reconfigure(controller_config({**RIG_VALUES, 'estimator': 'observer',
+                                        'swing_up_accel': 3.0}))
     assert core.mode == 'swing_up' and core.swing.config.accel == 3.0
     x = core.measure(0.65, wrap_angle(math.pi), 0.0)
-    u2, _ = core.act(0.65, x, engaged=True, armed=True)
+    u2, _ = core.act(x, True, 0.65, armed=True)
     assert abs(u2) < abs(u)                     # the lower limit acts at once
+
+
+def test_now_defaults_to_the_stamp_of_the_last_sample():
+    """The replay has the sample stamps: act without now gives the same as with the stamp."""
+    a, b = rig_core(), rig_core()
+    for k in range(1, 200):
+        t = 0.005 * k
+        xa = a.measure(t, wrap_angle(math.pi + 0.01 * math.sin(k)), 0.0)
+        xb = b.measure(t, wrap_angle(math.pi + 0.01 * math.sin(k)), 0.0)
+        assert a.act(xa, True, t)[0] == b.act(xb, True)[0]
+    assert [e.new for e in a.modes.events] == [e.new for e in b.modes.events] == [
+        'wait_rest', 'swing_up']
+
+
+def test_swing_up_switched_off_live_and_on_again():
+    for estimator in ('first_difference', 'observer'):
+        core = rig_core(estimator=estimator)
+        core.measure(0.005, 3.1, 0.0)
+        core.measure(0.010, -3.1, 0.0)          # continuous: 3.183 rad
+        core.reconfigure(controller_config({**RIG_VALUES, 'estimator': estimator,
+                                            'swing_up': False}))
+        assert core.mode is None
+        # The estimator and observer saw the continuous angle; now they see the wrapped
+        # one, so the next sample is no 2 pi jump (-1257 rad/s over 5 ms).
+        x = core.measure(0.015, -3.1, 0.0)
+        assert abs(x[1]) < 20.0 and x[0] == pytest.approx(-3.1, abs=0.02), (estimator, x)
+        assert core.act(x, True)[0] != 0.0      # the law acts: no mode logic
+        core.reconfigure(controller_config({**RIG_VALUES, 'estimator': estimator}))
+        assert core.mode == 'disarmed'
+        x = core.measure(0.020, -3.1, 0.0)
+        assert core.act(x, True, 0.020)[0] == 0.0 and core.mode == 'wait_rest'
+
+
+def test_swing_up_off_gives_the_same_efforts_as_before():
+    """swing_up false: the law's path bit for bit (act's extra arguments unused)."""
+    a, b = rig_core(swing_up=False), rig_core(swing_up=False)
+    rng = np.random.default_rng(8)
+    for k, s in enumerate(rng.uniform([-0.1, -1, -0.1, -0.5], [0.1, 1, 0.1, 0.5], (200, 4))):
+        t = 0.005 * (k + 1)
+        xa, xb = a.measure(t, s[0], s[2]), b.measure(t, s[0], s[2])
+        ua, da = a.act(xa, True)
+        ub, db = b.act(xb, True, t + 1.0, armed=False)
+        assert ua == ub and da == db and 'mode' not in da
+
+
+def test_tora_refuses_swing_up():
+    from fdtsmc_ros.core.params import ParameterError
+    with pytest.raises(ParameterError, match='swing_up must be false for system tora'):
+        controller_config({'system': 'tora', 'swing_up': True})
+    assert controller_config({'system': 'tora'}).swing_up.enabled is False

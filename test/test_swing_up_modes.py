@@ -190,7 +190,8 @@ def test_params_table_matches_the_config():
     assert {n.removeprefix('swing_up_') for n in SWING_UP_NAMES[1:]} | {'enabled'} == fields
     assert swing_up_config({}) == SwingUpConfig()
     assert len(set(SWING_UP_NAMES)) == len(SWING_UP_NAMES)
-    assert not set(SWING_UP_NAMES) & {p.name for p in CONTROLLER_PARAMS}
+    # The controller's table ends with the swing-up's (declared, live-tunable, in --help).
+    assert CONTROLLER_PARAMS[-len(SWING_UP_PARAMS):] == SWING_UP_PARAMS
     for p in SWING_UP_PARAMS:
         assert isinstance(p, Param) and p.description
         if p.low is not None and not isinstance(p.default, bool):
@@ -216,6 +217,19 @@ def test_bad_values_refused_with_the_name(values, name):
         swing_up_config(values, track_limit=0.35)
     assert e.value.name == name
     assert str(e.value).startswith(name + ' must be')
+
+
+@pytest.mark.parametrize('values, name', [
+    ({'swing_up_release_angle': 0.2}, 'swing_up_release_angle'),
+    ({'swing_up_track_limit': 0.4}, 'swing_up_track_limit'),               # not < track 0.35
+    ({'swing_up_gain': 1.0}, 'swing_up_gain'),                             # unknown name
+    ({'swing_up': True, 'system': 'tora'}, 'swing_up'),
+])
+def test_controller_config_refuses_them_alike(values, name):
+    from fdtsmc_ros.core.config import controller_config
+    with pytest.raises(ParameterError) as e:
+        controller_config({'track_limit': 0.35, **values})
+    assert e.value.name == name and str(e.value).startswith(name + ' must be')
 
 
 def test_other_parameters_ignored_and_live_change_checked_alike():

@@ -7,26 +7,18 @@ and for every live change, so both are refused the same way.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 from fdtsmc_ros.core.encoder import Encoder
 from fdtsmc_ros.core.estimators import ESTIMATORS, VelocityEstimator
 from fdtsmc_ros.core.gains import LAWS, SYSTEMS, Gains, validate
 from fdtsmc_ros.core.laws import Law, make_law
+from fdtsmc_ros.core.param_table import Param
 from fdtsmc_ros.core.params import NON_NEGATIVE, POSITIVE, ParameterError
 from fdtsmc_ros.core.plants import CartPole, Plant, Tora
 from fdtsmc_ros.core.supervisor import SafetyConfig
-
-
-@dataclass(frozen=True)
-class Param:
-    name: str
-    default: Any
-    description: str
-    low: float | None = None
-    high: float | None = None
-
+from fdtsmc_ros.core.swing_up_params import SWING_UP_PARAMS, SwingUpConfig, swing_up_config
 
 _G = Gains()
 TIMERS = ('deadline', 'rclpy', 'sample')
@@ -92,6 +84,8 @@ CONTROLLER_PARAMS: tuple[Param, ...] = (
           'by a new joint state, the deadline as a timeout)'),
     Param('rt_priority', 0, 'SCHED_FIFO priority for the node (1-99; 0: normal scheduling); '
           'needs CAP_SYS_NICE, as on a rig', 0, 99),
+    # Swing-up from hanging (docs/swing_up.md): off by default.
+    *SWING_UP_PARAMS,
 )
 PARAM_NAMES = tuple(p.name for p in CONTROLLER_PARAMS)
 DEFAULTS = {p.name: p.default for p in CONTROLLER_PARAMS}
@@ -130,6 +124,7 @@ class ControllerConfig:
     spin_s: float
     timer: str
     rt_priority: int
+    swing_up: SwingUpConfig = field(default_factory=SwingUpConfig)
 
     def make_law(self) -> Law:
         return make_law(self.plant, self.law_name, self.gains)
@@ -193,6 +188,13 @@ def controller_config(values: dict[str, Any]) -> ControllerConfig:
         raise ParameterError('stale_periods', 'an integer >= 1', stale_periods)
     safety = SafetyConfig(engage_angle=v['engage_angle'], disengage_angle=v['disengage_angle'],
                           track_limit=v['track_limit'], stale_timeout=stale_periods / rate)
+    swing = swing_up_config(v, safety.track_limit)
+    if swing.enabled and system != 'cartpole':
+        raise ParameterError('swing_up', 'false for system tora (swing-up stands a hanging '
+                             'pole up: cart-pole only)', v['swing_up'])
+    if swing.enabled:
+        safety = SafetyConfig(safety.engage_angle, safety.disengage_angle, safety.track_limit,
+                              safety.stale_timeout, swing_up=True)
     spin = v['spin_us']
     if isinstance(spin, bool) or not isinstance(spin, int) or spin < 0:
         raise ParameterError('spin_us', 'an integer >= 0', spin)
@@ -200,7 +202,7 @@ def controller_config(values: dict[str, Any]) -> ControllerConfig:
                             float(v['velocity_tau']), *(extra[n] for n in EXTRA_NAMES),
                             pole, cart, safety, spin * 1e-6,
                             _choice('timer', v['timer'], TIMERS),
-                            int(v['rt_priority']))
+                            int(v['rt_priority']), swing)
 
 
 SIM_PARAMS: tuple[Param, ...] = (

@@ -6,13 +6,32 @@ recorded effort bit for bit. The rig remedies (docs/rig_robustness.md) live here
 off by default: the state observer (``estimator: observer``), friction compensation
 (``friction_coulomb``, ``friction_viscous``) and integral action on the cart
 (``cart_integral``).
+
+With ``swing_up: true`` (docs/swing_up.md) the core also stands a hanging pole up: ``measure``
+keeps the pole angle continuous across hanging (``PoleUnwrap``) before the estimator or
+observer sees it and hands back the state with the angle wrapped to [-pi, pi) again, and
+keeps the swing-up's own rates (``swing_state``: first differences of the same counts through
+a low-pass of ``swing_up_rate_tau``; the balancing law's observer is tuned for a pole near
+upright). ``act`` asks the mode logic (core.swing_up_modes) which law acts: the energy
+swing-up, the catch law, or the params file's law in BALANCE (its friction compensation and
+cart integral with it). ``engaged`` is then the supervisor's verdict on sensing and the
+track, ``armed`` the operator's: effort is zero unless both hold. With swing-up off none of
+this runs and every result is what it was before swing-up existed.
 """
 from __future__ import annotations
 
 import math
 
 from fdtsmc_ros.core.config import ControllerConfig
+from fdtsmc_ros.core.encoder import wrap_angle
+from fdtsmc_ros.core.estimators import VelocityEstimator
+from fdtsmc_ros.core.gains import Gains
 from fdtsmc_ros.core.integrate import saturate
+from fdtsmc_ros.core.laws import LQR
+from fdtsmc_ros.core.plants import CartPole
+from fdtsmc_ros.core.swing_up import EnergySwingUp, PoleUnwrap
+from fdtsmc_ros.core.swing_up_modes import BALANCE, CATCH, MODE_CODE, SWING_UP, SwingUpModes
+from fdtsmc_ros.core.swing_up_params import SwingUpConfig
 
 ZERO_DIAG = {'sigma1': 0.0, 'sigma2': 0.0, 'z': 0.0}
 # Anti-windup: the cart integral never shifts the law's cart position by more than this (m).
@@ -21,6 +40,16 @@ INTEGRAL_LIMIT = 0.1
 # prediction over a long gap under a stale effort diverges (seen: -2688 rad/s after 0.3 s,
 # and a math domain error after 5 s, when a loaded host stalled the sensor stream).
 OBSERVER_RESTART_GAP = 0.05
+
+
+def catch_law(plant: CartPole, config: SwingUpConfig, u_max: float) -> LQR:
+    """LQR about upright on the law's nominal model: the wide basin a swung-up pole needs."""
+    return LQR(plant, Gains(lqr_q=config.catch_q, lqr_r=config.catch_r, u_max=u_max))
+
+
+def _swing_rates(config: SwingUpConfig) -> tuple[VelocityEstimator, VelocityEstimator]:
+    kind = 'lowpass' if config.rate_tau > 0.0 else 'first_difference'
+    return (VelocityEstimator(kind, config.rate_tau), VelocityEstimator(kind, config.rate_tau))
 
 
 class ControlCore:
@@ -38,9 +67,28 @@ class ControlCore:
         # measure() took it (finite positions, a stamp after the last one taken).
         self.fresh = False
         self.rejected = {'non_finite': 0, 'stale_stamp': 0}
+        self.modes: SwingUpModes | None = None
+        self.swing_state = self.state
+        if config.swing_up.enabled:
+            self._start_swing_up(config)
+
+    def _start_swing_up(self, config: ControllerConfig) -> None:
+        su, u_max = config.swing_up, config.gains.u_max
+        self._unwrap = PoleUnwrap()
+        self._swing_rates = _swing_rates(su)
+        self.swing = EnergySwingUp(config.plant, su, u_max)
+        self.catcher = catch_law(config.plant, su, u_max)
+        self.modes = SwingUpModes(su)
+        self.swing_state = self.state
+
+    @property
+    def mode(self) -> str | None:
+        """The swing-up's mode (core.swing_up_modes), None with swing-up off."""
+        return None if self.modes is None else self.modes.mode
 
     def reconfigure(self, config: ControllerConfig) -> None:
         """Swap in a new law; z history and velocity estimates carry over, so no glitch."""
+        self._reconfigure_swing_up(config)
         law = config.make_law()
         if hasattr(self.law, '_z') and hasattr(law, '_z'):
             law._z = self.law._z
@@ -69,6 +117,32 @@ class ControlCore:
         self.law = law
         self.config = config
 
+    def _reconfigure_swing_up(self, config: ControllerConfig) -> None:
+        """Swing-up on, off or retuned; the mode and the swing-up's rates carry over."""
+        old, new = self.config.swing_up, config.swing_up
+        if not new.enabled:
+            if old.enabled:
+                # The estimators and the observer saw the continuous angle: wrap it back.
+                for e in self.estimators[:1]:
+                    if e._prev is not None:
+                        e._prev = wrap_angle(e._prev)
+                if self.observer is not None and self.observer.x is not None:
+                    x = self.observer.x
+                    self.observer.x = (wrap_angle(x[0]), *x[1:])
+                self.modes = None
+            return
+        if not old.enabled:
+            self._start_swing_up(config)
+            return
+        u_max = config.gains.u_max
+        self.swing = EnergySwingUp(config.plant, new, u_max)
+        self.catcher = catch_law(config.plant, new, u_max)
+        self.modes.reconfigure(new)
+        rates = _swing_rates(new)
+        for r_new, r_old in zip(rates, self._swing_rates):
+            r_new._prev, r_new._v = r_old._prev, r_old._v
+        self._swing_rates = rates
+
     def measure(self, stamp: float, p1: float, p3: float) -> tuple[float, float, float, float]:
         """Positions as whole encoder counts, rates by the estimator over the stamp interval.
 
@@ -88,6 +162,9 @@ class ControlCore:
             self.rejected['stale_stamp'] += 1
             return self.state
         c = self.config
+        swinging = self.modes is not None
+        if swinging:
+            p1 = self._unwrap.update(p1)    # continuous across hanging (a taken sample only)
         if c.system == 'cartpole':
             p1 = round(p1 / c.pole_encoder.step) * c.pole_encoder.step
             p3 = round(p3 / c.cart_encoder.step) * c.cart_encoder.step
@@ -111,13 +188,60 @@ class ControlCore:
             else:
                 x = obs.update(p1, p3, self._u, dt)
             self.state = (p1, x[1], p3, x[3])
+        if swinging:
+            r1, r3 = self._swing_rates
+            sdt = 0.0 if self._stamp is None else stamp - self._stamp
+            a = wrap_angle(p1)
+            self.swing_state = (a, r1.update(p1, sdt), p3, r3.update(p3, sdt))
+            s = self.state
+            self.state = (a, s[1], s[2], s[3])
         self._stamp = stamp
         self.fresh = True
         return self.state
 
-    def act(self, x: tuple[float, float, float, float], engaged: bool
-            ) -> tuple[float, dict[str, float]]:
-        """Effort for this period: the law when engaged, else 0 (and a fresh z next time)."""
+    def act(self, x: tuple[float, float, float, float], engaged: bool,
+            now: float | None = None, armed: bool = True) -> tuple[float, dict[str, float]]:
+        """Effort for this period: the law when engaged, else 0 (and a fresh z next time).
+
+        With swing-up on, the mode logic runs on ``swing_state`` at time ``now`` (default:
+        the stamp of the last sample taken, which a replay has too) and effort needs both
+        ``engaged`` and ``armed``; with it off, ``now`` and ``armed`` are not used.
+        """
+        if self.modes is not None:
+            return self._act_swing_up(x, engaged, now, armed)
+        return self._act_law(x, engaged)
+
+    def _act_swing_up(self, x: tuple[float, float, float, float], engaged: bool,
+                      now: float | None, armed: bool) -> tuple[float, dict[str, float]]:
+        modes = self.modes
+        if now is None:
+            now = self._stamp if self._stamp is not None else 0.0
+        xs = self.swing_state
+        mode = modes.update(now, xs, engaged and armed)
+        energy = self.swing.energy(xs[0], xs[1])
+        if mode == BALANCE:
+            u, diag = self._act_law(x, True)
+            return u, {**diag, 'mode': MODE_CODE[mode], 'energy': energy, 'boost': 0.0,
+                       'brake': 0.0}
+        self._act_law(x, False)             # the law stays reset, ready for the hand-over
+        dt = 1.0 / self.config.rate_hz
+        if mode == CATCH:
+            u, diag = self.catcher.step(xs, dt)
+            diag = {**diag, 'boost': 0.0, 'brake': 0.0}
+        elif mode == SWING_UP:
+            if modes.changed:
+                self.swing.reset()
+            u, diag = self.swing.step(xs, dt)
+        else:
+            return 0.0, {**ZERO_DIAG, 'mode': MODE_CODE[mode], 'energy': energy,
+                         'boost': 0.0, 'brake': 0.0}
+        # The observer predicts with the effort last applied: the swing-up's or the catch's.
+        self._u = u
+        return u, {**diag, 'mode': MODE_CODE[mode], 'energy': energy}
+
+    def _act_law(self, x: tuple[float, float, float, float], engaged: bool
+                 ) -> tuple[float, dict[str, float]]:
+        """The params file's law (with its remedies) when engaged, else 0 and a reset."""
         if not engaged:
             if self._engaged:
                 self.law.reset()

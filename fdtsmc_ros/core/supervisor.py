@@ -3,7 +3,9 @@
 Pure logic with explicit time, shared by the controller node and tests. The rig's pole is
 raised by hand, so the law engages only inside a narrow window around upright and lets go
 outside a wider one; past the cart's track limits or with stale joint states the effort is
-zero and the state says why.
+zero and the state says why. With swing-up on (``SafetyConfig.swing_up``) the pole may hang:
+the angle windows are skipped and the swing-up's mode logic (core.swing_up_modes) decides
+which law acts, so ENGAGED then means only "sensing fresh, cart inside the track".
 """
 from __future__ import annotations
 
@@ -25,6 +27,7 @@ class SafetyConfig:
     disengage_angle: float = 1.2
     track_limit: float = 5.0
     stale_timeout: float = 0.02
+    swing_up: bool = False      # the mode logic gates the pole angle, not these windows
 
     def __post_init__(self) -> None:
         for name in ('engage_angle', 'disengage_angle', 'track_limit', 'stale_timeout'):
@@ -60,6 +63,11 @@ class Supervisor:
         if abs(cart) > c.track_limit:
             return self._set(TRACK_LIMIT, f'cart at {cart:+.3f} m, past the track limit '
                                           f'+-{c.track_limit:.3f} m')
+        if c.swing_up:
+            if self.state != ENGAGED:
+                self._set(ENGAGED, 'sensing fresh, cart inside the track; swing-up on: the '
+                                   'mode logic gates the pole angle')
+            return ENGAGED
         if self.state == ENGAGED:
             if abs(angle) > c.disengage_angle:
                 return self._set(IDLE, f'pole at {angle:+.3f} rad left the disengage window '

@@ -1,8 +1,8 @@
 """The swing-up's parameters: one table (``SWING_UP_PARAMS``) in the style of CONTROLLER_PARAMS.
 
-Every entry is a ``core.config.Param`` whose name starts with ``swing_up``, so the table can
-be appended to CONTROLLER_PARAMS as it stands and each entry becomes a declared, live-tunable
-node parameter. ``swing_up_config(values)`` turns a flat dict (any subset; the rest default)
+Every entry is a ``core.config.Param`` whose name starts with ``swing_up``; core.config
+appends the table to CONTROLLER_PARAMS, so each entry is a declared, live-tunable node
+parameter. ``swing_up_config(values)`` turns a flat dict (any subset; the rest default)
 into a checked ``SwingUpConfig`` and raises ParameterError on the first broken rule, the
 same way ``controller_config`` does, so a params file and a live change are refused alike.
 ``track_limit`` and ``u_max`` are the controller's own (the bridge's track and the law's
@@ -13,7 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from fdtsmc_ros.core.config import Param
+from fdtsmc_ros.core.param_table import Param
 from fdtsmc_ros.core.params import NON_NEGATIVE, POSITIVE, ParameterError, Rule
 
 PI = 3.141592653589793

@@ -2,10 +2,11 @@
 
 Each drawn rig (core.family: friction, transport delay, lag, model error, encoder zeros) starts
 with the pole hanging at rest and the cart in the middle. The controller is the one the node
-runs: ControlCore built from the params file (config/rig.yaml by default) behind
-``SwingUpCore``, fed whole encoder counts with the pole angle wrapped to [-pi, pi) the way the
-bridge publishes it, at the params file's rate; the supervisor checks sensing and the track
-limit but not the pole angle (what it does with swing-up on). The force passes through the
+runs: ControlCore built from the params file (config/rig.yaml by default) with
+``swing_up: true``, fed whole encoder counts with the pole angle wrapped to [-pi, pi) the way
+the bridge publishes it, at the params file's rate, each tick's time the sample's stamp (as
+the node passes it); the supervisor checks sensing and the track limit but not the pole
+angle (what it does with swing-up on). The force passes through the
 rig's actuator (delay, lag) and is integrated with the package's RK4 at 1 ms.
 
 The swing-up goal: caught within ``CATCH_BY`` s, the cart never beyond ``CART_GOAL``, no
@@ -31,10 +32,10 @@ from fdtsmc_ros.core.control_core import ControlCore
 from fdtsmc_ros.core.encoder import wrap_angle
 from fdtsmc_ros.core.family import RigCase, load_family, realistic_rig
 from fdtsmc_ros.core.integrate import rk4_scalar
-from fdtsmc_ros.core.supervisor import ENGAGED, SafetyConfig, Supervisor
-from fdtsmc_ros.core.swing_up_core import SwingUpCore
+from fdtsmc_ros.core.params import ParameterError
+from fdtsmc_ros.core.supervisor import ENGAGED, Supervisor
 from fdtsmc_ros.core.swing_up_modes import BALANCE, CATCH, MODE_CODE, MODES, SWING_UP
-from fdtsmc_ros.core.swing_up_params import SWING_UP_NAMES, SwingUpConfig, swing_up_config
+from fdtsmc_ros.core.swing_up_params import SWING_UP_NAMES, SwingUpConfig
 
 DURATION = 60.0
 WINDOW = 30.0
@@ -44,15 +45,14 @@ POLE_COUNTS = 2.0
 CART_TIGHT = 0.03
 TV_GOAL = 50.0
 PHYSICS_DT = 1e-3
-ANGLE_FREE = 4.0   # rad, beyond pi: the supervisor's angle windows never bite
 
 
 def controller_from(params: str | Path | None, overrides: dict[str, Any] | None = None
                     ) -> tuple[ControllerConfig, SwingUpConfig, dict]:
     """(controller config, swing-up config, flat values) from a params file plus overrides.
 
-    swing_up* names go to the swing-up (on unless the file says otherwise), the rest to the
-    controller.
+    Swing-up is on unless the file or the overrides say otherwise; the swing-up config is
+    also the controller config's ``swing_up``.
     """
     import yaml
 
@@ -62,11 +62,13 @@ def controller_from(params: str | Path | None, overrides: dict[str, Any] | None 
     path = Path(params) if params is not None else config_file('rig')
     data = yaml.safe_load(path.read_text(encoding='utf-8')) or {}
     section = dict((data.get('fdtsmc_controller') or {}).get('ros__parameters') or {})
+    section.setdefault('swing_up', True)
     section.update(overrides or {})
-    ctrl = make_config({k: v for k, v in section.items() if k in PARAM_NAMES})
-    su = {k: v for k, v in section.items() if k.startswith('swing_up')}
-    su.setdefault('swing_up', True)
-    return ctrl, swing_up_config(su, ctrl.safety.track_limit), section
+    unknown = sorted(k for k in section if k not in PARAM_NAMES)
+    if unknown:
+        raise ParameterError(unknown[0], 'a controller parameter', section[unknown[0]])
+    ctrl = make_config(section)
+    return ctrl, ctrl.swing_up, section
 
 
 def hanging_x0(case: RigCase) -> tuple[float, float, float, float]:
@@ -81,10 +83,9 @@ def run_case(case: RigCase, ctrl: ControllerConfig, su: SwingUpConfig,
     plant, act = case.plant, case.actuator()
     enc_pole, enc_cart = case.encoders(ctrl.pole_encoder.cpr, ctrl.cart_encoder.cpr,
                                        ctrl.cart_encoder.scale)
-    core = SwingUpCore(ControlCore(ctrl), su)
-    sup = Supervisor(SafetyConfig(engage_angle=ANGLE_FREE, disengage_angle=ANGLE_FREE,
-                                  track_limit=ctrl.safety.track_limit,
-                                  stale_timeout=ctrl.safety.stale_timeout))
+    cfg = replace(ctrl, swing_up=su, safety=replace(ctrl.safety, swing_up=su.enabled))
+    core = ControlCore(cfg)
+    sup = Supervisor(cfg.safety)
     period = 1.0 / ctrl.rate_hz
     sub = max(1, round(period / PHYSICS_DT))
     h = period / sub
@@ -100,7 +101,7 @@ def run_case(case: RigCase, ctrl: ControllerConfig, su: SwingUpConfig,
         p3 = enc_cart.measure(x[2])
         meas = core.measure(stamp, p1, p3)
         engaged = sup.update(stamp, stamp, meas[0], meas[2]) == ENGAGED
-        u, diag = core.act(stamp, meas, engaged, armed=True)
+        u, diag = core.act(meas, engaged, stamp, armed=True)
         boost[k], brake[k] = diag.get('boost', 0.0), diag.get('brake', 0.0)
         ts[k], xs[k], ms[k], us[k], modes[k] = t, x, meas, u, MODE_CODE[core.mode]
         for j in range(sub):
@@ -307,7 +308,6 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     import yaml
 
-    from fdtsmc_ros.core.params import ParameterError
     try:
         overrides = {}
         for item in args.set:

@@ -1,0 +1,18 @@
+"""One entry of a node's parameter table (name, default, description, fixed range).
+
+Its own module so that the controller's table (core.config) and the swing-up's
+(core.swing_up_params) share it without importing each other.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+
+@dataclass(frozen=True)
+class Param:
+    name: str
+    default: Any
+    description: str
+    low: float | None = None
+    high: float | None = None
