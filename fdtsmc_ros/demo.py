@@ -9,6 +9,13 @@ the pole starting inside the engage window; ``--paper`` the paper's printed case
 the sim's ground truth, prints a progress line, then a summary that names the case and
 says whether its goal was met (the rig case: tight over the last seconds), and leaves the
 bag, the params file that ran and a PNG plot behind.
+
+``--swing-up`` (docs/swing_up.md): the rig case from hanging. The sim starts with the pole
+hanging at rest (as the swing-up study starts it), the controller with ``swing_up: true``;
+once the controller runs, this process arms it (``/fdtsmc_controller/swing_up_start``). The
+progress line shows the mode and the pole's energy, the summary the time to upright (first
+catch minus first push), the swings, the peak cart excursion, the fall-backs and the
+balance after the hand-over, judged by the swing-up goal.
 """
 from __future__ import annotations
 
@@ -23,6 +30,7 @@ import numpy as np
 
 from fdtsmc_ros.core.joints import STATUS_FIELDS
 from fdtsmc_ros.core.metrics import RIG_GOAL, settle_time
+from fdtsmc_ros.core.swing_up_modes import BALANCE, CATCH, MODE_CODE, MODES, SWING_UP
 from fdtsmc_ros.demo_cases import (
     PAPER_POLE_RAD,
     PAPER_WINDOW_S,
@@ -36,10 +44,20 @@ from fdtsmc_ros.demo_cases import (
 from fdtsmc_ros.procs import raise_priority, start_node
 
 F = {name: i for i, name in enumerate(STATUS_FIELDS)}
+#: The swing-up goal (issue and docs/swing_up.md): caught within this of the first push, s ...
+SWING_UP_CATCH_BY_S = 10.0
+#: ... and the cart never beyond this, m.
+SWING_UP_CART_M = 0.30
+SWING_UP_DURATION_S = 30.0
+SERVICE_START = '/fdtsmc_controller/swing_up_start'
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument('--duration', type=float, default=20.0, help='seconds of closed loop (20)')
+    p.add_argument('--duration', type=float, default=None,
+                   help=f'seconds of closed loop (20; {SWING_UP_DURATION_S:g} with --swing-up)')
+    p.add_argument('--swing-up', action='store_true',
+                   help='the rig case from the pole hanging at rest: the controller swings it '
+                        'up, catches it and hands over to the rig law (docs/swing_up.md)')
     which = p.add_mutually_exclusive_group()
     which.add_argument('--paper', action='store_true',
                        help="the paper's printed case (config/cartpole_sim.yaml: FDTSMC12 on "
@@ -57,7 +75,30 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--no-record', action='store_true', help='do not start the recorder')
 
 
+def swing_up_case(which: str, out: Path) -> DemoCase:
+    """The rig case from hanging, swing_up: true; its params file written into ``out``."""
+    import yaml
+
+    from fdtsmc_ros.demo_cases import _case, describe_controller, rig_params
+    from fdtsmc_ros.paper.swing_up_study import hanging_x0
+    params = rig_params(which)
+    rig = _case(which)
+    params['cartpole_sim']['ros__parameters']['x0'] = [float(v) for v in hanging_x0(rig)]
+    controller = params['fdtsmc_controller']['ros__parameters']
+    controller['swing_up'] = True
+    path = out / f'demo_swing_up_{which}.yaml'
+    header = (f"# fdtsmc demo --swing-up: config/rig.yaml's controller with swing_up: true on "
+              f'the {which} sim plant (core.family), the pole hanging at rest.\n')
+    path.write_text(header + yaml.safe_dump(params, sort_keys=False), encoding='utf-8')
+    title = (f'swing-up: the shipped rig defaults (config/rig.yaml: '
+             f'{describe_controller(controller)}) with swing_up: true, from hanging, on the '
+             f'{rig.describe()}')
+    return DemoCase('swing-up', title, path, 'swing_up', int(controller.get('pole_cpr', 500)))
+
+
 def choose_case(args: argparse.Namespace, out: Path) -> DemoCase:
+    if getattr(args, 'swing_up', False):
+        return swing_up_case(args.rig, out)
     if args.params:
         return params_case(Path(args.params))
     if args.paper:
@@ -66,6 +107,12 @@ def choose_case(args: argparse.Namespace, out: Path) -> DemoCase:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.duration is None:
+        args.duration = SWING_UP_DURATION_S if args.swing_up else 20.0
+    if args.swing_up and (args.paper or args.params):
+        print('error: --swing-up runs the rig case (config/rig.yaml on the --rig plant); not '
+              'with --paper or --params', file=sys.stderr)
+        return 2
     if args.duration <= 0:
         print('error: --duration must be > 0', file=sys.stderr)
         return 2
@@ -109,7 +156,7 @@ def run(args: argparse.Namespace) -> int:
         print(f'demo: {case.title}', flush=True)
         print(f'demo: sim, controller{"" if args.no_record else ", recorder"} started '
               f'({case.params}); logs in {out}', flush=True)
-        code = _watch(monitor, children, args.duration)
+        code = _watch(monitor, children, args.duration, case.goal == 'swing_up')
     except KeyboardInterrupt:
         print('\ninterrupted: stopping the nodes', file=sys.stderr)
         code = 130
@@ -148,8 +195,38 @@ def _wait_for_listener(monitor, children, timeout: float) -> None:
         rclpy.spin_once(monitor, timeout_sec=0.05)
 
 
-def _watch(monitor, children, duration: float) -> int:
+def _start_swing_up(monitor, children, timeout: float = 30.0) -> str | None:
+    """Arm the controller's swing-up (asking again if Fast DDS drops the reply); None if not."""
     import rclpy
+    from std_srvs.srv import Trigger
+    client = monitor.create_client(Trigger, SERVICE_START)
+    end = time.monotonic() + timeout
+    while time.monotonic() < end and all(c.alive() for c in children):
+        if not client.wait_for_service(timeout_sec=0.1):
+            continue
+        future = client.call_async(Trigger.Request())
+        resend = time.monotonic() + 4.0
+        while not future.done() and time.monotonic() < min(resend, end):
+            rclpy.spin_once(monitor, timeout_sec=0.05)
+        if future.done():
+            res = future.result()
+            return res.message if res.success else None
+    return None
+
+
+def _mode_name(code: float) -> str:
+    return MODES[int(code)] if code == code and 0 <= code < len(MODES) else '-'
+
+
+def _watch(monitor, children, duration: float, swing_up: bool = False) -> int:
+    import rclpy
+    if swing_up:
+        said = _start_swing_up(monitor, children)
+        if said is None:
+            print(f'error: {SERVICE_START} did not arm the swing-up; see the logs',
+                  file=sys.stderr)
+            return 1
+        print(f'demo: {said}', flush=True)
     start = None
     deadline_boot = time.monotonic() + 30.0
     last_print = 0.0
@@ -176,6 +253,9 @@ def _watch(monitor, children, duration: float) -> int:
             s = monitor.status[-1]
             x = monitor.truth[-1]
             state = 'engaged' if s[F['engaged']] else 'idle'
+            if swing_up:
+                state = f"{_mode_name(s[F['mode']])} e {s[F['energy']]:+.2f}"
+                x = (x[0], math.remainder(x[1], 2.0 * math.pi))
             print(f'\r t {t:5.1f}/{duration:g} s  pole {x[1]:+.3f} rad  cart {x[0]:+.3f} m  '
                   f'u {s[F["u"]]:+7.2f} N  [{state}]   ', end='', flush=True)
         if t >= duration:
@@ -190,6 +270,9 @@ def summarise(monitor, case: DemoCase) -> dict:
     if truth.size:      # from the sim's release: the held x0 before it is no part of the run
         moved = np.flatnonzero(np.any(truth[:, 1:] != truth[0, 1:], axis=1))
         truth = truth[max(0, moved[0] - 1):] if moved.size else truth
+    if truth.size and case.goal == 'swing_up':
+        truth = truth.copy()          # the sim's true angle is continuous: upright is 2 pi k
+        truth[:, 2] = np.remainder(truth[:, 2] + math.pi, 2.0 * math.pi) - math.pi
     out = {'case': case.name, 'samples': len(status)}
     if truth.size:
         t = truth[:, 0] - truth[0, 0]
@@ -218,10 +301,54 @@ def summarise(monitor, case: DemoCase) -> dict:
         out['period_err_p99_us'] = float(np.percentile(err, 99))
         out['period_err_max_us'] = float(err.max())
     out['compute_p50_us'] = float(np.median(status[:, F['compute_s']]) * 1e6)
-    if case.goal == 'tight':
+    if case.goal == 'swing_up':
+        out.update(swing_up_figures(status, truth, bool(out.get('tight'))))
+        out['goal_met'] = bool(out.get('swing_up_goal'))
+    elif case.goal == 'tight':
         out['goal_met'] = bool(out.get('tight'))
     else:
         out['goal_met'] = out.get('upright_pole_max_rad', math.inf) < PAPER_POLE_RAD
+    return out
+
+
+def swing_up_figures(status: np.ndarray, truth: np.ndarray, tight: bool) -> dict:
+    """The swing-up's figures from the status rows' modes and the sim's true state.
+
+    Times on the sample clock (the status rows' sample stamps, the truth's stamps): time to
+    upright is the first catch minus the first push; swings count two reversals of the true
+    pole's rate while the swing-up acts; fall-backs are changes from catch or balance back to
+    swing-up; the balance figures (``_tight``) are taken after the hand-over only.
+    """
+    mode = status[:, F['mode']]
+    t = status[:, F['sample_stamp']]
+    code = MODE_CODE
+    out: dict = {}
+    push = np.flatnonzero(mode == code[SWING_UP])
+    catch = np.flatnonzero((mode == code[CATCH]) | (mode == code[BALANCE]))
+    handover = np.flatnonzero(mode == code[BALANCE])
+    out['first_push_s'] = float(t[push[0]] - truth[0, 0]) if push.size and truth.size else None
+    if push.size and catch.size:
+        out['time_to_upright_s'] = float(t[catch[0]] - t[push[0]])
+    out['handover_s'] = (float(t[handover[0]] - truth[0, 0]) if handover.size and truth.size
+                         else None)
+    prev, new = mode[:-1], mode[1:]
+    out['fall_backs'] = int(np.sum(((prev == code[CATCH]) | (prev == code[BALANCE]))
+                                   & (new == code[SWING_UP])))
+    out['catches'] = int(np.sum((prev != code[CATCH]) & (new == code[CATCH])))
+    out['final_mode'] = _mode_name(mode[-1]) if mode.size else '-'
+    if truth.size:
+        out['peak_cart_m'] = float(np.max(np.abs(truth[:, 1])))
+        if push.size:
+            last = t[catch[0]] if catch.size else truth[-1, 0]
+            swing = truth[(truth[:, 0] >= t[push[0]]) & (truth[:, 0] <= last)]
+            rate = np.diff(np.unwrap(swing[:, 2]))
+            rate = rate[np.abs(rate) > 1e-9]
+            out['swings'] = float(np.sum(np.diff(np.sign(rate)) != 0)) / 2.0
+    caught = out.get('time_to_upright_s') is not None and \
+        out['time_to_upright_s'] <= SWING_UP_CATCH_BY_S
+    out['swing_up_goal'] = bool(caught and out['fall_backs'] == 0
+                                and out.get('peak_cart_m', math.inf) <= SWING_UP_CART_M
+                                and out['final_mode'] == BALANCE and tight)
     return out
 
 
@@ -232,6 +359,13 @@ def _tight(monitor, truth: np.ndarray, case: DemoCase) -> dict:
     """
     t_end = truth[-1, 0]
     window = min(RIG_GOAL['window_s'], 0.5 * (t_end - truth[0, 0]))
+    if case.goal == 'swing_up':
+        # After the hand-over only: the balance the swing-up delivers, not the swinging.
+        status = np.array(monitor.status)
+        mode = status[:, F['mode']]
+        balance = np.flatnonzero(mode == MODE_CODE[BALANCE])
+        since = t_end - status[balance[0], F['sample_stamp']] if balance.size else 0.0
+        window = max(0.0, min(window, since))
     tail = truth[truth[:, 0] >= t_end - window]
     efforts = np.array(monitor.efforts) if monitor.efforts else np.zeros((0, 2))
     recent = efforts[efforts[:, 0] >= efforts[-1, 0] - window, 1] if len(efforts) else efforts
@@ -261,14 +395,25 @@ def summary_text(s: dict, case: DemoCase) -> str:
     upright = (f"  pole within {PAPER_POLE_RAD:g} rad over the last "
                f"{f('upright_window_s', '{:.0f} s')}: {f('upright_pole_max_rad', '{:.4f} rad')}"
                f": {yes(s.get('upright_pole_max_rad', math.inf) < PAPER_POLE_RAD)}")
-    lines = [f'summary, case {case.title}',
+    swing = []
+    if case.goal == 'swing_up':
+        swing = [f"  time to upright (first push to catch): {f('time_to_upright_s', '{:.2f} s')}"
+                 f" (first push at {f('first_push_s', '{:.2f} s')}, hand-over to the law at "
+                 f"{f('handover_s', '{:.2f} s')}), swings {f('swings', '{:.1f}')}, catches "
+                 f"{f('catches', '{:d}')}, fall-backs {f('fall_backs', '{:d}')}, final mode "
+                 f"{s.get('final_mode', '-')}",
+                 f"  peak |cart|: {f('peak_cart_m', '{:.3f} m')} (goal <= "
+                 f"{SWING_UP_CART_M:g} m); caught within {SWING_UP_CATCH_BY_S:g} s: "
+                 f"{yes((s.get('time_to_upright_s') or math.inf) <= SWING_UP_CATCH_BY_S)}",
+                 '  balance after the hand-over:']
+    lines = [f'summary, case {case.title}', *swing,
              '  (status and effort as received here; timing from the controller)',
              f"  settling time (|x1|, |x3| <= 0.02 to the end): {f('settle_time_s', '{:.2f} s')}",
              f"  last 5 s: |pole| <= {f('last5s_pole_max_rad', '{:.4f} rad')}, "
              f"|cart| <= {f('last5s_cart_max_m', '{:.3f} m')}",
              f"  peak |u|: {f('peak_effort_N', '{:.2f} N')}, "
              f"sum |du|/s: {f('effort_tv_per_s', '{:.1f} N/s')}",
-             goal if case.goal == 'tight' else upright,
+             goal if case.goal in ('tight', 'swing_up') else upright,
              f"  loop: {f('loop_rate_hz', '{:.1f} Hz')}, period error p50 "
              f"{f('period_err_p50_us', '{:.0f} us')}, p99 {f('period_err_p99_us', '{:.0f} us')},"
              f" max {f('period_err_max_us', '{:.0f} us')}; compute p50 "
@@ -283,6 +428,8 @@ def plot_run(monitor, path: Path, case: DemoCase) -> None:
     import matplotlib.pyplot as plt
     status = np.array(monitor.status)
     truth = np.array(monitor.truth_t_x)
+    if truth.size and case.goal == 'swing_up':
+        truth[:, 2] = np.remainder(truth[:, 2] + math.pi, 2.0 * math.pi) - math.pi
     t0 = truth[0, 0] if truth.size else status[0, F['stamp']]
     fig, ax = plt.subplots(4, 1, figsize=(9, 9), sharex=True)
     if truth.size:

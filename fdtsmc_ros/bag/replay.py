@@ -2,7 +2,9 @@
 
 For each recorded ``/fdtsmc_controller/status`` row, in order, the ``/joint_states`` sample
 with that row's ``sample_stamp`` is looked up and fed to :class:`ControlCore` exactly as the
-node does (``measure`` then ``act`` with the recorded engaged flag), so the same parameters
+node does (``measure`` then ``act`` with the recorded engaged flag, and with swing-up on the
+operator's arming read from the recorded mode: the mode logic is disarmed exactly when the
+gate was shut; the tick's time is the sample's stamp, in the node as here), so the same parameters
 reproduce the recorded effort bit for bit and changed gains show what they would have done
 on the same data. Rows before the first sample present in the bag (the recorder joined
 late) are skipped; later rows whose sample is missing are counted, since they make the
@@ -26,7 +28,7 @@ from fdtsmc_ros.bag.errors import BagError, MissingTopicError, UnsupportedEncodi
 from fdtsmc_ros.bag.reader import BagReader, Problem
 from fdtsmc_ros.core.config import DEFAULTS, PARAM_NAMES, ControllerConfig, controller_config
 from fdtsmc_ros.core.control_core import ControlCore
-from fdtsmc_ros.core.joints import STATE_JOINTS, STATUS_FIELDS
+from fdtsmc_ros.core.joints import STATE_JOINTS, STATUS_FIELDS, STATUS_FIELDS_BEFORE_SWING_UP
 from fdtsmc_ros.core.params import ParameterError
 
 JOINT_STATES = '/joint_states'
@@ -35,6 +37,8 @@ EFFORT = '/effort_controller/commands'
 JOINT_STATE_TYPE = 'sensor_msgs/msg/JointState'
 ARRAY_TYPE = 'std_msgs/msg/Float64MultiArray'
 F = {name: i for i, name in enumerate(STATUS_FIELDS)}
+ROW_SIZES = (len(STATUS_FIELDS), len(STATUS_FIELDS_BEFORE_SWING_UP))
+DISARMED_CODE = 0.0     # core.swing_up_modes.MODE_CODE['disarmed']
 
 
 # --------------------------------------------------------------------------- CDR
@@ -275,9 +279,10 @@ def replay(path: str | os.PathLike[str], config: ControllerConfig) -> ReplayResu
                                          float(js.position[index[2]]))
                 elif message.topic == STATUS:
                     row = decode_float64_array(message.data)
-                    if row.size != len(STATUS_FIELDS):
+                    if row.size not in ROW_SIZES:
                         raise CdrError(f'status row has {row.size} values, expected '
-                                       f'{len(STATUS_FIELDS)} ({",".join(STATUS_FIELDS)})')
+                                       f'{len(STATUS_FIELDS)} ({",".join(STATUS_FIELDS)}) or '
+                                       f'the {ROW_SIZES[1]} recorded before swing-up')
                     rows.append(row)
                 else:
                     efforts += 1
@@ -306,7 +311,9 @@ def replay(path: str | os.PathLike[str], config: ControllerConfig) -> ReplayResu
                 continue
             started = True
             x = core.measure(stamp, sample[0], sample[1])
-        u, _diag = core.act(x, flag)
+        # Armed unless the recorded mode says the swing-up's gate was shut (disarmed).
+        armed = not (row.size > F['mode'] and row[F['mode']] == DISARMED_CODE)
+        u, _diag = core.act(x, flag, None, armed)
         t.append(row[F['stamp']])
         rec_u.append(row[F['u']])
         new_u.append(u)

@@ -8,6 +8,11 @@ callbacks in a second thread) or ``rclpy`` (create_timer, for comparison). No ex
 spins the sensor subscription: the loop takes samples itself. Every live parameter change
 goes through core.config.controller_config, so a refused value changes nothing and an
 accepted one is swapped in at the start of a tick. docs/controller.md has the reference.
+
+With ``swing_up: true`` (docs/swing_up.md) the controller stands a hanging pole up: nothing
+is pushed until ``~/swing_up_start`` (std_srvs/Trigger) arms it, ``~/swing_up_stop`` takes
+that back; each mode change is logged, the status carries ``mode`` and ``energy`` and
+/diagnostics the mode logic's state.
 """
 from __future__ import annotations
 
@@ -24,12 +29,14 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from std_srvs.srv import Trigger
 
 from fdtsmc_ros.core.config import CONTROLLER_PARAMS, PARAM_NAMES, controller_config
 from fdtsmc_ros.core.control_core import ZERO_DIAG, ControlCore
 from fdtsmc_ros.core.joints import STATE_JOINTS, STATUS_FIELDS
 from fdtsmc_ros.core.params import ParameterError
 from fdtsmc_ros.core.supervisor import ENGAGED, STALE, Supervisor
+from fdtsmc_ros.core.swing_up_modes import BALANCE
 from fdtsmc_ros.core.timing import FixedRateLoop, PeriodStats
 from fdtsmc_ros.nodes.common import (
     DIAGNOSTICS_TOPIC,
@@ -105,6 +112,8 @@ class ControllerNode(Node):
         self._fresh = None        # the last sample measure() accepted (same layout)
         self._pending = None      # a validated configuration for the loop to swap in
         self.faults = 0           # ticks whose computation failed (zero effort each)
+        self.armed = False        # swing-up: the operator's ~/swing_up_start (default off)
+        self._events_logged = 0   # swing-up mode changes logged so far (core.modes.events)
         self._index = None        # cached (raw names, i1, i3, name count)
         self._last_tick = None
         self._compute = 0.0
@@ -132,6 +141,8 @@ class ControllerNode(Node):
         self._say = hot_logger(self, 'control tick')
         self.failed: str | None = None
         self.create_timer(1.0, self._publish_diagnostics)
+        self.create_service(Trigger, '~/swing_up_start', self._on_swing_up_start)
+        self.create_service(Trigger, '~/swing_up_stop', self._on_swing_up_stop)
         if self.config.rt_priority:
             self._realtime(self.config.rt_priority)
         if self.config.timer == 'rclpy':
@@ -148,7 +159,9 @@ class ControllerNode(Node):
         self.get_logger().info(
             f'{c.law_name} on {c.system} at {c.rate_hz:g} Hz ({c.timer} timer), estimator '
             f'{c.estimator}, engage within +-{c.safety.engage_angle:g} rad, '
-            f'u_max {c.gains.u_max:g}')
+            f'u_max {c.gains.u_max:g}'
+            + (f'; swing-up on (track +-{c.swing_up.track_limit:g} m): nothing pushed until '
+               '~/swing_up_start' if c.swing_up.enabled else ''))
 
     # --- parameters -------------------------------------------------------------------
     def _values(self, overrides: dict | None = None) -> dict:
@@ -201,6 +214,35 @@ class ControllerNode(Node):
         self.supervisor.config = new.safety
         if new.rate_hz != old.rate_hz:
             self.loop.set_rate(new.rate_hz)
+
+    # --- swing-up arming ------------------------------------------------------------------
+    def _on_swing_up_start(self, request: Trigger.Request, response: Trigger.Response):
+        """Arm the swing-up: from here the mode logic may push (after the pole hangs still)."""
+        if not self.config.swing_up.enabled:
+            response.success, response.message = False, 'swing_up is false: nothing to start'
+            return response
+        self.armed = True
+        response.success = True
+        response.message = ('swing-up armed: it pushes once the pole has hung still '
+                            f'(mode {self.core.mode})')
+        self.get_logger().info(response.message)
+        return response
+
+    def _on_swing_up_stop(self, request: Trigger.Request, response: Trigger.Response):
+        """Disarm: zero effort from the next tick (the mode logic goes to disarmed)."""
+        was, self.armed = self.armed, False
+        response.success = True
+        response.message = 'swing-up disarmed: zero effort' if was else 'swing-up was not armed'
+        self.get_logger().info(response.message)
+        return response
+
+    def _log_mode_changes(self) -> None:
+        modes = self.core.modes
+        if modes is None or len(modes.events) == self._events_logged:
+            return
+        for e in modes.events[self._events_logged:]:
+            self._say(f'mode {e.old} -> {e.new}: {e.reason}')
+        self._events_logged = len(modes.events)
 
     # --- sensing ------------------------------------------------------------------------
     def _on_joint_state(self, raw: bytes, received: float) -> None:
@@ -257,7 +299,9 @@ class ControllerNode(Node):
         sample = self._sample
         try:
             x, state, sample_stamp, age = self._sense(now, sample)
-            u, d = self.core.act(x, state == ENGAGED)
+            # Swing-up: the tick's time is the stamp of the sample taken (act's default),
+            # so a replay of the bag runs the mode logic on the same clock.
+            u, d = self.core.act(x, state == ENGAGED, None, self.armed)
         except (ArithmeticError, ValueError) as exc:
             # A computation the core could not do (an estimator or observer fed something
             # it cannot take): zero effort now, a fresh core, and say so; never a dead loop.
@@ -271,13 +315,15 @@ class ControllerNode(Node):
         if state != self._last_state:
             self._say(f'state {self._last_state} -> {state}: {self.supervisor.reason}')
             self._last_state = state
+        self._log_mode_changes()
         self.effort_pub.publish(self._effort_cdr(u))
         compute = time.perf_counter() - t0
         self._compute = compute
         stamp = time.time()      # the ROS clock: use_sim_time is refused on this node
         self.status_pub.publish(self._status_cdr(
             stamp, sample_stamp, x[0], x[1], x[2], x[3], u, d['sigma1'], d['sigma2'], d['z'],
-            1.0 if state == ENGAGED else 0.0, period, compute, age))
+            1.0 if state == ENGAGED else 0.0, period, compute, age, d.get('mode', math.nan),
+            d.get('energy', math.nan)))
 
     def _sense(self, now: float, sample) -> tuple:
         """Measure a new sample (if any), then supervise: (x, state, sample stamp, age)."""
@@ -310,6 +356,7 @@ class ControllerNode(Node):
         core = ControlCore(self.config)
         core.rejected = self.core.rejected
         self.core = core
+        self._events_logged = 0       # a fresh core: its mode logic starts disarmed
         self.get_logger().warning('joint state stamps went back while stale; taking the '
                                   'stream up afresh', throttle_duration_sec=5.0)
         return core
@@ -328,6 +375,9 @@ class ControllerNode(Node):
         timing = self.loop.stats.summary(1.0 / c.rate_hz)
         state = self.supervisor.state
         level = DiagnosticStatus.OK if state == ENGAGED else DiagnosticStatus.WARN
+        modes = self.core.modes
+        if modes is not None and modes.mode != BALANCE:
+            level = DiagnosticStatus.WARN        # swinging up, catching or idle: not balancing
         values = {'state': state, 'reason': self.supervisor.reason, 'law': c.law_name,
                   'rate_hz': f'{c.rate_hz:g}',
                   'period_err_p50_us': f"{timing['p50_us']:.1f}",
@@ -337,10 +387,18 @@ class ControllerNode(Node):
                   'compute_us': f'{self._compute * 1e6:.1f}',
                   'tick_faults': str(self.faults),
                   **{f'rejected_{k}': str(v) for k, v in self.core.rejected.items()}}
+        if modes is not None:
+            values.update({'swing_up_mode': modes.mode, 'swing_up_reason': modes.reason,
+                           'swing_up_armed': str(self.armed).lower(),
+                           'swing_up_catches': str(modes.catches),
+                           'swing_up_falls': str(modes.falls),
+                           'swing_up_boost': f'{self.core.swing.boost:.3f}'})
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.status = [DiagnosticStatus(level=level, name=f'{NODE_NAME}: loop',
-                                       message=self.supervisor.reason, hardware_id='sim',
+                                       message=self.supervisor.reason if modes is None
+                                       else f'{self.supervisor.reason}; swing-up {modes.mode}',
+                                       hardware_id='sim',
                                        values=[KeyValue(key=k, value=v)
                                                for k, v in values.items()])]
         self.diag_pub.publish(msg)
