@@ -137,22 +137,44 @@ def run(args: argparse.Namespace) -> int:
     try:
         base = ['--params-file', str(case.params)]
         if not args.no_record:
-            children.append(start_node('recorder_node', base + ['-p', f'output:={bag}'], out))
+            # With swing-up the bag is meant to replay bit for bit, so the recorder must not
+            # drop a sample on a busy machine: it runs real-time too.
+            children.append(start_node('recorder_node', base + ['-p', f'output:={bag}'], out,
+                                       preexec=raise_priority if case.goal == 'swing_up'
+                                       else None))
         wait = 1 if args.no_record else 2  # controller (and recorder) on /joint_states
-        # The loop's processes real-time where permitted (SCHED_FIFO 10, else nice -10), as
-        # on the rig: on a busy machine a starved sim leaves 30 ms gaps in /joint_states,
-        # and the controller goes stale (25 ms at the rig defaults) and lets go.
-        children.append(start_node('sim_node', base + ['-p', f'wait_for_subscribers:={wait}'],
-                                   out, preexec=raise_priority))
-        # The controller last, once the recorder listens (it subscribes when it sees the
-        # sim's publisher): the sim then lets go at the first command. A controller started
-        # earlier acts on the held pose for as long as the recorder takes, and a law with
-        # integral action or an effort-fed observer winds up against the hold.
-        if not args.no_record:
+        if case.goal == 'swing_up' and not args.no_record:
+            # For a bag that replays bit for bit, the recorder must hold every sample the
+            # controller measures and every status row from its first on (the swing-up's
+            # unwrap, rates, observer and mode timers all start there). The recorder
+            # subscribes to a topic when it sees a publisher of it, so this process shows it
+            # /joint_states and the status first (publishers that never publish): its
+            # subscriptions then exist before the sim and the controller start, and match
+            # them as the controller's own do.
+            _announce_topics(monitor)
+            _wait_for_log(children[0], ('recording /joint_states',
+                                        'recording /fdtsmc_controller/status'), children,
+                          30.0)
+            children.append(start_node('sim_node', base + ['-p', f'wait_for_subscribers:={wait}'],
+                                       out, preexec=raise_priority))
             _wait_for_listener(monitor, children, 30.0)
-        # Real-time from the start, as fdtsmc hil starts it: its own rt_priority comes after
-        # rclpy.init, too late for the DDS threads that deliver its joint states.
-        children.append(start_node('controller_node', base, out, preexec=raise_priority))
+            children.append(start_node('controller_node', base, out, preexec=raise_priority))
+        else:
+            # The loop's processes real-time where permitted (SCHED_FIFO 10, else nice -10),
+            # as on the rig: on a busy machine a starved sim leaves 30 ms gaps in
+            # /joint_states, and the controller goes stale (25 ms at the rig defaults) and
+            # lets go.
+            children.append(start_node('sim_node', base + ['-p', f'wait_for_subscribers:={wait}'],
+                                       out, preexec=raise_priority))
+            # The controller last, once the recorder listens (it subscribes when it sees the
+            # sim's publisher): the sim then lets go at the first command. A controller
+            # started earlier acts on the held pose for as long as the recorder takes, and a
+            # law with integral action or an effort-fed observer winds up against the hold.
+            if not args.no_record:
+                _wait_for_listener(monitor, children, 30.0)
+            # Real-time from the start, as fdtsmc hil starts it: its own rt_priority comes
+            # after rclpy.init, too late for the DDS threads that deliver its joint states.
+            children.append(start_node('controller_node', base, out, preexec=raise_priority))
         print(f'demo: {case.title}', flush=True)
         print(f'demo: sim, controller{"" if args.no_record else ", recorder"} started '
               f'({case.params}); logs in {out}', flush=True)
@@ -181,6 +203,28 @@ def run(args: argparse.Namespace) -> int:
     if not args.no_record and (bag / 'metadata.yaml').exists():
         print(f'bag: {bag}  (fdtsmc bag info {bag})')
     return code
+
+
+def _announce_topics(monitor) -> None:
+    """Publishers (never used) of the sensor and status topics, for the recorder to see."""
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    from fdtsmc_ros.core.names import JOINT_STATES_TOPIC, STATUS_TOPIC
+    from fdtsmc_ros.nodes.common import sensor_qos
+    monitor.create_publisher(JointState, JOINT_STATES_TOPIC, sensor_qos())
+    monitor.create_publisher(Float64MultiArray, STATUS_TOPIC, sensor_qos())
+
+
+def _wait_for_log(child, texts: tuple[str, ...], children, timeout: float) -> None:
+    """Until every text is in the child's log (or a child dies, or timeout)."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end and all(c.alive() for c in children):
+        child.log.flush()
+        log = child.log_path.read_text()
+        if all(t in log for t in texts):
+            return
+        time.sleep(0.05)
 
 
 def _wait_for_listener(monitor, children, timeout: float) -> None:
@@ -220,13 +264,6 @@ def _mode_name(code: float) -> str:
 
 def _watch(monitor, children, duration: float, swing_up: bool = False) -> int:
     import rclpy
-    if swing_up:
-        said = _start_swing_up(monitor, children)
-        if said is None:
-            print(f'error: {SERVICE_START} did not arm the swing-up; see the logs',
-                  file=sys.stderr)
-            return 1
-        print(f'demo: {said}', flush=True)
     start = None
     deadline_boot = time.monotonic() + 30.0
     last_print = 0.0
@@ -242,6 +279,15 @@ def _watch(monitor, children, duration: float, swing_up: bool = False) -> int:
             # ground truth) until the controller and the recorder listen.
             if monitor.truth and monitor.truth[-1] != monitor.truth[0]:
                 start = now
+                if swing_up:
+                    # Armed only now: a swing-up armed against the held x0 would push a
+                    # plant that does not move.
+                    said = _start_swing_up(monitor, children)
+                    if said is None:
+                        print(f'error: {SERVICE_START} did not arm the swing-up; see the logs',
+                              file=sys.stderr)
+                        return 1
+                    print(f'demo: {said}', flush=True)
             elif now > deadline_boot:
                 print('error: the sim was not released from x0 after 30 s (no joint states, '
                       'or nothing listening); see the logs', file=sys.stderr)

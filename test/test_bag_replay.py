@@ -11,6 +11,7 @@ import subprocess
 import sys
 
 from mcap_ros2.reader import read_ros2_messages
+import numpy as np
 from rosbags.highlevel import AnyReader
 
 from fdtsmc_ros.bag.reader import BagReader
@@ -48,3 +49,44 @@ def test_fresh_sample_recording_reads_back_and_replays_bit_exact(tmp_path: Path)
     changed = replay(bag, make_config(values))
     assert changed.compared == same.compared
     assert changed.mismatches > 100 and changed.max_abs_diff > 0.1
+
+
+SWING_UP_BAG = ROOT / 'bags' / 'swing_up_sim'
+SWING_UP_PARAMS = ROOT / 'bags' / 'params' / 'swing_up_sim.yaml'
+
+
+def test_swing_up_sample_replays_bit_exact_through_every_mode() -> None:
+    """bags/swing_up_sim (fdtsmc demo --swing-up): from hanging to balanced, bit for bit."""
+    from fdtsmc_ros.bag.replay import STATUS, decode_float64_array
+    from fdtsmc_ros.core.joints import STATUS_FIELDS
+    values = load_params(SWING_UP_PARAMS)
+    assert values['swing_up'] is True
+    same = replay(SWING_UP_BAG, make_config(values))
+    assert same.identical, same.report()
+    assert same.compared > 2000 and same.missing_samples == 0
+    with BagReader(SWING_UP_BAG) as bag:
+        rows = [decode_float64_array(m.data) for m in bag.messages([STATUS])]
+    mode = [int(r[STATUS_FIELDS.index('mode')]) for r in rows]
+    # disarmed, wait_rest, swing_up, catch, balance: every mode's effort is replayed
+    assert sorted(set(mode)) == [0, 1, 2, 3, 4]
+    assert mode[-1] == 4
+    # A changed swing-up gain changes the swing, not the waiting before it.
+    values['swing_up_accel'] = 4.0
+    changed = replay(SWING_UP_BAG, make_config(values))
+    assert changed.mismatches > 100
+    first = int(np.flatnonzero(changed.recomputed != changed.recorded)[0])
+    assert mode[first] == 2 and changed.recorded[first] != 0.0
+    # Off, the law would act on the hanging pole's samples from the start: not the recording.
+    values.update(swing_up=False, swing_up_accel=6.0)
+    assert replay(SWING_UP_BAG, make_config(values)).mismatches > 100
+
+
+def test_rows_from_before_swing_up_still_replay() -> None:
+    """bags/cartpole_sim holds 14-field status rows (no mode, no energy): still bit-exact."""
+    from fdtsmc_ros.core.joints import STATUS_FIELDS_BEFORE_SWING_UP
+    bag = ROOT / 'bags' / 'cartpole_sim'
+    with BagReader(bag) as ours:
+        assert ours.topics['/fdtsmc_controller/status'].message_count > 100
+    result = replay(bag, make_config(load_params(ROOT / 'bags' / 'params' / 'cartpole_sim.yaml')))
+    assert result.identical, result.report()
+    assert len(STATUS_FIELDS_BEFORE_SWING_UP) == 14

@@ -101,3 +101,50 @@ def test_demo_help_and_bad_arguments() -> None:
     res = subprocess.run([sys.executable, '-m', 'fdtsmc_ros.cli', 'demo', '--paper',
                           '--rig', 'worst'], capture_output=True, text=True, timeout=60)
     assert res.returncode == 2 and 'not allowed with' in res.stderr
+
+
+def test_demo_swing_up_from_hanging_and_its_bag_replays_bit_exact(tmp_path: Path) -> None:
+    """``fdtsmc demo --swing-up``: hanging at rest -> swing-up -> catch -> balance, recorded.
+
+    A host stall longer than the stale timeout (25 ms) zeroes the effort and sends the
+    swing-up back to waiting for rest, as it should; and a catch that runs the cart into the
+    track limit (docs/swing_up.md: the lost catches; seen here in 1 of 8 demo runs on the
+    realistic rig, the pole entering the window at the catch rate limit) ends the run in
+    zero effort. Either is repeated once, with a warning naming it; a second failure fails.
+    """
+    import warnings
+
+    from fdtsmc_ros.bag.replay import load_params, make_config, replay
+    for attempt in range(2):
+        bag = tmp_path / f'bag{attempt}'
+        code, out = demo('--swing-up', '--duration', '12', '--bag', str(bag), '--out',
+                         str(tmp_path / f'out{attempt}'), timeout=200)
+        log = (tmp_path / f'out{attempt}' / 'controller_node.log').read_text()
+        why = [w for w in ('engaged -> stale', 'engaged -> track_limit') if w in log]
+        if code == 0 or attempt or not why:
+            break
+        warnings.warn(f'fdtsmc demo --swing-up repeated once: {why}', stacklevel=1)
+    assert 'summary, case swing-up: the shipped rig defaults' in out, out
+    assert 'with swing_up: true, from hanging, on the realistic rig' in out, out
+    assert 'swing-up armed' in out and '[wait_rest e -2.0' in out, out   # progress line
+    assert 'fall-backs 0, final mode balance' in out, out
+    assert 'caught within 10 s: yes' in out, out
+    assert 'goal of the swing-up case met: yes' in out, out
+    assert code == 0, out
+    upright = float(out.split('time to upright (first push to catch): ')[1].split(' s')[0])
+    assert 0.5 < upright < 10.0
+    for text in ('mode disarmed -> wait_rest', 'mode wait_rest -> swing_up',
+                 'mode swing_up -> catch', 'mode catch -> balance'):
+        assert text in log, log
+    counts, sensed, truth = read_bag(bag)
+    assert abs(abs(sensed[0]) - math.pi) < 0.05          # started hanging
+    assert max(abs(math.remainder(a, 2 * math.pi)) for a in truth[-2000:]) < 0.02  # up
+    params = tmp_path / f'out{attempt}' / 'demo_swing_up_realistic.yaml'
+    result = replay(bag, make_config(load_params(params)))
+    assert result.identical, result.report()
+
+
+def test_demo_swing_up_refuses_the_paper_case() -> None:
+    res = subprocess.run([sys.executable, '-m', 'fdtsmc_ros.cli', 'demo', '--swing-up',
+                          '--paper'], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2 and '--swing-up runs the rig case' in res.stderr, res.stderr

@@ -217,7 +217,9 @@ class ControlCore:
         if now is None:
             now = self._stamp if self._stamp is not None else 0.0
         xs = self.swing_state
-        mode = modes.update(now, xs, engaged and armed)
+        mode = modes.update(now, xs, engaged and armed,
+                            'not armed' if engaged else 'not engaged (stale sensing or the '
+                            'track limit: the supervisor)')
         energy = self.swing.energy(xs[0], xs[1])
         if mode == BALANCE:
             u, diag = self._act_law(x, True)

@@ -72,14 +72,16 @@ class SwingUpModes:
         """New settings take effect at the next update; the mode is kept."""
         self.config = config
 
-    def update(self, now: float, x: Sequence[float], armed: bool) -> str:
+    def update(self, now: float, x: Sequence[float], armed: bool,
+               why_not: str = 'not armed') -> str:
+        """The mode for this period; ``why_not`` says why when not armed (for the log)."""
         c = self.config
         x1, x2, x3 = x[0], x[1], x[2]
         self.changed = False
         mode = self.mode
         if not armed:
             if mode != DISARMED:
-                self._to(now, DISARMED, 'not armed: zero effort')
+                self._to(now, DISARMED, f'{why_not}: zero effort')
                 self._rest_since = self._inside_since = None
             return self.mode
         in_window = self.catchable(x)
