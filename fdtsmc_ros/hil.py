@@ -19,6 +19,13 @@ Faults (``--inject FAULT@T``, T in seconds after arming):
 - ``bus-off``: the drive goes deaf and silent; the bridge sees a silent drive, and the
   drive's own watchdog, no longer fed, puts it IDLE.
 
+``--swing-up`` (docs/swing_up.md): the emulated rig starts with the pole hanging (a little off
+straight down, as the swing-up study starts it), held by the hand until the drive is armed;
+the controller runs with ``swing_up: true``. Once the bridge is armed this process arms the
+swing-up (``/fdtsmc_controller/swing_up_start``), prints a progress line with the mode and
+the pole's energy, and the summary adds the time to upright, the swings, the peak cart, the
+fall-backs and the balance after the hand-over (``hil_analysis.swing_up``).
+
 The fault-to-IDLE time is measured on CLOCK_MONOTONIC, shared by all processes: from the
 fault (the emulator's event, or the kill) to the emulator's event of the motor axis
 entering IDLE. Run it inside a private network namespace (see the package README).
@@ -47,6 +54,7 @@ ROOT = Path(__file__).resolve().parent.parent
 RIG_PARAMS = {name: flag for flag, name, _ in RIG_FLAGS}
 #: Where the hand holds the pole for ``--rig ideal`` (the others: their case's start).
 IDEAL_START = 0.05
+SWING_UP_DURATION_S = 30.0
 
 
 def _config_path() -> Path:
@@ -81,18 +89,27 @@ def parse_rig_param(text: str) -> tuple[str, float]:
     return name, v
 
 
-def start_angle(rig: str) -> float:
-    """Where the hand holds the pole: the rig case's start (inside the engage window)."""
+def start_angle(rig: str, swing_up: bool = False) -> float:
+    """Where the hand holds the pole: the rig case's start (inside the engage window).
+
+    With swing-up: hanging, off straight down by a fifth of that (swing_up_study.hanging_x0).
+    """
     if rig == 'ideal':
-        return IDEAL_START
-    from fdtsmc_ros.core import family
-    case = family.realistic_rig() if rig == 'realistic' else family.worst_corner()
-    return float(case.x0[0])
+        angle = IDEAL_START
+    else:
+        from fdtsmc_ros.core import family
+        case = family.realistic_rig() if rig == 'realistic' else family.worst_corner()
+        angle = float(case.x0[0])
+    return math.pi + 0.2 * angle if swing_up else angle
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument('--duration', type=float, default=10.0,
-                        help='seconds to stay armed (default 10)')
+    parser.add_argument('--duration', type=float, default=None,
+                        help=f'seconds to stay armed (default 10; {SWING_UP_DURATION_S:g} with '
+                             '--swing-up)')
+    parser.add_argument('--swing-up', action='store_true',
+                        help='start with the pole hanging; the controller swings it up, catches '
+                             'it and hands over to the rig law (docs/swing_up.md)')
     parser.add_argument('--can-log', metavar='FILE', help='candump -L log of every frame')
     parser.add_argument('--bag', metavar='DIR', help='record a rosbag2 MCAP bag to DIR')
     parser.add_argument('--inject', type=parse_inject, metavar='FAULT@T',
@@ -148,7 +165,8 @@ class Hil:
 
     def emulator_command(self, channel: str) -> list[str]:
         a = self.args
-        angle = a.initial_angle if a.initial_angle is not None else start_angle(a.rig)
+        angle = (a.initial_angle if a.initial_angle is not None
+                 else start_angle(a.rig, getattr(a, 'swing_up', False)))
         cmd = self._python(
             '-m', 'fdtsmc_ros.can.emulator', '--interface', a.interface, '--channel', channel,
             '--watchdog-timeout', str(a.drive_watchdog), '--initial-angle', str(angle),
@@ -211,8 +229,9 @@ class Hil:
             name='can_bridge', preexec=raise_priority, new_session=True)
         # spin_us 0: no busy-wait before each deadline; under SCHED_FIFO the wake-up is
         # prompt anyway, and the CPU is needed by the other four loop processes.
+        controller = ['spin_us:=0'] + (['swing_up:=true'] if a.swing_up else [])
         self.children['controller'] = start_node(
-            'controller_node', _ros_args(self.params, 'spin_us:=0'), self.logdir, env=self.env,
+            'controller_node', _ros_args(self.params, *controller), self.logdir, env=self.env,
             name='controller', preexec=raise_priority, new_session=True)
         if a.bag:
             self.children['recorder'] = start_node(   # not part of the loop: normal priority
@@ -245,15 +264,21 @@ class Hil:
             self.start_bus_and_drive()
             self.start_nodes()
             self.client = client = HilClient(self._check_children)
-            t_arm = client.arm_when_engaged()
+            t_arm = client.arm_when_engaged(keep_status=a.swing_up)
             self.summary['armed'] = True
-            print(f'armed; balancing for {a.duration:g} s'
+            if a.swing_up:
+                ok, msg = client.call('swing_up_start', 10.0, resend_after=2.0)
+                if not ok:
+                    raise RuntimeError(f'the controller did not arm the swing-up: {msg}')
+                self.summary['swing_up_armed'] = msg
+            print(f'armed; {"swinging up and balancing" if a.swing_up else "balancing"} for '
+                  f'{a.duration:g} s'
                   + (f', {a.inject[0]} at +{a.inject[1]:g} s' if a.inject else ''), flush=True)
             fault_wall = None
             if a.inject:
-                client.spin(max(0.0, t_arm + a.inject[1] - time.monotonic()))
+                self._spin_until(t_arm + a.inject[1], t_arm)
                 fault_wall = self._inject(a.inject[0])
-            client.spin(max(0.0, t_arm + a.duration - time.monotonic()))
+            self._spin_until(t_arm + a.duration, t_arm)
             t_end = time.monotonic()
             ok, msg = client.call('disarm') if self.children['bridge'].alive() else (False, '')
             self.summary['disarm'] = msg
@@ -277,6 +302,24 @@ class Hil:
         if interrupted:
             raise KeyboardInterrupt
         return self.summary
+
+    def _spin_until(self, t_end: float, t_arm: float) -> None:
+        """Spin to t_end; with swing-up, a progress line every 0.5 s from the status."""
+        a = self.args
+        if not a.swing_up:
+            self.client.spin(max(0.0, t_end - time.monotonic()))
+            return
+        from fdtsmc_ros.core.joints import STATUS_FIELDS
+        f = {n: i for i, n in enumerate(STATUS_FIELDS)}
+        while (left := t_end - time.monotonic()) > 0.0:
+            self.client.spin(min(0.5, left))
+            s = self.client.last_status
+            if s is not None:
+                print(f'\r t {time.monotonic() - t_arm:5.1f}/{a.duration:g} s  '
+                      f'[{analysis.mode_name(s[f["mode"]])} e {s[f["energy"]]:+.2f}]  pole '
+                      f'{s[f["x1"]]:+.3f} rad  cart {s[f["x3"]]:+.3f} m  u {s[f["u"]]:+6.2f} N  ',
+                      end='', flush=True)
+        print(flush=True)
 
     def _inject(self, fault: str) -> float:
         if fault == 'controller-crash':
@@ -303,7 +346,11 @@ class Hil:
     def _analyse(self, t_arm: float, t_end: float, fault_wall: float | None) -> None:
         events, diags = self._snapshot(), list(self.client.diags)
         upto = fault_wall if fault_wall is not None else t_end
-        self.summary.update(analysis.balance(events, diags, t_arm, upto))
+        if self.args.swing_up:
+            self.summary.update(analysis.swing_up(list(self.client.modes), events, diags,
+                                                  t_arm, upto))
+        else:
+            self.summary.update(analysis.balance(events, diags, t_arm, upto))
         if fault_wall is None:
             self.summary['faults_seen'] = analysis.faults_seen(diags, t_arm)
             return
@@ -323,6 +370,8 @@ def _print(summary: dict[str, Any]) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.duration is None:
+        args.duration = SWING_UP_DURATION_S if args.swing_up else 10.0
     hil = Hil(args)
     try:
         summary = hil.run()

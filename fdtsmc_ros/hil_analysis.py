@@ -130,3 +130,61 @@ def passed(summary: dict[str, Any], injected: bool) -> bool:
     """The exit code's rule: balanced (or the fault handled), and the drive left IDLE."""
     ok = summary.get('fault_handled') if injected else summary.get('balanced')
     return bool(ok) and summary.get('drive_final_state') == 'IDLE'
+
+
+#: core.swing_up_modes.MODE_CODE, as the controller's status carries it.
+SWING_UP_CODE, CATCH_CODE, BALANCE_CODE = 2, 3, 4
+MODE_NAMES = ('disarmed', 'wait_rest', 'swing_up', 'catch', 'balance')
+#: The swing-up goal (docs/swing_up.md): caught within this of the first push, s ...
+SWING_UP_CATCH_BY_S = 10.0
+#: ... the cart never beyond this, m.
+SWING_UP_CART_M = 0.30
+
+
+def mode_name(code: float) -> str:
+    return MODE_NAMES[int(code)] if code == code and 0 <= code < len(MODE_NAMES) else '-'
+
+
+def swing_up(rows: Sequence[tuple[float, float, float]], events: Sequence[dict],
+             diags: Sequence[tuple[float, int, str]], t_arm: float, upto: float,
+             th: Thresholds = DEFAULT) -> dict[str, Any]:
+    """A run from hanging: the controller's modes (status rows (t, mode, energy)) and the truth.
+
+    Time to upright is the first catch minus the first push; swings count two reversals of
+    the true pole's rate between them; fall-backs are changes from catch or balance back to
+    swing-up; the balance figures (``balance``) are taken from the hand-over to the law
+    (the first ``balance`` row) to ``upto``, so ``balanced`` and ``tight`` judge what the
+    catch delivered, not the swinging.
+    """
+    rows = [r for r in rows if t_arm <= r[0] <= upto]
+    s: dict[str, Any] = {}
+    modes = [m for _, m, _ in rows]
+    t_push = next((t for t, m, _ in rows if m == SWING_UP_CODE), None)
+    t_catch = next((t for t, m, _ in rows if m in (CATCH_CODE, BALANCE_CODE)), None)
+    t_hand = next((t for t, m, _ in rows if m == BALANCE_CODE), None)
+    s['first_push_s'] = None if t_push is None else t_push - t_arm
+    s['time_to_upright_s'] = (None if t_push is None or t_catch is None or t_catch < t_push
+                              else t_catch - t_push)
+    s['handover_s'] = None if t_hand is None else t_hand - t_arm
+    pairs = list(zip(modes, modes[1:]))
+    s['fall_backs'] = sum(a in (CATCH_CODE, BALANCE_CODE) and b == SWING_UP_CODE for a, b in pairs)
+    s['catches'] = sum(a != CATCH_CODE and b == CATCH_CODE for a, b in pairs)
+    s['final_mode'] = mode_name(modes[-1]) if modes else '-'
+    truth = plant_samples(events, t_arm, upto)
+    s['peak_cart_m'] = max((abs(x) for _, x, _ in truth), default=math.nan)
+    if t_push is not None:
+        end = t_catch if t_catch is not None else upto
+        poles = [ev['pole'] for ev in events if ev.get('event') == 'plant'
+                 and t_push <= ev['t'] <= end]
+        rates = [b - a for a, b in zip(poles, poles[1:]) if b != a]
+        s['swings'] = sum(a * b < 0 for a, b in zip(rates, rates[1:])) / 2.0
+    if t_hand is not None:
+        after = balance(events, diags, t_hand, upto, th)
+        s.update({k: v for k, v in after.items() if k != 'balanced_s'})
+        s['balanced_after_handover_s'] = after['balanced_s']
+    else:
+        s['balanced'] = False
+    caught = s['time_to_upright_s'] is not None and s['time_to_upright_s'] <= SWING_UP_CATCH_BY_S
+    s['swing_up_goal'] = bool(caught and s['fall_backs'] == 0 and s['balanced']
+                              and s['peak_cart_m'] <= SWING_UP_CART_M and s.get('tight'))
+    return s

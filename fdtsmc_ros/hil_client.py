@@ -1,8 +1,9 @@
 """``fdtsmc hil``'s ROS side: one rclpy node that watches the loop and arms and disarms it.
 
 It subscribes to the controller's status (only until armed: to arm once the controller is
-engaged) and to /diagnostics (the bridge's faults), and calls the bridge's ``~/arm`` and
-``~/disarm``. rclpy's own SIGINT handler is off: Ctrl-C must reach the orchestration as
+engaged; with swing-up for the whole run, for its modes) and to /diagnostics (the bridge's
+faults), and calls the bridge's ``~/arm`` and ``~/disarm`` and the controller's
+``~/swing_up_start``. rclpy's own SIGINT handler is off: Ctrl-C must reach the orchestration as
 KeyboardInterrupt, so that it disarms first.
 """
 from __future__ import annotations
@@ -33,10 +34,18 @@ class HilClient:
         self.node = rclpy.create_node(f'fdtsmc_hil_{os.getpid()}')
         self.engaged: list[tuple[float, float]] = []
         self.diags: list[tuple[float, int, str]] = []
+        # With swing-up: (t, mode, energy) of every status row, and the newest row.
+        self.modes: list[tuple[float, float, float]] = []
+        self.last_status: list[float] | None = None
         i_eng = STATUS_FIELDS.index('engaged')
+        i_mode, i_energy = STATUS_FIELDS.index('mode'), STATUS_FIELDS.index('energy')
 
         def on_status(msg: Float64MultiArray) -> None:
-            self.engaged.append((time.monotonic(), msg.data[i_eng]))
+            now = time.monotonic()
+            self.engaged.append((now, msg.data[i_eng]))
+            if len(msg.data) > i_energy:
+                self.modes.append((now, msg.data[i_mode], msg.data[i_energy]))
+                self.last_status = list(msg.data)
 
         def on_diag(msg: DiagnosticArray) -> None:
             for st in msg.status:
@@ -50,6 +59,8 @@ class HilClient:
                                       reliable_qos(100))
         self.clients = {k: self.node.create_client(Trigger, f'/can_bridge/{k}')
                         for k in ('arm', 'disarm')}
+        self.clients['swing_up_start'] = self.node.create_client(
+            Trigger, '/fdtsmc_controller/swing_up_start')
 
     def spin(self, seconds: float) -> None:
         end = time.monotonic() + seconds
@@ -58,24 +69,35 @@ class HilClient:
                                                                        time.monotonic())))
             self.check()
 
-    def call(self, name: str, timeout: float = 5.0) -> tuple[bool, str]:
-        """Call ``/can_bridge/<name>``; (success, message), or why there was no answer."""
+    def call(self, name: str, timeout: float = 5.0, resend_after: float | None = None
+             ) -> tuple[bool, str]:
+        """Call ``/can_bridge/<name>`` (or the controller's ``swing_up_start``).
+
+        (success, message), or why there was no answer. ``resend_after``: ask again if no
+        answer came within it (Fast DDS can drop the first reply; only for idempotent calls).
+        """
         client = self.clients[name]
         if not client.wait_for_service(timeout_sec=0.0):
             return False, 'service not available'
-        future = client.call_async(self.Trigger.Request())
         end = time.monotonic() + timeout
-        while not future.done() and time.monotonic() < end:
-            self.spin(0.01)
+        while True:
+            future = client.call_async(self.Trigger.Request())
+            resend = end if resend_after is None else min(end, time.monotonic() + resend_after)
+            while not future.done() and time.monotonic() < resend:
+                self.spin(0.01)
+            if future.done() or time.monotonic() >= end:
+                break
         if not future.done():
             return False, 'no answer'
         res = future.result()
         return res.success, res.message
 
-    def arm_when_engaged(self, timeout: float = 30.0, engaged_for: float = 0.5) -> float:
+    def arm_when_engaged(self, timeout: float = 30.0, engaged_for: float = 0.5,
+                         keep_status: bool = False) -> float:
         """Arm once the controller has been engaged for ``engaged_for`` s; when (monotonic).
 
-        Engaged on the bridge's joint states: the hand holds the pole inside the window.
+        Engaged on the bridge's joint states: the hand holds the pole inside the window (with
+        swing-up: sensing fresh, the pole hanging). ``keep_status``: go on watching the status.
         """
         end = time.monotonic() + timeout
         message = 'controller never engaged'
@@ -89,7 +111,8 @@ class HilClient:
             if ok:
                 # From here the pole and cart come from the emulator's true state at 100 Hz:
                 # this process competes for the same two cores as the loop.
-                self.node.destroy_subscription(self.status_sub)
+                if not keep_status:
+                    self.node.destroy_subscription(self.status_sub)
                 return time.monotonic()
         raise RuntimeError(f'could not arm within {timeout:g} s: {message}')
 

@@ -143,3 +143,24 @@ def test_hil_ctrl_c_leaves_the_drive_idle(tmp_path: Path) -> None:
     final = [ln.split()[1] for ln in out.splitlines() if ln.strip().startswith(
         'drive_final_state')]
     assert final == ['IDLE'], out
+
+
+def test_hil_swing_up_from_hanging_over_the_cross_process_bus(tmp_path: Path) -> None:
+    """``fdtsmc hil --swing-up``: the emulated rig's pole hanging, stood up, caught, balanced."""
+    for attempt in range(2):
+        code, s, out = hil(tmp_path, '--swing-up', '--duration', '15', timeout=90.0)
+        if code == 0 or attempt or not (stalled(s) or s.get('fall_backs')
+                                        or s.get('final_mode') == 'wait_rest'):
+            break
+        retried(s.get('faults_seen') or s.get('final_mode'))
+    print({k: s.get(k) for k in ('time_to_upright_s', 'swings', 'peak_cart_m', 'fall_backs',
+                                 'tail_pole_max_counts', 'tail_cart_max_abs_m',
+                                 'tail_effort_tv_n_per_s', 'swing_up_goal')})
+    assert code == 0, out
+    assert 'swing-up armed' in s['swing_up_armed']
+    assert '[swing_up e ' in out and '[balance e ' in out, out     # the progress line
+    assert 0.3 < s['first_push_s'] < 2.0                  # after 0.5 s hanging still
+    assert s['time_to_upright_s'] <= 10.0 and s['final_mode'] == 'balance', s
+    assert s['fall_backs'] == 0 and s['peak_cart_m'] <= 0.30, s
+    assert s['balanced'] and s['tight'] and s['swing_up_goal'], s
+    assert s['drive_final_state'] == 'IDLE' and s['drive_final_input_torque_nm'] == 0.0

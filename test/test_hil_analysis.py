@@ -96,8 +96,9 @@ def test_docs_name_every_rig_flag_and_summary_key() -> None:
     for _flag, name, _ in RIG_FLAGS:
         assert f'`{name}`' in text, name
     keys = {*a.balance(run(), [], 100.0, 110.0),
-            *a.fault_handling([], [(105.0, a.ERROR, 'x')], 105.0), *a.final_state([])}
-    for key in keys | {'plant', 'armed', 'disarm', 'faults_seen', 'fault'}:
+            *a.fault_handling([], [(105.0, a.ERROR, 'x')], 105.0), *a.final_state([]),
+            *a.swing_up(*swing_up_run(), [], 100.0, 110.0)}
+    for key in keys | {'plant', 'armed', 'disarm', 'faults_seen', 'fault', 'swing_up_armed'}:
         assert f'`{key}`' in text, key
 
 
@@ -116,3 +117,79 @@ def test_rig_params_reach_the_emulator_as_its_flags() -> None:
     cfg = config_from_args(build_parser().parse_args(cmd[cmd.index('--interface'):]))
     assert cfg.cart_coulomb == 1.2 and cfg.L == 0.2 and cfg.cart_viscous == 3.0
     assert cfg.hold_until_armed and cfg.initial_state[0] == 0.1
+
+
+# --------------------------------------------------------------------------- swing-up
+
+def swing_up_run(fall: bool = False, cart_peak: float = 0.22):
+    """Armed at 100 s: wait 0.5 s, swing 2 s (two full swings), catch 1 s, then balance."""
+    rows, events = [], []
+    for k in range(1001):                       # 10 s at 100 Hz
+        t = 100.0 + k * 0.01
+        rel = k * 0.01
+        if rel < 0.5:
+            mode, pole, cart = 1, math.pi, 0.0
+        elif rel < 2.5:
+            mode = 2
+            pole = math.pi * (1.0 - 0.5 * (rel - 0.5)) * math.cos(2 * math.pi * (rel - 0.5))
+            cart = cart_peak * math.sin(2 * math.pi * (rel - 0.5))
+        elif rel < 3.5:
+            mode, pole, cart = 3, 0.01, 0.0
+        else:
+            mode, pole, cart = 4, 0.0, 0.005
+        if fall and 6.0 <= rel < 6.5:
+            mode, pole = 2, 1.0
+        rows.append((t, float(mode), 0.0))
+        events.append(plant(t, pole, cart, 10.0 * rel))
+    return rows, events
+
+
+def test_swing_up_figures_from_modes_and_truth() -> None:
+    rows, events = swing_up_run()
+    s = a.swing_up(rows, events, [], 100.0, 110.0)
+    assert s['first_push_s'] == pytest.approx(0.5)
+    assert s['time_to_upright_s'] == pytest.approx(2.0)
+    assert s['handover_s'] == pytest.approx(3.5)
+    assert s['swings'] == 2.0                     # four rate reversals
+    assert s['fall_backs'] == 0 and s['catches'] == 1 and s['final_mode'] == 'balance'
+    assert s['peak_cart_m'] == pytest.approx(0.22, abs=1e-3)
+    # The balance is judged from the hand-over: the swinging pole is not "fallen".
+    assert s['balanced'] and s['tight'] and s['pole_max_abs_rad'] == 0.0
+    assert s['balanced_after_handover_s'] == pytest.approx(6.5)
+    assert s['swing_up_goal']
+
+
+@pytest.mark.parametrize('change, why', [
+    ({'fall': True}, 'fall_backs'),
+    ({'cart_peak': 0.31}, 'peak_cart_m'),
+])
+def test_swing_up_goal_fails_on_a_fall_back_or_the_cart(change, why) -> None:
+    rows, events = swing_up_run(**change)
+    s = a.swing_up(rows, events, [], 100.0, 110.0)
+    assert not s['swing_up_goal']
+    assert (s['fall_backs'] == 1) if why == 'fall_backs' else s['peak_cart_m'] > 0.30
+
+
+def test_swing_up_never_caught_or_caught_late() -> None:
+    rows, events = swing_up_run()
+    swinging = [(t, 2.0, 0.0) if t >= 100.5 else r for r, (t, *_rest) in zip(rows, rows)]
+    s = a.swing_up(swinging, events, [], 100.0, 110.0)
+    assert s['time_to_upright_s'] is None and s['final_mode'] == 'swing_up'
+    assert not s['balanced'] and not s['swing_up_goal']
+    late = [(t, 2.0 if t < 111.0 else m, e) for t, m, e in rows]
+    s = a.swing_up(late, events, [], 100.0, 110.0)
+    assert s['handover_s'] is None and not s['swing_up_goal']
+
+
+def test_swing_up_starts_the_emulated_pole_hanging_and_the_controller_on() -> None:
+    import argparse
+
+    from fdtsmc_ros.hil import Hil, add_arguments
+    p = argparse.ArgumentParser()
+    add_arguments(p)
+    hil = Hil(p.parse_args(['--swing-up']))
+    cmd = hil.emulator_command('/dev/pts/x')
+    # hanging, off straight down by a fifth of the realistic rig's 0.06 rad start
+    assert float(cmd[cmd.index('--initial-angle') + 1]) == pytest.approx(math.pi + 0.012)
+    assert '--hold-until-armed' in cmd
+    assert a.mode_name(4.0) == 'balance' and a.mode_name(math.nan) == '-'
