@@ -49,6 +49,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--seed', type=int, default=0, help='multisine phase seed (0)')
     p.add_argument('--out', default=None, help="directory for the logs (default: the bag's "
                    'parent)')
+    p.add_argument('--rearm', type=int, default=0, metavar='N',
+                   help='with --rig: after a timing fault of the bridge (a stalled host: '
+                        'bridge stalled, drive silent, counts, heartbeat or effort stale, the '
+                        "drive's watchdog), arm again through its checks and go on, at most N "
+                        'times (0: every fault ends the run); never after any other fault')
     p.add_argument('--can-interface', default=None,
                    help='with --rig: override the bridge interface (a rehearsal: slcan-fast)')
     p.add_argument('--can-channel', default=None,
@@ -116,6 +121,8 @@ def run(args: argparse.Namespace) -> int:
         design = design_from(args, params, sim)
         if not (math.isfinite(args.u_max) and args.u_max > 0 and args.rate > 0):
             raise ValueError('--u-max and --rate must be > 0')
+        if args.rearm < 0 or (args.rearm and not args.rig):
+            raise ValueError('--rearm takes N >= 0 and is for --rig')
     except ValueError as exc:
         print(f'error: {exc}', file=sys.stderr)
         return 2
@@ -151,7 +158,7 @@ def run(args: argparse.Namespace) -> int:
         if args.rig:
             raise_priority()  # the bridge faults on 50 ms without a command: keep up with it
         node = ExciteNode(Excitation(design), args.rate, rig=args.rig, check=check,
-                          description=desc)
+                          description=desc, rearm=args.rearm)
         node.describe()
         if args.rig:
             bridge = ['--params-file', str(Path(args.params).resolve())]
@@ -229,7 +236,9 @@ def summary(node, bag: Path, ended: str) -> None:
     t = node.log[-1][0]
     print(f'excite: {ended or "stopped"} after {t:.1f} s, {len(u)} commands, peak |u| '
           f'{max(u):.2f} N' + (f', {node.blind} sent as zero for stale joint states'
-                               if node.blind else ''))
+                               if node.blind else '')
+          + (f', re-armed after {len(node.faults)} timing fault(s) ({node.paused:.2f} s '
+             'paused)' if node.faults else ''))
 
 
 def main(argv: list[str] | None = None) -> int:

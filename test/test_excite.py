@@ -146,42 +146,132 @@ def test_rig_refuses_without_a_healthy_drive(tmp_path, ros_env):
     assert not (tmp_path / 'b2').exists()
 
 
-def test_rig_path_over_the_can_hub(tmp_path, ros_env):
-    """The emulated ODrive behind the pty hub, as fdtsmc hil runs it.
+def test_timing_faults_are_the_only_ones_re_armed_after():
+    """--rearm covers a stalled host as the bridge words it, never the rig's own faults."""
+    from fdtsmc_ros.nodes.excite_node import timing_fault
+    for reason in ('bridge stalled 135 ms, more than stall_ride_through 100 ms (host '
+                   'overloaded?)', 'drive silent: no frame from nodes 0,1 for 52.0 ms (bus '
+                   'off, cable or drive power?)', 'encoder replies stale: node 0 last count '
+                   '51.2 ms ago (limit 50 ms)', 'heartbeat lost: node 1 last heartbeat 260 ms '
+                   'ago (limit 250 ms)', 'effort commands stale: last 50.1 ms ago (limit 50 '
+                   'ms); controller down?', 'drive error: node 0: WATCHDOG_TIMER_EXPIRED'):
+        assert timing_fault(reason), reason
+    for reason in ('cart at +0.381 m, past the track limit 0.38 m', 'e-stop requested',
+                   'bus error: CAN controller bus-off (error frame)',
+                   'drive error: node 0: WATCHDOG_TIMER_EXPIRED|CONTROLLER_FAILED',
+                   'drive error: node 0: CONTROLLER_FAILED',
+                   'drive left closed loop: state IDLE',
+                   'second publisher on /effort_controller/commands'):
+        assert not timing_fault(reason), reason
 
-    excite arms through the bridge's checks, excites, and every ending is zero torque then
-    IDLE. On a loaded shared host the bridge's 50 ms watchdogs may end the run early: that
-    ending must be a bridge fault reported as such, never a silent one.
-    """
-    from fdtsmc_ros.procs import raise_priority, start
-    py = sys.executable
-    hub = start('pty_hub', [py, '-m', 'fdtsmc_ros.can.pty_hub', '--ports', '2'], tmp_path,
-                env=ros_env, stdout_pipe=True, preexec=raise_priority)
-    try:
-        paths = [hub.proc.stdout.readline().strip() for _ in range(2)]
-        assert all(p.startswith('/dev/') for p in paths), paths
-        emu = start('emulator', [py, '-m', 'fdtsmc_ros.can.emulator', '--interface',
-                                 'slcan-fast', '--channel', paths[1], '--rig', 'realistic',
-                                 '--hold-until-armed'], tmp_path, env=ros_env,
-                    preexec=raise_priority)
+
+class EmulatedRig:
+    """pty hub + emulated ODrive (realistic rig, pole held until armed), as fdtsmc hil."""
+
+    def __init__(self, tmp_path: Path, env: dict, control: bool = False) -> None:
+        from fdtsmc_ros.procs import raise_priority, start
+        py = sys.executable
+        self.hub = start('pty_hub', [py, '-m', 'fdtsmc_ros.can.pty_hub', '--ports', '2'],
+                         tmp_path, env=env, stdout_pipe=True, preexec=raise_priority)
+        self.emu = None
         try:
+            self.paths = [self.hub.proc.stdout.readline().strip() for _ in range(2)]
+            assert all(p.startswith('/dev/') for p in self.paths), self.paths
+            self.emu = start('emulator', [py, '-m', 'fdtsmc_ros.can.emulator', '--interface',
+                                          'slcan-fast', '--channel', self.paths[1], '--rig',
+                                          'realistic', '--hold-until-armed'] +
+                             (['--control'] if control else []), tmp_path, env=env,
+                             stdin=control, preexec=raise_priority)
             time.sleep(1.0)
-            bag = tmp_path / 'bag'
-            r = excite(['--rig', '--params', 'config/rig.yaml', '--duration', '15', '--bag',
-                        str(bag), '--can-interface', 'slcan-fast', '--can-channel',
-                        paths[0], '--out', str(tmp_path)], ros_env)
-            print(r.stdout, r.stderr)
+        except BaseException:
+            self.stop()
+            raise
+
+    def excite_args(self, tmp_path: Path, duration: float, rearm: int) -> list[str]:
+        return ['--rig', '--params', 'config/rig.yaml', '--duration', f'{duration:g}',
+                '--bag', str(tmp_path / 'bag'), '--can-interface', 'slcan-fast',
+                '--can-channel', self.paths[0], '--out', str(tmp_path), '--rearm', str(rearm)]
+
+    def stop(self) -> None:
+        try:
+            if self.emu is not None:
+                self.emu.stop()
         finally:
-            emu.stop()
+            self.hub.stop()
+
+
+def test_rig_path_over_the_can_hub(tmp_path, ros_env):
+    """The emulated ODrive behind the pty hub, as fdtsmc hil runs it: the run completes.
+
+    excite arms through the bridge's checks, excites for the whole duration, disarms; the
+    bridge's last word is zero torque and IDLE. This host's vCPUs stall for 50-300 ms now
+    and then, even for SCHED_FIFO processes (docs/identification.md), which trips the
+    bridge's 50 ms watchdogs; each such timing fault ends in zero torque and IDLE, and
+    ``--rearm`` arms again through the bridge's checks and goes on, the excitation's clock
+    waiting meanwhile.
+    """
+    duration = 15.0
+    rig = EmulatedRig(tmp_path, ros_env)
+    try:
+        r = excite(rig.excite_args(tmp_path, duration, 10), ros_env)
+        print(r.stdout, r.stderr)
     finally:
-        hub.stop()
+        rig.stop()
+    print((tmp_path / 'emulator.log').read_text()[-600:])
     assert 'armed (' in r.stdout, r.stdout + r.stderr
-    if r.returncode != 0:
-        assert r.returncode == 1 and 'error: bridge fault' in r.stderr, r.stderr
-    rec = read_record(bag)
-    assert len(rec.t_js) > 100 and np.max(np.abs(rec.u_cmd)) <= 5.0
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert f'done after {duration:.1f} s' in r.stdout, r.stdout
+    bridge_log = (tmp_path / 'can_bridge.log').read_text()
+    faults = bridge_log.count('FAULT: ')
+    rearmed = r.stdout.count('re-arming (')
+    assert faults == rearmed, (faults, rearmed)     # every fault seen and re-armed after
+    if rearmed:
+        assert f're-armed after {rearmed} timing fault' in r.stdout
+        warnings.warn(f'rig excitation: {rearmed} timing fault(s) re-armed after (host '
+                      'stalls)', stacklevel=1)
+    assert bridge_log.count(': zero torque, IDLE') >= faults
+    rec = read_record(tmp_path / 'bag')
+    # The whole excitation is in the bag: joint states and commands over >= the duration.
+    assert rec.duration >= duration and rec.t_cmd[-1] - rec.t_cmd[0] >= duration
+    assert len(rec.t_js) > 0.8 * 500 * duration          # the bridge's 500 Hz samples
+    assert 2.0 < np.max(np.abs(rec.u_cmd)) <= 5.0
     assert rec.u_cmd[-1] == 0.0
+    assert np.ptp(rec.cart) > 0.01 and np.max(np.abs(rec.cart)) < GUARD_END * 0.35
     # The bridge's own last word: zero torque and IDLE.
-    assert 'zero torque and IDLE sent' in (tmp_path / 'can_bridge.log').read_text()
+    assert 'zero torque and IDLE sent' in bridge_log
     # The pole hangs: the bridge reports it near +-pi (0 upright).
     assert abs(abs(rec.pole[0]) - math.pi) < 0.05
+
+
+def test_rig_fault_of_the_drive_ends_the_run_even_with_rearm(tmp_path, ros_env):
+    """A drive error mid-run (not a timing fault) ends it: exit 1, zero torque, IDLE."""
+    rig = EmulatedRig(tmp_path, ros_env, control=True)
+    try:
+        proc = subprocess.Popen([sys.executable, '-m', 'fdtsmc_ros.excite',
+                                 *rig.excite_args(tmp_path, 30.0, 10)], env=ros_env,
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            end = time.monotonic() + 120
+            line = ''
+            while 'armed (' not in line and time.monotonic() < end:
+                line = proc.stdout.readline()
+                if not line and proc.poll() is not None:
+                    break
+            assert 'armed (' in line, proc.stderr.read()
+            time.sleep(2.0)
+            rig.emu.proc.stdin.write('drive-error\n')
+            rig.emu.proc.stdin.flush()
+            out, err = proc.communicate(timeout=60)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+    finally:
+        rig.stop()
+    print(out, err)
+    assert proc.returncode == 1, out + err
+    assert 'error: bridge fault: drive error: node 0: MOTOR_FAILED' in err
+    assert 're-arming' not in out
+    bridge_log = (tmp_path / 'can_bridge.log').read_text()
+    assert 'FAULT: drive error' in bridge_log and 'zero torque and IDLE sent' in bridge_log
+    rec = read_record(tmp_path / 'bag')
+    assert np.max(np.abs(rec.u_cmd)) > 0.5 and rec.u_cmd[-1] == 0.0

@@ -26,7 +26,7 @@ import can
 
 from fdtsmc_ros.can.buses import open_bus
 from fdtsmc_ros.can.emulator_config import CASES, EmulatorConfig, named_case
-from fdtsmc_ros.can.emulator_runner import run, run_realtime
+from fdtsmc_ros.can.emulator_runner import Pace, run, run_realtime
 from fdtsmc_ros.can.odrive_firmware import CONTROLS, FAULTS, AxisSim, OdriveEmulator
 
 __all__ = ['CONTROLS', 'FAULTS', 'AxisSim', 'EmulatorConfig', 'OdriveEmulator', 'main',
@@ -159,16 +159,17 @@ def main(argv: Sequence[str] | None = None) -> int:
           f'{cfg.describe()}', flush=True)
     if args.events:
         _print_event({'event': 'rig', **cfg.rig()})
+    pace = Pace()
     try:
         emu = run(bus, stop, cfg, args.inject, _print_event if args.events else None,
-                  _stdin_control if args.control else None)
+                  _stdin_control if args.control else None, pace)
     finally:
         try:
             bus.shutdown()
         except can.CanError as exc:   # the hub went first: nothing left to close
             print(f'bus shutdown: {exc}', file=sys.stderr)
     print(f'stopped at t={emu.t:.3f} s: received {emu.stats.received}, sent {emu.stats.sent}, '
-          f'rejected {dict(emu.stats.rejected)}', file=sys.stderr)
+          f'rejected {dict(emu.stats.rejected)}; pace: {pace.describe()}', file=sys.stderr)
     return 0
 
 

@@ -7,11 +7,18 @@ truth, whether the truth lies in the stated 95 % interval, and whether the issue
 (5 % masses and length, friction 20 % or 0.05 N / 0.1 N s/m, delay 2 ms) is met; then a
 summary. The delay's truth is transport delay + lag (+ the mean wait for the next physics
 tick when commands arrive with jitter).
+
+``--emulator``: each draw is instead put behind the emulated ODrive and excited over the
+CAN hub with ``fdtsmc excite --rig`` (ident.emulated; run inside scripts/netns), its bag
+identified as ``fdtsmc identify`` does; the delay's truth is then the drive's delay + lag
++ one plant step (ident.emulated).
 """
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 import sys
+import tempfile
 import time
 
 import numpy as np
@@ -35,21 +42,36 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--duration', type=float, default=60.0, help='excitation, s (60)')
     p.add_argument('--jitter', type=float, default=0.0005,
                    help='command arrival jitter, s (0.0005; uniform)')
+    p.add_argument('--emulator', action='store_true',
+                   help='excite each draw on the emulated ODrive over the CAN hub (fdtsmc '
+                        'excite --rig) instead of offline; run inside scripts/netns')
+    p.add_argument('--workdir', default=None,
+                   help="with --emulator: keep each draw's bag and logs here (default: a "
+                        'temporary directory)')
     a = p.parse_args(argv)
     cases = load_family().sample(a.n, a.seed)
     rows = []
+    work = Path(a.workdir or tempfile.mkdtemp(prefix='fdtsmc_accuracy_'))
+    if a.emulator:
+        print(f'emulated ODrive over the CAN hub; bags and logs in {work}')
     print('draw  ' + '  '.join(f'{SHORT[k]:>14s}' for k in KEYS) + '   fit pole/cart  s')
     for i, case in enumerate(cases):
         t0 = time.monotonic()
-        rec = rehearse(case, ExcitationDesign(duration=a.duration), seed=i,
-                       command_jitter=a.jitter)
-        res = identify(rec)
-        pl = case.plant
-        # A command arriving within a tick acts from the next one: + (h - mean jitter).
-        wait = 1e-3 - a.jitter / 2.0 if a.jitter else 0.0
-        truth = {'m_c': pl.m_c, 'm_p': pl.m_p, 'L': pl.L, 'cart_coulomb': pl.cart_coulomb,
-                 'cart_viscous': pl.cart_viscous, 'pole_damping': pl.pole_damping,
-                 'delay': case.delay + case.lag + wait}
+        if a.emulator:
+            got = emulated_draw(case, a.duration, work / f'draw{i}', i)
+            if got is None:
+                continue
+            res, truth = got
+        else:
+            rec = rehearse(case, ExcitationDesign(duration=a.duration), seed=i,
+                           command_jitter=a.jitter)
+            res = identify(rec)
+            pl = case.plant
+            # A command arriving within a tick acts from the next one: + (h - mean jitter).
+            wait = 1e-3 - a.jitter / 2.0 if a.jitter else 0.0
+            truth = {'m_c': pl.m_c, 'm_p': pl.m_p, 'L': pl.L,
+                     'cart_coulomb': pl.cart_coulomb, 'cart_viscous': pl.cart_viscous,
+                     'pole_damping': pl.pole_damping, 'delay': case.delay + case.lag + wait}
         cells, row = [], {}
         for k in KEYS:
             v, se, tv = res.values[k], res.se[k], truth[k]
@@ -65,6 +87,9 @@ def main(argv: list[str] | None = None) -> int:
         rows.append(row)
         print(f'{i:4d}  ' + '  '.join(cells) + f'   {res.fit_pct["pole"]:5.1f}/'
               f'{res.fit_pct["cart"]:5.1f}  {time.monotonic() - t0:4.0f}', flush=True)
+    if not rows:
+        print('no draw completed', file=sys.stderr)
+        return 1
     print('\n(! misses the goal, * truth outside the 95 % interval, ? flagged unidentifiable)')
     print(f'{"":6s}' + '  '.join(f'{SHORT[k]:>14s}' for k in KEYS))
     for label, j in (('goal met', 2), ('in 95 % interval', 1), ('identified', 3)):
@@ -78,6 +103,28 @@ def main(argv: list[str] | None = None) -> int:
                      f'{" ms" if k == "delay" else " %"}')
     print('median/worst |error|: ' + ', '.join(worst))
     return 0
+
+
+def emulated_draw(case, duration: float, workdir: Path, seed: int):
+    """(FitResult, truth) of one draw excited on the emulated drive; None if it failed."""
+    from fdtsmc_ros.ident.bagdata import IdentError, read_record, with_command_timeout
+    from fdtsmc_ros.ident.emulated import excite_on_emulator
+    run = excite_on_emulator(case, duration, workdir, seed=seed)
+    done = [ln for ln in run.stdout.splitlines() if ln.startswith('excite: done')]
+    print(f'      excite: exit {run.returncode}; {done[0][8:] if done else "not done"}'
+          + (f'; {run.stderr.strip().splitlines()[-1]}' if run.returncode else ''),
+          flush=True)
+    if run.returncode != 0:
+        return None
+    try:
+        rec = with_command_timeout(read_record(run.bag), 0.05)
+        res = identify(rec)
+    except IdentError as exc:
+        print(f'      identify: {exc}')
+        return None
+    print(f'      identify: {rec.duration:.1f} s, {len(res.windows.start)} windows; '
+          + '; '.join(res.notes), flush=True)
+    return res, run.truth
 
 
 if __name__ == '__main__':

@@ -181,6 +181,12 @@ class Excitation:
         self.pumped = False
         self.stopped_reason = ''
 
+    def resume(self) -> None:
+        """After a pause (the drive re-armed): rates restart from the next sample."""
+        self._cart_v = VelocityEstimator('lowpass', 0.02)
+        self._pole_v = VelocityEstimator('lowpass', 0.02)
+        self._t_prev = None
+
     def segment(self, t: float) -> str:
         for name, a, b in self._segments:
             if a <= t < b:

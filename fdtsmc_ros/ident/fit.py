@@ -87,6 +87,11 @@ class FitResult:
     grid: Grid
     notes: list[str] = field(default_factory=list)
     iterations: int = 0
+    # The sandwich's parts (training windows in time order): per-window scores (W, P) of
+    # the free parameters ``free`` and the bread (P, P); for other interval estimates.
+    scores: np.ndarray | None = None
+    bread: np.ndarray | None = None
+    free: tuple[str, ...] = ()
 
 
 def _step(x: np.ndarray) -> float:
@@ -367,7 +372,8 @@ def refine(rec: Record, grid: Grid, start: dict, g: float = 9.81, iterations: in
                      _fit_pct(sim_all[held], meas_all[held], mask_all[held]),
                      _fit_pct(sim_all[~held], meas_all[~held], mask_all[~held]), windows,
                      np.flatnonzero(held),
-                     sim_all, meas_all, grid, iterations=it)
+                     sim_all, meas_all, grid, iterations=it, scores=scores, bread=bread,
+                     free=tuple(free))
 
 
 POLE_PARAMS = ('m_p', 'L', 'pole_damping')

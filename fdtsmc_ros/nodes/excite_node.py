@@ -23,6 +23,22 @@ from fdtsmc_ros.ident.excitation import Excitation
 BRIDGE = 'can_bridge'
 STALE_S = 0.05       # no joint state for this long: zero effort until they come back
 ABORT_S = 2.0        # ... and for this long: the run ends (a loaded host stalls ~1 s)
+#: Bridge faults that say a process was late, not that the rig misbehaved: a stalled host
+#: (the bridge's own stall, or the drive's or the sender's as the bridge sees it) or the
+#: drive's watchdog tripping on one. Only these may be re-armed after (``rearm``).
+TIMING_FAULTS = ('bridge stalled', 'drive silent', 'encoder replies stale', 'heartbeat lost',
+                 'effort commands stale')
+SETTLE_S = 0.3       # zero effort streamed before a re-arm (the bridge wants a live stream)
+
+
+def timing_fault(reason: str) -> bool:
+    """Whether a bridge fault is one of timing (see TIMING_FAULTS), never the rig's own.
+
+    The drive's watchdog counts only alone ('drive error: node 0: WATCHDOG_TIMER_EXPIRED'):
+    with any other error bit it is the rig's fault.
+    """
+    return reason.startswith(TIMING_FAULTS) or (
+        reason.startswith('drive error') and reason.endswith(': WATCHDOG_TIMER_EXPIRED'))
 
 
 class ExciteFault(RuntimeError):
@@ -31,8 +47,8 @@ class ExciteFault(RuntimeError):
 
 class ExciteNode:
     def __init__(self, excitation: Excitation, rate_hz: float, rig: bool = False,
-                 check: Callable[[], None] = lambda: None, description: dict | None = None
-                 ) -> None:
+                 check: Callable[[], None] = lambda: None, description: dict | None = None,
+                 rearm: int = 0) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
         import rclpy
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -90,6 +106,10 @@ class ExciteNode:
         self.log: list[tuple[float, float, str]] = []   # (t, u, segment)
         self.armed = False
         self.blind = 0          # ticks sent as zero effort for want of a fresh joint state
+        self.rearm = rearm      # timing faults that may be re-armed after, at most
+        self.faults: list[tuple[float, str]] = []   # (excitation t, reason) re-armed after
+        self.paused = 0.0       # s spent disarmed by those faults (the excitation waited)
+        self._faults_seen = 0   # the bridge's fault counter when the run last armed
 
     # ------------------------------------------------------------------ plumbing
     def spin(self, seconds: float) -> None:
@@ -156,21 +176,78 @@ class ExciteNode:
             return 'the CAN bus is down'
         return None
 
+    def bridge_faults(self) -> int:
+        """The bridge's fault counter (its diagnostics' ``faults``), 0 before any."""
+        try:
+            return int(self.diag[3].get('faults', 0)) if self.diag is not None else 0
+        except ValueError:
+            return 0
+
+    def new_fault(self) -> str | None:
+        """The bridge's fault reason if it faulted since the run last armed, else None."""
+        if not self.rig or self.diag is None or self.diag[1] < 2:
+            return None
+        if 'faults' in self.diag[3] and self.bridge_faults() <= self._faults_seen:
+            return None     # diagnostics from before the last arm, still carrying its fault
+        return self.diag[2]
+
+    def rearm_after(self, reason: str, t: float) -> None:
+        """Arm again through the bridge's checks after a timing fault; else ExciteFault.
+
+        The bridge has already sent zero torque and IDLE. Only timing faults (a stalled
+        host) qualify, at most ``rearm`` of them in a run; the arm must pass the bridge's
+        own checks (fresh counts, a live effort stream, the cart inside the track) within
+        5 s, zero effort streaming meanwhile.
+        """
+        if not timing_fault(reason):
+            raise ExciteFault(f'bridge fault: {reason}')
+        if len(self.faults) >= self.rearm:
+            raise ExciteFault(f'bridge fault: {reason} (a timing fault: the host or a process '
+                              f'stalled; re-armed {len(self.faults)} times, --rearm '
+                              f'{self.rearm})')
+        self.armed = False
+        self.faults.append((t, reason))
+        print(f'excite: bridge fault at {t:.2f} s: {reason}; zero effort, re-arming '
+              f'({len(self.faults)} of {self.rearm})', flush=True)
+        end = time.monotonic() + 5.0
+        while True:
+            self.stream_zero(SETTLE_S)
+            ok, msg = self.call('arm', 2.0)
+            if ok:
+                break
+            if time.monotonic() > end:
+                raise ExciteFault(f'bridge fault: {reason}; re-arming refused: {msg}')
+        self.armed = True
+        self._faults_seen = max(self.bridge_faults(), self._faults_seen + 1)
+        self.diag = None            # only diagnostics from after this arm count
+        self.excitation.resume()
+
     # ------------------------------------------------------------------ the run
     def run(self, duration: float) -> str:
-        """Apply the excitation for ``duration`` s; returns how it ended ('done' or 'cutoff')."""
+        """Apply the excitation for ``duration`` s; returns how it ended ('done' or 'cutoff').
+
+        After a timing fault of the bridge (up to ``rearm`` of them) the excitation's clock
+        waits while it re-arms, so the whole excitation is still applied.
+        """
         exc = self.excitation
-        t0 = time.monotonic()
+        t0 = tick0 = time.monotonic()
         k = 0
         next_desc = t0
+        self._faults_seen = self.bridge_faults()
         while True:
             now = time.monotonic()
-            t = now - t0
+            t = now - t0 - self.paused
             if t >= duration:
                 return 'done'
+            reason = self.new_fault()
+            if reason is not None:
+                self.publish(0.0)
+                self.log.append((t, 0.0, 'fault'))
+                self.rearm_after(reason, t)
+                self.paused += time.monotonic() - now
+                tick0, k = time.monotonic(), 0
+                continue
             s = self.sample
-            if self.rig and self.diag is not None and self.diag[1] >= 2:
-                raise ExciteFault(f'bridge fault: {self.diag[2]}')
             if s is None or now - s[0] > STALE_S:
                 # Blind: zero effort until samples return; give up if they do not.
                 age = math.inf if s is None else now - s[0]
@@ -190,7 +267,7 @@ class ExciteNode:
                 self.describe()
                 next_desc += 1.0
             k += 1
-            deadline = t0 + k * self.period
+            deadline = tick0 + k * self.period
             while True:
                 left = deadline - time.monotonic()
                 if left <= 0:

@@ -1,0 +1,93 @@
+"""An excitation run on the emulated ODrive over the CAN hub: the rig path with a known rig.
+
+``excite_on_emulator(case, duration, workdir)`` starts ``fdtsmc_ros.can.pty_hub`` (two
+ports), the emulated drive (``fdtsmc_ros.can.emulator``) with the family case's plant,
+actuator and encoder zeros behind it (its rig flags), and ``fdtsmc excite --rig`` with
+``config/rig.yaml`` over the hub, as ``fdtsmc hil`` and test_excite run them (hub and drive
+SCHED_FIFO where permitted). It needs ROS 2 discovery confined (scripts/netns). Returns the
+bag, the true values identification should find, and the excite run's output.
+
+What the delay's truth is here: the drive's transport delay and lag, plus one plant step
+(``plant_dt_s``: a torque frame acts from the drive's next step, on average half a step
+later; a count reply reports the last step, on average half a step old). The CAN and hub
+transport both ways (a few tenths of a ms) is not added: it is part of the effective delay
+identify finds, and shows as its error.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+import sys
+import time
+
+from fdtsmc_ros.can.emulator_config import EmulatorConfig
+from fdtsmc_ros.core.family import RigCase
+
+#: emulator flag -> value of a case (fdtsmc_ros.can.emulator RIG_FLAGS)
+FLAGS = ('--m-c', '--m-p', '--pole-length', '--cart-coulomb', '--cart-viscous',
+         '--pole-damping', '--actuation-delay', '--actuation-lag', '--pole-zero-offset',
+         '--cart-zero-offset')
+
+
+@dataclass
+class EmulatedRun:
+    bag: Path
+    truth: dict[str, float]
+    returncode: int
+    stdout: str
+    stderr: str
+    rearmed: int            # timing faults the run re-armed after
+
+
+def case_flags(case: RigCase) -> list[str]:
+    p = case.plant
+    values = (p.m_c, p.m_p, p.L, p.cart_coulomb, p.cart_viscous, p.pole_damping, case.delay,
+              case.lag, case.pole_zero_offset, case.cart_zero_offset)
+    out = []
+    for flag, v in zip(FLAGS, values):
+        out += [flag, repr(float(v))]
+    return out
+
+
+def case_truth(case: RigCase) -> dict[str, float]:
+    """What identify should find on the emulated drive (see the module's note on delay)."""
+    p = case.plant
+    return {'m_c': p.m_c, 'm_p': p.m_p, 'L': p.L, 'cart_coulomb': p.cart_coulomb,
+            'cart_viscous': p.cart_viscous, 'pole_damping': p.pole_damping,
+            'delay': case.delay + case.lag + EmulatorConfig.plant_dt_s}
+
+
+def excite_on_emulator(case: RigCase, duration: float, workdir: Path, rearm: int = 5,
+                       params: str = 'config/rig.yaml', seed: int = 0,
+                       timeout: float | None = None) -> EmulatedRun:
+    """Run ``fdtsmc excite --rig`` against the emulated drive with ``case`` behind it."""
+    import subprocess
+
+    from fdtsmc_ros.procs import raise_priority, start
+    workdir.mkdir(parents=True, exist_ok=True)
+    py = sys.executable
+    hub = start('pty_hub', [py, '-m', 'fdtsmc_ros.can.pty_hub', '--ports', '2'], workdir,
+                stdout_pipe=True, preexec=raise_priority)
+    try:
+        paths = [hub.proc.stdout.readline().strip() for _ in range(2)]
+        if not all(p.startswith('/dev/') for p in paths):
+            raise RuntimeError(f'pty_hub gave no ports: {paths}\n{hub.tail()}')
+        emu = start('emulator', [py, '-m', 'fdtsmc_ros.can.emulator', '--interface',
+                                 'slcan-fast', '--channel', paths[1], '--rig', 'realistic',
+                                 '--hold-until-armed', *case_flags(case)], workdir,
+                    preexec=raise_priority)
+        try:
+            time.sleep(1.0)
+            bag = workdir / 'bag'
+            r = subprocess.run([py, '-m', 'fdtsmc_ros.excite', '--rig', '--params', params,
+                                '--duration', f'{duration:g}', '--bag', str(bag),
+                                '--can-interface', 'slcan-fast', '--can-channel', paths[0],
+                                '--out', str(workdir), '--rearm', str(rearm), '--seed',
+                                str(seed)], capture_output=True, text=True,
+                               timeout=timeout or duration + 120.0)
+        finally:
+            emu.stop()
+    finally:
+        hub.stop()
+    rearmed = r.stdout.count('re-arming (')
+    return EmulatedRun(bag, case_truth(case), r.returncode, r.stdout, r.stderr, rearmed)
