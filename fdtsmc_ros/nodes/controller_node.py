@@ -199,7 +199,14 @@ class ControllerNode(Node):
         """Validated already: build the new configuration; the loop swaps it in at a tick."""
         if not any(p.name in PARAM_NAMES for p in params):
             return
-        self._pending = controller_config(self._values())
+        pending = controller_config(self._values())
+        if pending.swing_up.enabled != (self._pending or self.config).swing_up.enabled:
+            # Switched on or off live: never armed by a start given under the other setting
+            # (here, before the reply, so a start asked after it counts).
+            self.armed = False
+            self.get_logger().info(f"swing-up {'on' if pending.swing_up.enabled else 'off'}: "
+                                   'not armed (~/swing_up_start arms it)')
+        self._pending = pending
         for p in params:
             self.get_logger().info(f'parameter {p.name} set to {p.value!r}')
 
@@ -212,13 +219,16 @@ class ControllerNode(Node):
         self.core.reconfigure(new)
         self.config = new
         self.supervisor.config = new.safety
+        if new.swing_up.enabled != old.swing_up.enabled:
+            self._events_logged = 0          # a new mode logic (or none)
         if new.rate_hz != old.rate_hz:
             self.loop.set_rate(new.rate_hz)
 
     # --- swing-up arming ------------------------------------------------------------------
     def _on_swing_up_start(self, request: Trigger.Request, response: Trigger.Response):
         """Arm the swing-up: from here the mode logic may push (after the pole hangs still)."""
-        if not self.config.swing_up.enabled:
+        config = self._pending if self._pending is not None else self.config
+        if not config.swing_up.enabled:
             response.success, response.message = False, 'swing_up is false: nothing to start'
             return response
         self.armed = True
