@@ -108,7 +108,7 @@ def test_demo_swing_up_from_hanging_and_its_bag_replays_bit_exact(tmp_path: Path
 
     A host stall longer than the stale timeout (25 ms) zeroes the effort and sends the
     swing-up back to waiting for rest, as it should; and a catch that runs the cart into the
-    track limit (docs/swing_up.md: the lost catches; seen here in 1 of 8 demo runs on the
+    track limit (docs/swing_up.md: the lost catches; seen here in 1 of 11 demo runs on the
     realistic rig, the pole entering the window at the catch rate limit) ends the run in
     zero effort. Either is repeated once, with a warning naming it; a second failure fails.
     """
