@@ -244,7 +244,12 @@ def test_rig_path_over_the_can_hub(tmp_path, ros_env):
 
 
 def test_rig_fault_of_the_drive_ends_the_run_even_with_rearm(tmp_path, ros_env):
-    """A drive error mid-run (not a timing fault) ends it: exit 1, zero torque, IDLE."""
+    """A drive error mid-run (not a timing fault) ends it: exit 1, zero torque, IDLE.
+
+    Undervoltage: an error Clear_Errors cannot clear. Armed, it is a drive-error fault;
+    if it lands while excite re-arms after a host stall, the drive reports it and excite
+    does not re-arm (or the bridge refuses): the run ends either way, naming it.
+    """
     rig = EmulatedRig(tmp_path, ros_env, control=True)
     try:
         proc = subprocess.Popen([sys.executable, '-m', 'fdtsmc_ros.excite',
@@ -259,7 +264,7 @@ def test_rig_fault_of_the_drive_ends_the_run_even_with_rearm(tmp_path, ros_env):
                     break
             assert 'armed (' in line, proc.stderr.read()
             time.sleep(2.0)
-            rig.emu.proc.stdin.write('drive-error\n')
+            rig.emu.proc.stdin.write('undervoltage\n')
             rig.emu.proc.stdin.flush()
             out, err = proc.communicate(timeout=60)
         finally:
@@ -269,9 +274,11 @@ def test_rig_fault_of_the_drive_ends_the_run_even_with_rearm(tmp_path, ros_env):
         rig.stop()
     print(out, err)
     assert proc.returncode == 1, out + err
-    assert 'error: bridge fault: drive error: node 0: MOTOR_FAILED' in err
-    assert 're-arming' not in out
+    errors = [ln for ln in err.splitlines() if ln.startswith('error: bridge fault')]
+    assert errors and 'DC_BUS_UNDER_VOLTAGE' in errors[0], err
     bridge_log = (tmp_path / 'can_bridge.log').read_text()
-    assert 'FAULT: drive error' in bridge_log and 'zero torque and IDLE sent' in bridge_log
+    assert 'zero torque and IDLE sent' in bridge_log
+    assert 'drive error: node 0: DC_BUS_UNDER_VOLTAGE' in bridge_log or \
+        're-arming' in out
     rec = read_record(tmp_path / 'bag')
     assert np.max(np.abs(rec.u_cmd)) > 0.5 and rec.u_cmd[-1] == 0.0

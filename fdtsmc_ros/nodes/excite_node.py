@@ -195,9 +195,10 @@ class ExciteNode:
         """Arm again through the bridge's checks after a timing fault; else ExciteFault.
 
         The bridge has already sent zero torque and IDLE. Only timing faults (a stalled
-        host) qualify, at most ``rearm`` of them in a run; the arm must pass the bridge's
-        own checks (fresh counts, a live effort stream, the cart inside the track) within
-        5 s, zero effort streaming meanwhile.
+        host) qualify, at most ``rearm`` of them in a run; the drive must report no axis
+        error but a watchdog's in the bridge's next diagnostics, and the arm must pass the
+        bridge's own checks (fresh counts, a live effort stream, the cart inside the track)
+        within 5 s, zero effort streaming meanwhile.
         """
         if not timing_fault(reason):
             raise ExciteFault(f'bridge fault: {reason}')
@@ -209,6 +210,20 @@ class ExciteNode:
         self.faults.append((t, reason))
         print(f'excite: bridge fault at {t:.2f} s: {reason}; zero effort, re-arming '
               f'({len(self.faults)} of {self.rearm})', flush=True)
+        # The bridge's arm clears the drive's errors first: look before it does. Only
+        # diagnostics published after the fault count (they come every 0.5 s).
+        seen = self.diag[0] if self.diag is not None else time.monotonic()
+        end = time.monotonic() + 2.0
+        while self.diag is None or self.diag[0] <= seen:
+            if time.monotonic() > end:
+                raise ExciteFault(f'bridge fault: {reason}; no diagnostics from the bridge '
+                                  'after it: not re-arming')
+            self.stream_zero(self.period)
+        errors = {k: v for k, v in self.diag[3].items() if k.endswith('_error')
+                  and v not in ('', 'NONE', 'WATCHDOG_TIMER_EXPIRED')}
+        if errors:
+            raise ExciteFault(f'bridge fault: {reason}; not re-arming: the drive reports '
+                              + ', '.join(f'{k} {v}' for k, v in errors.items()))
         end = time.monotonic() + 5.0
         while True:
             self.stream_zero(SETTLE_S)
