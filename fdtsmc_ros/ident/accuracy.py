@@ -16,6 +16,7 @@ identified as ``fdtsmc identify`` does; the delay's truth is then the drive's de
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 import sys
 import tempfile
@@ -25,7 +26,7 @@ import numpy as np
 
 from fdtsmc_ros.core.family import load_family
 from fdtsmc_ros.ident.excitation import ExcitationDesign
-from fdtsmc_ros.ident.fit import identify
+from fdtsmc_ros.ident.fit import SE_INFLATION, identify
 from fdtsmc_ros.ident.rehearse import rehearse
 from fdtsmc_ros.ident.report import tolerance_met
 
@@ -45,6 +46,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--emulator', action='store_true',
                    help='excite each draw on the emulated ODrive over the CAN hub (fdtsmc '
                         'excite --rig) instead of offline; run inside scripts/netns')
+    p.add_argument('--rearm', type=int, default=20,
+                   help='with --emulator: excite --rearm (20: this shared host stalls)')
+    p.add_argument('--reuse', action='store_true',
+                   help='with --emulator: identify the bags an earlier run left in --workdir '
+                        '(those that completed) instead of exciting again')
     p.add_argument('--workdir', default=None,
                    help="with --emulator: keep each draw's bag and logs here (default: a "
                         'temporary directory)')
@@ -58,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
     for i, case in enumerate(cases):
         t0 = time.monotonic()
         if a.emulator:
-            got = emulated_draw(case, a.duration, work / f'draw{i}', i)
+            got = emulated_draw(case, a.duration, work / f'draw{i}', i, a.rearm, a.reuse)
             if got is None:
                 continue
             res, truth = got
@@ -78,7 +84,8 @@ def main(argv: list[str] | None = None) -> int:
             err = v - tv
             inside = abs(err) <= 2 * se
             goal = tolerance_met(k, v, tv)
-            row[k] = (err, inside, goal, res.identified[k], tv)
+            row[k] = (err, inside, goal, res.identified[k], tv,
+                      abs(err) / se if se > 0 else math.inf)
             txt = (f'{err * 1e3:+.2f}ms' if k == 'delay' else
                    f'{100 * err / tv:+.1f}%' if abs(tv) > 1e-9 else f'{err:+.3g}')
             flag = ('' if goal else '!') + ('' if inside else '*') + \
@@ -102,29 +109,44 @@ def main(argv: list[str] | None = None) -> int:
         worst.append(f'{SHORT[k]} {np.median(errs):.2f}/{max(errs):.2f}'
                      f'{" ms" if k == "delay" else " %"}')
     print('median/worst |error|: ' + ', '.join(worst))
+    # The calibration of fit.SE_INFLATION: |error| / SE of the sandwich alone.
+    z = np.array([r[k][5] for r in rows for k in KEYS]) * SE_INFLATION
+    cover = ', '.join(f'x{f:g} {int(np.sum(z <= 2 * f))}/{len(z)}' for f in (1.0, SE_INFLATION))
+    print(f'|error| / SE of the sandwich alone: 95 % quantile {np.quantile(z, 0.95):.2f}; '
+          f'+-2 SE x factor covers the truth: {cover} (x{SE_INFLATION:g}: the reported '
+          'intervals)')
     return 0
 
 
-def emulated_draw(case, duration: float, workdir: Path, seed: int):
+def emulated_draw(case, duration: float, workdir: Path, seed: int, rearm: int = 20,
+                  reuse: bool = False):
     """(FitResult, truth) of one draw excited on the emulated drive; None if it failed."""
     from fdtsmc_ros.ident.bagdata import IdentError, read_record, with_command_timeout
-    from fdtsmc_ros.ident.emulated import excite_on_emulator
-    run = excite_on_emulator(case, duration, workdir, seed=seed)
-    done = [ln for ln in run.stdout.splitlines() if ln.startswith('excite: done')]
-    print(f'      excite: exit {run.returncode}; {done[0][8:] if done else "not done"}'
-          + (f'; {run.stderr.strip().splitlines()[-1]}' if run.returncode else ''),
-          flush=True)
-    if run.returncode != 0:
+    from fdtsmc_ros.ident.emulated import case_truth, excite_on_emulator
+    done_file = workdir / 'excite.out'
+    if reuse and done_file.is_file():
+        out, code, bag, truth = done_file.read_text(), 0, workdir / 'bag', case_truth(case)
+        if 'excite: done' not in out:
+            code = 1
+    else:
+        run = excite_on_emulator(case, duration, workdir, rearm=rearm, seed=seed)
+        out, code, bag, truth = run.stdout, run.returncode, run.bag, run.truth
+        done_file.write_text(out if code == 0 else out + run.stderr)
+    done = [ln for ln in out.splitlines() if ln.startswith('excite: done')]
+    print(f'      excite: exit {code}; {done[0][8:] if done else "not done"}'
+          + (f'; {out.strip().splitlines()[-1]}' if code else '')
+          + (' (reused)' if reuse else ''), flush=True)
+    if code != 0:
         return None
     try:
-        rec = with_command_timeout(read_record(run.bag), 0.05)
+        rec = with_command_timeout(read_record(bag), 0.05)
         res = identify(rec)
     except IdentError as exc:
         print(f'      identify: {exc}')
         return None
-    print(f'      identify: {rec.duration:.1f} s, {len(res.windows.start)} windows; '
-          + '; '.join(res.notes), flush=True)
-    return res, run.truth
+    print(f'      identify: {rec.duration:.1f} s, {len(res.windows.start)} windows'
+          + ''.join(f'; {n}' for n in res.notes), flush=True)
+    return res, truth
 
 
 if __name__ == '__main__':

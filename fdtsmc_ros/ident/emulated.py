@@ -57,7 +57,7 @@ def case_truth(case: RigCase) -> dict[str, float]:
             'delay': case.delay + case.lag + EmulatorConfig.plant_dt_s}
 
 
-def excite_on_emulator(case: RigCase, duration: float, workdir: Path, rearm: int = 5,
+def excite_on_emulator(case: RigCase, duration: float, workdir: Path, rearm: int = 20,
                        params: str = 'config/rig.yaml', seed: int = 0,
                        timeout: float | None = None) -> EmulatedRun:
     """Run ``fdtsmc excite --rig`` against the emulated drive with ``case`` behind it."""

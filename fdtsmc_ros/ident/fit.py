@@ -17,7 +17,12 @@
    the slow dynamics. Every fifth window is held out and gives the figure of merit.
 3. **Uncertainty**: residuals within a window are correlated (model error, quantisation
    that moves with the state), so the covariance is the cluster-robust sandwich over the
-   windows, (J'J)^-1 (sum_w J_w' r_w r_w' J_w) (J'J)^-1, not s^2 (J'J)^-1. A parameter
+   windows, (J'J)^-1 (sum_w J_w' r_w r_w' J_w) (J'J)^-1, not s^2 (J'J)^-1, times
+   SE_INFLATION^2: on rehearsed family draws the sandwich alone covered the truth in 86 %
+   of cases with +-2 SE (the errors are partly bias, e.g. stick-slip under a large Coulomb
+   friction, which no resampling of windows sees; blocks of adjacent windows did not
+   change it), so its SE is scaled by the factor that makes +-2 SE cover 95 % there
+   (calibrated on 32 draws, checked on 16 others: docs/identification.md). A parameter
    whose 95 % interval is wide (relative, or, for friction and delay, absolute) is
    reported unidentifiable and its estimate is not used.
 """
@@ -54,6 +59,10 @@ REL_TOL = {'m_c': 0.1, 'm_p': 0.1, 'L': 0.1, 'cart_coulomb': 0.25, 'cart_viscous
            'pole_damping': 0.3, 'delay': 0.25, 'pole_offset': 1.0}
 ABS_TOL = {'m_c': 0.0, 'm_p': 0.0, 'L': 0.0, 'cart_coulomb': 0.05, 'cart_viscous': 0.1,
            'pole_damping': 3e-4, 'delay': 0.002, 'pole_offset': 0.01}
+# The sandwich's SE times this is the reported SE (+-2 of them: the 95 % interval). From
+# `python -m fdtsmc_ros.ident.accuracy`-style offline draws: |error| / SE had its 95 %
+# quantile at 2.54 on 32 draws (seed 5); x1.3 covers 214/224 there, 106/112 on seeds 11, 23.
+SE_INFLATION = 1.3
 FD_STEP = {'m_c': 1e-4, 'm_p': 1e-5, 'L': 1e-5, 'cart_coulomb': 1e-3, 'cart_viscous': 1e-3,
            'pole_damping': 1e-5, 'delay': 2e-4, 'pole_offset': 1e-4}
 
@@ -360,7 +369,7 @@ def refine(rec: Record, grid: Grid, start: dict, g: float = 9.81, iterations: in
     rw = r * np.sqrt(wwin)[:, None]
     bread = np.linalg.pinv(np.einsum('wkp,wkq->pq', jg, jg))
     scores = np.einsum('wkp,wk->wp', jg, rw)
-    cov = bread @ (scores.T @ scores) @ bread * n_w / max(1, n_w - n_p)
+    cov = bread @ (scores.T @ scores) @ bread * n_w / max(1, n_w - n_p) * SE_INFLATION ** 2
     se = {k: float(math.sqrt(max(0.0, cov[i, i]))) for i, k in enumerate(free)}
     se.update({k: 0.0 for k in fixed})
     identified = {k: bool((k not in fixed) and
