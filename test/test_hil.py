@@ -149,10 +149,15 @@ def test_hil_swing_up_from_hanging_over_the_cross_process_bus(tmp_path: Path) ->
     """``fdtsmc hil --swing-up``: the emulated rig's pole hanging, stood up, caught, balanced."""
     for attempt in range(2):
         code, s, out = hil(tmp_path, '--swing-up', '--duration', '15', timeout=90.0)
-        if code == 0 or attempt or not (stalled(s) or s.get('fall_backs')
-                                        or s.get('final_mode') == 'wait_rest'):
+        log = Path(s.get('logs', tmp_path)) / 'controller.log'
+        text = log.read_text() if log.exists() else ''
+        # A host stall past the controller's stale timeout (or the bridge's) shuts the gate and
+        # the swing-up starts again from rest; a catch that runs into the track limit ends in
+        # zero effort (docs/swing_up.md). Either is repeated once; a second failure fails.
+        why = [w for w in ('engaged -> stale', 'engaged -> track_limit') if w in text]
+        if code == 0 or attempt or not (stalled(s) or why):
             break
-        retried(s.get('faults_seen') or s.get('final_mode'))
+        retried(s.get('faults_seen') or why)
     print({k: s.get(k) for k in ('time_to_upright_s', 'swings', 'peak_cart_m', 'fall_backs',
                                  'tail_pole_max_counts', 'tail_cart_max_abs_m',
                                  'tail_effort_tv_n_per_s', 'swing_up_goal')})

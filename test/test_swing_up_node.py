@@ -80,11 +80,11 @@ def test_armed_by_the_operator_modes_in_status_and_diagnostics(ros_node, tmp_pat
         # Armed: wait for rest (0.5 s), then push.
         res = trigger(ros_node, start)
         assert res.success and 'swing-up armed' in res.message
-        assert spin_until(ros_node, lambda: status[-1][F['mode']] == 2.0, 5), ctl.output()
         n1 = len(status)
-        spin_for(ros_node, 0.5)
-        pushing = [s for s in status[n1:] if s[F['mode']] == 2.0]
-        assert pushing and max(abs(s[F['u']]) for s in pushing) > 1.0
+        # (A host stall past the stale timeout sends it back to wait_rest: 5 s allows that.)
+        assert spin_until(ros_node, lambda: any(
+            s[F['mode']] == 2.0 and abs(s[F['u']]) > 1.0 for s in status[n1:]), 5), ctl.output()
+        assert all(s[F['u']] == 0.0 for s in status[n1:] if s[F['mode']] != 2.0)
         assert max(abs(s[F['u']]) for s in status) <= 10.0
         assert spin_until(ros_node, lambda: diags[-1].get('swing_up_mode') == 'swing_up', 3)
 
