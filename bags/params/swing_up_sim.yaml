@@ -1,6 +1,8 @@
 # The params file bags/swing_up_sim was recorded with (fdtsmc demo --swing-up --duration 12, at commit 5297275 plus the swing-up demo's recording order): replay with
 #   fdtsmc bag replay-controller bags/swing_up_sim --params bags/params/swing_up_sim.yaml
 # fdtsmc demo --swing-up: config/rig.yaml's controller with swing_up: true on the realistic sim plant (core.family), the pole hanging at rest.
+# Every swing_up* value is written out (the defaults when it was recorded), so a later change
+# of a default does not change what this file replays.
 cartpole_sim:
   ros__parameters:
     system: cartpole
@@ -62,6 +64,41 @@ fdtsmc_controller:
     stale_periods: 5
     rt_priority: 10
     swing_up: true
+    swing_up_energy_gain: 5.0
+    swing_up_energy_target: 0.0
+    swing_up_energy_adapt: 1.0
+    swing_up_energy_boost: 0.3
+    swing_up_accel: 6.0
+    swing_up_sign_band: 0.3
+    swing_up_rate_tau: 0.02
+    swing_up_cart_gain: 6.0
+    swing_up_cart_damping: 3.0
+    swing_up_friction_coulomb: 0.75
+    swing_up_friction_viscous: 1.5
+    swing_up_track_limit: 0.25
+    swing_up_brake_accel: 6.0
+    swing_up_brake_delay: 0.012
+    swing_up_catch_angle: 0.3
+    swing_up_catch_rate: 3.0
+    swing_up_catch_cart: 0.1
+    swing_up_catch_cart_rate: 0.5
+    swing_up_catch_q:
+    - 100.0
+    - 1.0
+    - 50.0
+    - 5.0
+    swing_up_catch_r: 0.1
+    swing_up_release_angle: 0.8
+    swing_up_balance_angle: 0.05
+    swing_up_balance_rate: 1.5
+    swing_up_balance_cart: 0.1
+    swing_up_balance_cart_rate: 0.2
+    swing_up_hold: 1.0
+    swing_up_dwell: 0.5
+    swing_up_rest_angle: 0.1
+    swing_up_rest_rate: 1.5
+    swing_up_rest_time: 0.5
+    swing_up_start_cart: 0.05
 mcap_recorder:
   ros__parameters:
     topics:
