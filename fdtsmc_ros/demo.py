@@ -79,10 +79,11 @@ def swing_up_case(which: str, out: Path) -> DemoCase:
     """The rig case from hanging, swing_up: true; its params file written into ``out``."""
     import yaml
 
-    from fdtsmc_ros.demo_cases import _case, describe_controller, rig_params
+    from fdtsmc_ros.core import family
+    from fdtsmc_ros.demo_cases import describe_controller, rig_params
     from fdtsmc_ros.paper.swing_up_study import hanging_x0
     params = rig_params(which)
-    rig = _case(which)
+    rig = family.realistic_rig() if which == 'realistic' else family.worst_corner()
     params['cartpole_sim']['ros__parameters']['x0'] = [float(v) for v in hanging_x0(rig)]
     controller = params['fdtsmc_controller']['ros__parameters']
     controller['swing_up'] = True
