@@ -27,7 +27,7 @@ SLOW_MODULES = {'test_hil', 'test_hil_soak', 'test_demo', 'test_study', 'test_pa
                 'test_excite', 'test_identify'}
 # Tests whose assertions depend on wall-clock timing on a shared machine.
 REALTIME_MODULES = {'test_timing', 'test_bag_play', 'test_nodes_loop', 'test_hil',
-                    'test_can_bridge', 'test_bench'}
+                    'test_swing_up_node', 'test_can_bridge', 'test_bench'}
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:

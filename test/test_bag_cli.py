@@ -21,7 +21,7 @@ from fdtsmc_ros.bag.replay import (
 )
 from fdtsmc_ros.bag.writer import BagWriter, qos_profile, qos_profiles_yaml
 from fdtsmc_ros.cli import main
-from fdtsmc_ros.core.joints import STATUS_FIELDS
+from fdtsmc_ros.core.joints import STATUS_FIELDS_BEFORE_SWING_UP
 
 ROOT = Path(__file__).resolve().parent.parent
 SAMPLE = ROOT / 'bags' / 'cartpole_sim'
@@ -90,7 +90,7 @@ def test_own_cdr_decoder_agrees_with_rosbags() -> None:
                 theirs[STATUS].append(list(msg.data))
     assert len(ours[JS]) == len(theirs[JS]) > 2000
     assert ours[JS] == theirs[JS]
-    assert len(ours[STATUS][0]) == len(STATUS_FIELDS)
+    assert len(ours[STATUS][0]) == len(STATUS_FIELDS_BEFORE_SWING_UP)   # predates mode, energy
     np.testing.assert_array_equal(np.array(ours[STATUS]), np.array(theirs[STATUS]))
 
 

@@ -26,7 +26,7 @@ from fdtsmc_ros.bag.replay import (
     decode_float64_array,
     decode_joint_state,
 )
-from fdtsmc_ros.core.joints import STATUS_FIELDS
+from fdtsmc_ros.core.joints import STATUS_FIELDS, STATUS_FIELDS_BEFORE_SWING_UP
 
 
 @dataclass
@@ -56,10 +56,10 @@ def load(path: str | os.PathLike[str]) -> PlotData:
             rows, times = [], []
             for m in bag.messages([STATUS]):
                 row = _decode(decode_float64_array, m.data, m.topic, m.log_time_ns)
-                if row.size == len(STATUS_FIELDS):
-                    rows.append(row)
+                if row.size in (len(STATUS_FIELDS), len(STATUS_FIELDS_BEFORE_SWING_UP)):
+                    rows.append(row[:len(STATUS_FIELDS_BEFORE_SWING_UP)])
                     times.append(m.log_time_ns)
-            table = np.asarray(rows).reshape(-1, len(STATUS_FIELDS))
+            table = np.asarray(rows).reshape(-1, len(STATUS_FIELDS_BEFORE_SWING_UP))
             data.series['t'] = (np.asarray(times, float) - t0) * 1e-9
             for name in ('x1', 'x2', 'x3', 'x4', 'u', 'sigma1', 'sigma2', 'z', 'engaged'):
                 data.series[name] = table[:, F[name]]
