@@ -144,6 +144,9 @@ def test_rig_refuses_without_a_healthy_drive(tmp_path, ros_env):
     r = excite(['--rig', '--duration', '5', '--bag', str(tmp_path / 'b2')], ros_env)
     assert r.returncode == 2 and 'needs --params' in r.stderr
     assert not (tmp_path / 'b2').exists()
+    r = excite(['--duration', '5', '--bag', str(tmp_path / 'b3'), '--rearm', '2'], ros_env)
+    assert r.returncode == 2 and '--rearm' in r.stderr and 'for --rig' in r.stderr
+    assert not (tmp_path / 'b3').exists()
 
 
 def test_timing_faults_are_the_only_ones_re_armed_after():
@@ -208,12 +211,12 @@ def test_rig_path_over_the_can_hub(tmp_path, ros_env):
     and then, even for SCHED_FIFO processes (docs/identification.md), which trips the
     bridge's 50 ms watchdogs; each such timing fault ends in zero torque and IDLE, and
     ``--rearm`` arms again through the bridge's checks and goes on, the excitation's clock
-    waiting meanwhile.
+    waiting meanwhile (30: under another engineer's CPU-bound study faults came ~1 a second).
     """
     duration = 15.0
     rig = EmulatedRig(tmp_path, ros_env)
     try:
-        r = excite(rig.excite_args(tmp_path, duration, 10), ros_env)
+        r = excite(rig.excite_args(tmp_path, duration, 30), ros_env)
         print(r.stdout, r.stderr)
     finally:
         rig.stop()

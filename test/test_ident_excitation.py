@@ -65,3 +65,22 @@ def test_bounds_hold_over_the_family(which):
     # It excites: the cart moves, the pole swings (the pump reaches its target).
     assert np.ptp(rec.cart) > 0.02
     assert np.max(np.abs(rec.pole - math.pi)) > 0.45
+
+
+def test_after_a_pause_the_excitation_fades_back_in():
+    """A re-armed drive gets the centring PD at once and the excitation over RESUME_FADE."""
+    from fdtsmc_ros.ident.excitation import RESUME_FADE
+    design = ExcitationDesign(duration=60.0)
+    exc = Excitation(design)
+    full = exc.multisine(5.0)
+    assert abs(exc.command(5.0, math.pi, 0.0)[0] - full) < 1e-9
+    exc.resume(5.0)
+    kp = design.pd(design.centre_hz)[0]
+    u, seg = exc.command(5.0, math.pi, 0.05)           # displaced: only the PD pulls back
+    assert seg == 'multisine' and u == pytest.approx(-kp * 0.05)
+    half = 5.0 + RESUME_FADE / 2                      # the cart still there: no rate
+    u, _ = exc.command(half, math.pi, 0.05)
+    assert u == pytest.approx(0.5 * exc.multisine(half) - kp * 0.05, abs=1e-9)
+    later = 5.0 + RESUME_FADE + 0.5
+    u, _ = exc.command(later, math.pi, 0.05)
+    assert u == pytest.approx(exc.multisine(later) - kp * 0.05, abs=1e-9)

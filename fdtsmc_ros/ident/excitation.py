@@ -41,6 +41,7 @@ N_TONES = 24
 SWING_TARGET = 0.5         # rad, pump until the pole swings this much
 GUARD_START, GUARD_END, CUTOFF = 0.6, 0.8, 0.9   # fractions of the track limit
 SWING_GUARD = (0.8, 1.2)   # rad: the multisine ramps to 0 as the pole swings this far
+RESUME_FADE = 2.0          # s: after a pause the excitation fades back in over this long
 
 
 @dataclass(frozen=True)
@@ -180,12 +181,21 @@ class Excitation:
         self._swing_hist: list[tuple[float, float]] = []
         self.pumped = False
         self.stopped_reason = ''
+        self._resumed_at: float | None = None
 
-    def resume(self) -> None:
-        """After a pause (the drive re-armed): rates restart from the next sample."""
+    def resume(self, t: float) -> None:
+        """After a pause at ``t`` (the drive re-armed): fade back in, rates afresh.
+
+        Rates restart from the next sample, and the excitation fades back in over
+        RESUME_FADE while the PD centres the cart. The cart coasted while the drive was
+        off, so it may be off centre and moving; the multisine's bound by design is for
+        its steady state, and restarting it at full amplitude into such a cart was seen
+        to carry it past the cut-off.
+        """
         self._cart_v = VelocityEstimator('lowpass', 0.02)
         self._pole_v = VelocityEstimator('lowpass', 0.02)
         self._t_prev = None
+        self._resumed_at = t
 
     def segment(self, t: float) -> str:
         for name, a, b in self._segments:
@@ -212,6 +222,8 @@ class Excitation:
             return 0.0, 'cutoff'
         guard = min(1.0, max(0.0, (GUARD_END * lim - abs(cart)) / ((GUARD_END - GUARD_START)
                                                                   * lim)))
+        if self._resumed_at is not None:
+            guard *= min(1.0, max(0.0, (t - self._resumed_at) / RESUME_FADE))
         kp, kd = self._centre
         if seg == 'multisine':
             phi = abs(math.remainder(pole - math.pi, 2 * math.pi))

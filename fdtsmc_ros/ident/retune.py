@@ -14,7 +14,8 @@ values. For each family draw (config/rig_family.yaml, seeded) it
 3. tunes ``--law`` on each with the same budget and seed (``fdtsmc tune``);
 4. scores both winners on the same fresh plants of the *exact* true plant (only encoder
    zeros and the pole's start vary; ``--gens 0``: the params file's own gains, no search)
-   and prints the ratio identified / truth.
+   and prints the ratio identified / truth. ``--control`` also tunes on the truth with
+   another search seed and scores it the same way: the ratio that search noise alone gives.
 
 The tuner's cost is the mean worst goal ratio (lower is better); within 10 % means
 ratio <= 1.10. Everything is left in ``--workdir``.
@@ -82,6 +83,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--eval-plants', type=int, default=12,
                    help='fresh true-family plants the winners are scored on (12)')
     p.add_argument('--workers', type=int, default=1, help='tune processes (1)')
+    p.add_argument('--control', action='store_true',
+                   help='also tune on the truth with another search seed (search noise)')
     p.add_argument('--workdir', default=None, help='keep everything here (default: a temp dir)')
     a = p.parse_args(argv)
     work = Path(a.workdir or tempfile.mkdtemp(prefix='fdtsmc_retune_'))
@@ -91,7 +94,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f'retune: {a.law}, draws {a.draws} of seed {a.seed}; tune {a.pop} x {a.gens + 1} '
           f'on {a.plants} plants, {a.duration:g} s; scored on {a.eval_plants} fresh plants of '
           f'the true family; in {work}')
-    print(f'{"draw":>4s}  {"truth-tuned":>11s}  {"ident-tuned":>11s}  {"ratio":>6s}  within 10 %')
+    print(f'{"draw":>4s}  {"truth-tuned":>11s}  {"ident-tuned":>11s}  {"ratio":>6s}  within 10 %'
+          + ('  control (truth, other seed) ratio' if a.control else ''))
     ratios = []
     for i in a.draws:
         case = cases[i]
@@ -117,8 +121,15 @@ def main(argv: list[str] | None = None) -> int:
                        d / f'eval_{k}', a, 0, a.eval_plants, 5) for k in ('truth', 'id')]
         ratio = scores[1] / scores[0]
         ratios.append(ratio)
+        control = ''
+        if a.control:
+            tune(d / 'truth_params.yaml', d / 'truth_family.yaml', d / 'tune_control', a,
+                 a.gens, a.plants, 4)
+            c = tune(d / 'tune_control' / 'params.yaml', d / 'exact_family.yaml',
+                     d / 'eval_control', a, 0, a.eval_plants, 5)
+            control = f'  {c:11.3f} {c / scores[0]:6.3f}'
         print(f'{i:4d}  {scores[0]:11.3f}  {scores[1]:11.3f}  {ratio:6.3f}  '
-              f'{"yes" if ratio <= 1.10 else "NO"}', flush=True)
+              f'{"yes" if ratio <= 1.10 else "NO ":11s}' + control, flush=True)
     met = sum(r <= 1.10 for r in ratios)
     print(f'within 10 %: {met} of {len(ratios)} draws (ratio identified-tuned / truth-tuned '
           'cost on the true plant, lower is better)')

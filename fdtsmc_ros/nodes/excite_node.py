@@ -235,7 +235,7 @@ class ExciteNode:
         self.armed = True
         self._faults_seen = max(self.bridge_faults(), self._faults_seen + 1)
         self.diag = None            # only diagnostics from after this arm count
-        self.excitation.resume()
+        self.excitation.resume(t)
 
     # ------------------------------------------------------------------ the run
     def run(self, duration: float) -> str:
