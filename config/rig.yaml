@@ -31,6 +31,9 @@ fdtsmc_controller:
     disengage_angle: 0.5
     track_limit: 0.35
     stale_periods: 5
+    # Each tick on the first bridge sample after a 5 ms instant (docs/controller.md): the
+    # command follows the encoder reply by two DDS hops and a step, not by up to a period.
+    timer: sample
     rt_priority: 10     # SCHED_FIFO where permitted (CAP_SYS_NICE); a warning otherwise
 
 mcap_recorder:
