@@ -257,6 +257,44 @@ def tick_costs(quick: bool) -> dict:
         node.destroy_node()
 
 
+def effort_publish(quick: bool, work: Path) -> dict:
+    """Wall time of the tick's effort publish (bytes, RELIABLE) with sim_node reading it.
+
+    The controller's latency ends when this publish returns; the DDS floor's receiving side
+    has no such publish. With a reader in another process Fast DDS does the send in the
+    caller's thread, so this is the part of the gap to the floor that no tick code removes.
+    """
+    import rclpy
+    from std_msgs.msg import Float64MultiArray
+
+    from fdtsmc_ros.core.names import EFFORT_TOPIC
+    from fdtsmc_ros.nodes.common import reliable_qos
+    from fdtsmc_ros.nodes.tick_cdr import Float64ArrayWriter
+    node = rclpy.create_node('bench_effort_publish')
+    pub = node.create_publisher(Float64MultiArray, EFFORT_TOPIC, reliable_qos())
+    write = Float64ArrayWriter(Float64MultiArray(), 1)
+    sim = start_node('sim_node', ['--params-file', str(config_file('cartpole_sim'))], work,
+                     name='sim_effort_publish')
+    try:
+        end = time.monotonic() + 20.0
+        while pub.get_subscription_count() == 0 and time.monotonic() < end:
+            time.sleep(0.05)
+        if pub.get_subscription_count() == 0:
+            return {**_percentiles(np.array([])), 'why_null': 'sim_node never subscribed'}
+        time.sleep(1.0)
+        took = []
+        for _ in range(1000 if quick else 5000):
+            raw = write(0.0)
+            t0 = time.perf_counter()
+            pub.publish(raw)
+            took.append(time.perf_counter() - t0)
+            time.sleep(0.001)
+        return _percentiles(np.array(took) * 1e6)
+    finally:
+        sim.stop()
+        node.destroy_node()
+
+
 def rig_latency(quick: bool, work: Path) -> dict:
     """``fdtsmc hil --can-log``, then encoder reply to torque frame from the candump log.
 
@@ -452,6 +490,8 @@ def ros_figures(quick: bool, rt: int) -> dict:
         out['controller_cpu_fraction_by_mode'] = {m: r['cpu_fraction'] for m, r in first.items()}
         out['recorder'] = _section('recorder', recorder_ramp, quick, work)
         out['tick_costs'] = _section('tick costs', tick_costs, quick)
+        out['effort_publish_us'] = _section('effort publish to another process',
+                                            effort_publish, quick, work)
     finally:
         rclpy.shutdown()
     out['rig_latency_us'] = _section('rig latency (fdtsmc hil)', rig_latency, quick, work)
@@ -553,6 +593,9 @@ def table(r: dict) -> str:
     for key in ('publish_message_us', 'publish_cdr_bytes_us', 'deserialize_to_python_us',
                 'read_cdr_view_us'):
         add(f'tick_costs.{key}', _get(r, f'tick_costs.{key}'), '{:.1f}')
+    add('effort_publish_us.p50 (reader in another process)', _get(r, 'effort_publish_us.p50'),
+        '{:.1f}')
+    add('effort_publish_us.p99', _get(r, 'effort_publish_us.p99'), '{:.1f}')
     if 'rig_latency_us' in r:
         add('rig_latency_us.p50', _get(r, 'rig_latency_us.p50'), '{:.0f}')
         add('rig_latency_us.p99', _get(r, 'rig_latency_us.p99'), '{:.0f}')

@@ -326,10 +326,15 @@ class ControllerNode(Node):
             self._say(f'state {self._last_state} -> {state}: {self.supervisor.reason}')
             self._last_state = state
         self._log_mode_changes()
-        self.effort_pub.publish(self._effort_cdr(u))
+        effort = self._effort_cdr(u)
         compute = time.perf_counter() - t0
         self._compute = compute
-        stamp = time.time()      # the ROS clock: use_sim_time is refused on this node
+        # The publish instant, taken as DDS stamps a sample (source_timestamp, at the write)
+        # and as the benchmark's DDS floor stamps its own: the publish call itself can last
+        # as long as the reader it wakes runs first (docs/benchmarks.md, effort_publish_us).
+        # The ROS clock: use_sim_time is refused on this node.
+        stamp = time.time()
+        self.effort_pub.publish(effort)
         self.status_pub.publish(self._status_cdr(
             stamp, sample_stamp, x[0], x[1], x[2], x[3], u, d['sigma1'], d['sigma2'], d['z'],
             1.0 if state == ENGAGED else 0.0, period, compute, age, d.get('mode', math.nan),
