@@ -155,7 +155,8 @@ def test_hil_swing_up_from_hanging_over_the_cross_process_bus(tmp_path: Path) ->
         # the swing-up starts again from rest; a catch that runs into the track limit ends in
         # zero effort (docs/swing_up.md). Either is repeated once; a second failure fails.
         why = [w for w in ('engaged -> stale', 'engaged -> track_limit') if w in text]
-        if code == 0 or attempt or not (stalled(s) or why):
+        done = code == 0 and s.get('final_mode') == 'balance' and s.get('swing_up_goal')
+        if done or attempt or not (stalled(s) or why):
             break
         retried(s.get('faults_seen') or why)
     print({k: s.get(k) for k in ('time_to_upright_s', 'swings', 'peak_cart_m', 'fall_backs',
