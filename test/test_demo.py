@@ -121,7 +121,8 @@ def test_demo_swing_up_from_hanging_and_its_bag_replays_bit_exact(tmp_path: Path
                          str(tmp_path / f'out{attempt}'), timeout=200)
         log = (tmp_path / f'out{attempt}' / 'controller_node.log').read_text()
         why = [w for w in ('engaged -> stale', 'engaged -> track_limit') if w in log]
-        if code == 0 or attempt or not why:
+        done = code == 0 and 'goal of the swing-up case met: yes' in out
+        if done or attempt or not why:
             break
         warnings.warn(f'fdtsmc demo --swing-up repeated once: {why}', stacklevel=1)
     assert 'summary, case swing-up: the shipped rig defaults' in out, out
