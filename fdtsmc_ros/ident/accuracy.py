@@ -111,6 +111,9 @@ def main(argv: list[str] | None = None) -> int:
     print('median/worst |error|: ' + ', '.join(worst))
     # The calibration of fit.SE_INFLATION: |error| / SE of the sandwich alone.
     z = np.array([r[k][5] for r in rows for k in KEYS]) * SE_INFLATION
+    z = z[np.isfinite(z)]            # a held parameter has no SE
+    if not len(z):
+        return 0
     cover = ', '.join(f'x{f:g} {int(np.sum(z <= 2 * f))}/{len(z)}' for f in (1.0, SE_INFLATION))
     print(f'|error| / SE of the sandwich alone: 95 % quantile {np.quantile(z, 0.95):.2f}; '
           f'+-2 SE x factor covers the truth: {cover} (x{SE_INFLATION:g}: the reported '
