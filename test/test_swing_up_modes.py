@@ -219,6 +219,15 @@ def test_bad_values_refused_with_the_name(values, name):
     assert str(e.value).startswith(name + ' must be')
 
 
+def test_catch_q_as_rclpy_hands_it_over():
+    """A parameter set or ``ros2 param load`` gives a double array as array('d')."""
+    from array import array
+    cfg = swing_up_config({'swing_up_catch_q': array('d', [100.0, 1.0, 50.0, 5.0])}, 0.35)
+    assert cfg.catch_q == (100.0, 1.0, 50.0, 5.0)
+    with pytest.raises(ParameterError):
+        swing_up_config({'swing_up_catch_q': 'abcd'}, 0.35)
+
+
 @pytest.mark.parametrize('values, name', [
     ({'swing_up_release_angle': 0.2}, 'swing_up_release_angle'),
     ({'swing_up_track_limit': 0.4}, 'swing_up_track_limit'),               # not < track 0.35

@@ -10,6 +10,7 @@ effort limit): the swing-up's track must leave room to brake before that track l
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -173,8 +174,10 @@ def swing_up_config(values: dict[str, Any], track_limit: float | None = None) ->
         raise ParameterError('swing_up', 'true or false', v['swing_up'])
     checked: dict[str, Any] = {name: rule.check(name, v[name]) for name, rule in _RULES.items()}
     q = v['swing_up_catch_q']
-    if not (isinstance(q, (list, tuple)) and len(q) == 4):
+    # rclpy hands a double array over as array('d') (a parameter set, ros2 param load)
+    if isinstance(q, (str, bytes)) or not isinstance(q, Sequence) or len(q) != 4:
         raise ParameterError('swing_up_catch_q', 'four numbers >= 0', q)
+    q = list(q)
     checked['swing_up_catch_q'] = tuple(NON_NEGATIVE.check('swing_up_catch_q', a) for a in q)
     if checked['swing_up_release_angle'] <= checked['swing_up_catch_angle']:
         raise ParameterError('swing_up_release_angle',
