@@ -20,6 +20,7 @@ import math
 import os
 import struct
 import sys
+import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -111,6 +112,9 @@ class ControllerNode(Node):
         self._new_sample = False  # taken since the last step
         self._fresh = None        # the last sample measure() accepted (same layout)
         self._pending = None      # a validated configuration for the loop to swap in
+        # _pending, config and armed change together: in sample mode the services run in the
+        # executor's thread while the loop swaps a configuration in
+        self._config_lock = threading.Lock()
         self.faults = 0           # ticks whose computation failed (zero effort each)
         self.armed = False        # swing-up: the operator's ~/swing_up_start (default off)
         self._events_logged = 0   # swing-up mode changes logged so far (core.modes.events)
@@ -200,24 +204,28 @@ class ControllerNode(Node):
         if not any(p.name in PARAM_NAMES for p in params):
             return
         pending = controller_config(self._values())
-        if pending.swing_up.enabled != (self._pending or self.config).swing_up.enabled:
-            # Switched on or off live: never armed by a start given under the other setting
-            # (here, before the reply, so a start asked after it counts).
-            self.armed = False
+        with self._config_lock:
+            switched = pending.swing_up.enabled != (self._pending or self.config).swing_up.enabled
+            if switched:
+                # Switched on or off live: never armed by a start given under the other
+                # setting (here, before the reply, so a start asked after it counts).
+                self.armed = False
+            self._pending = pending
+        if switched:
             self.get_logger().info(f"swing-up {'on' if pending.swing_up.enabled else 'off'}: "
                                    'not armed (~/swing_up_start arms it)')
-        self._pending = pending
         for p in params:
             self.get_logger().info(f'parameter {p.name} set to {p.value!r}')
 
     def _swap_config(self) -> None:
         """At the start of a tick, in the loop's thread: never half a change in one step."""
-        new, self._pending = self._pending, None
-        if new is None:
+        if self._pending is None:
             return
-        old = self.config
-        self.core.reconfigure(new)
-        self.config = new
+        with self._config_lock:
+            new, self._pending = self._pending, None
+            old = self.config
+            self.core.reconfigure(new)
+            self.config = new
         self.supervisor.config = new.safety
         if new.swing_up.enabled != old.swing_up.enabled:
             self._events_logged = 0          # a new mode logic (or none)
@@ -227,11 +235,13 @@ class ControllerNode(Node):
     # --- swing-up arming ------------------------------------------------------------------
     def _on_swing_up_start(self, request: Trigger.Request, response: Trigger.Response):
         """Arm the swing-up: from here the mode logic may push (after the pole hangs still)."""
-        config = self._pending if self._pending is not None else self.config
+        with self._config_lock:
+            config = self._pending if self._pending is not None else self.config
+            if config.swing_up.enabled:
+                self.armed = True
         if not config.swing_up.enabled:
             response.success, response.message = False, 'swing_up is false: nothing to start'
             return response
-        self.armed = True
         response.success = True
         response.message = ('swing-up armed: it pushes once the pole has hung still '
                             f'(mode {self.core.mode})')
