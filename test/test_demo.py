@@ -127,7 +127,9 @@ def test_demo_swing_up_from_hanging_and_its_bag_replays_bit_exact(tmp_path: Path
         warnings.warn(f'fdtsmc demo --swing-up repeated once: {why}', stacklevel=1)
     assert 'summary, case swing-up: the shipped rig defaults' in out, out
     assert 'with swing_up: true, from hanging, on the realistic rig' in out, out
-    assert 'swing-up armed' in out and '[wait_rest e -2.0' in out, out   # progress line
+    # the progress line (every 0.5 s: the 0.5 s of wait_rest may fall between two lines;
+    # the log below has every mode change)
+    assert 'swing-up armed' in out and '[swing_up e ' in out and '[balance e ' in out, out
     assert 'fall-backs 0, final mode balance' in out, out
     assert 'caught within 10 s: yes' in out, out
     assert 'goal of the swing-up case met: yes' in out, out

@@ -227,8 +227,8 @@ SIM_PARAMS: tuple[Param, ...] = (
     Param('publish_ground_truth', True, 'also publish the true state on ~/ground_truth'),
     Param('track_limit', 10.0, 'hard stops of the cart, m (velocity zeroed there)'),
     Param('hold_until_command', True, 'hold x0 until the first effort command arrives'),
-    Param('wait_for_subscribers', 0, 'also hold x0 until /joint_states has this many '
-          'subscribers (the demo: controller and recorder)', 0, 100),
+    Param('wait_for_subscribers', 0, 'hold x0 and publish nothing until /joint_states has '
+          'this many matched readers (the demo: controller and recorder)', 0, 100),
     # The rig's imperfections (read at start; 0 keeps the paper's ideal plant).
     Param('cart_coulomb', 0.0, 'cart Coulomb friction, N', 0.0, 100.0),
     Param('cart_viscous', 0.0, 'cart viscous friction, N s/m', 0.0, 1000.0),

@@ -129,6 +129,7 @@ class SimNode(Node):
         self._ticks = 0
         self._command = None
         self._holding = True
+        self._listening = False   # latched: wait_for_subscribers readers were matched once
 
     @property
     def x(self) -> tuple[float, float, float, float]:
@@ -176,12 +177,16 @@ class SimNode(Node):
     def _tick(self, now: float) -> None:
         c = self.config
         self._ticks += 1
-        if self._ticks % c.publish_every == 1 or c.publish_every == 1:
+        # Nothing is published before wait_for_subscribers readers are matched (DDS-level,
+        # per reader): a reader matched later would miss the first samples the others got,
+        # and a bag that lacks the controller's first sample does not replay bit for bit.
+        listening = self._listening = (self._listening or self.pub.get_subscription_count()
+                                       >= c.wait_for_subscribers)
+        if listening and (self._ticks % c.publish_every == 1 or c.publish_every == 1):
             self._publish(self.physics.applied)
         if self._holding:
-            if (c.hold_until_command and self._command is None) or \
-                    self.pub.get_subscription_count() < c.wait_for_subscribers:
-                return  # x0 held, still published, until a controller (and all) listen
+            if (c.hold_until_command and self._command is None) or not listening:
+                return  # x0 held until a controller (and all) listen
             self._holding = False
             self.get_logger().info('released from x0')
         if self._t0 is None:
