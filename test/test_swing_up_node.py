@@ -108,7 +108,7 @@ def test_armed_by_the_operator_modes_in_status_and_diagnostics(ros_node, tmp_pat
     log = ctl.output()
     for text in ('swing-up on (track +-0.25 m): nothing pushed until ~/swing_up_start',
                  'mode disarmed -> wait_rest: armed: waiting for the pole to hang still',
-                 'mode wait_rest -> swing_up: pole hung still for 0.50 s',
+                 'mode wait_rest -> swing_up: pole hung still for 0.5',   # 0.50-0.51 s: ticks
                  'mode swing_up -> disarmed: not armed: zero effort',
                  'parameter swing_up_accel set to 5.0'):
         assert text in log, log

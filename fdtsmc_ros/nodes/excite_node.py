@@ -15,6 +15,7 @@ from collections.abc import Callable
 import json
 import math
 import os
+import signal
 import time
 
 from fdtsmc_ros.ident.bagdata import DESCRIPTION_TOPIC
@@ -67,6 +68,12 @@ class ExciteNode:
         self.rig = rig
         self.check = check
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+        # Ctrl-C while rclpy turns a taken message into Python objects would surface as
+        # pybind11's RuntimeError from inside spin_once, not as KeyboardInterrupt: inside a
+        # spin the handler only notes it, and _spin raises it once the spin has returned.
+        self._in_spin = False
+        self.interrupted = False
+        signal.signal(signal.SIGINT, self._on_sigint)
         self.node = rclpy.create_node(f'fdtsmc_excite_{os.getpid()}')
         self._Float = Float64MultiArray
         self.effort_pub = self.node.create_publisher(Float64MultiArray, EFFORT_TOPIC,
@@ -116,7 +123,7 @@ class ExciteNode:
         end = time.monotonic() + seconds
         while True:
             left = end - time.monotonic()
-            self.rclpy.spin_once(self.node, timeout_sec=max(0.0, min(0.01, left)))
+            self._spin(max(0.0, min(0.01, left)))
             self.check()
             if left <= 0:
                 return
@@ -154,7 +161,7 @@ class ExciteNode:
         future = client.call_async(self.Trigger.Request())
         while not future.done() and time.monotonic() < end:
             self.publish(0.0)
-            self.rclpy.spin_once(self.node, timeout_sec=self.period)
+            self._spin(self.period)
         if not future.done():
             return False, 'no answer'
         res = future.result()
@@ -287,8 +294,23 @@ class ExciteNode:
                 left = deadline - time.monotonic()
                 if left <= 0:
                     break
-                self.rclpy.spin_once(self.node, timeout_sec=left)
+                self._spin(left)
             self.check()
+
+    def _on_sigint(self, signum, frame) -> None:
+        self.interrupted = True
+        if not self._in_spin:
+            raise KeyboardInterrupt
+
+    def _spin(self, timeout: float) -> None:
+        """One rclpy spin; a Ctrl-C that came meanwhile is raised after it returns."""
+        self._in_spin = True
+        try:
+            self.rclpy.spin_once(self.node, timeout_sec=timeout)
+        finally:
+            self._in_spin = False
+        if self.interrupted:
+            raise KeyboardInterrupt
 
     def stop(self) -> None:
         """Zero effort (a few times: reliable, but the subscriber may be slow), then disarm."""
