@@ -104,19 +104,24 @@ def test_excite_in_simulation_then_identify(tmp_path, ros_env):
                           f'{s["truth"][k]:.4g}: outside the goal in this run', stacklevel=1)
 
 
+def read_until(proc: subprocess.Popen, text: str, timeout: float = 120.0) -> None:
+    """Read the command's output until a line holds ``text``; fail if it ends first."""
+    end = time.monotonic() + timeout
+    line = ''
+    while text not in line and time.monotonic() < end:
+        line = proc.stdout.readline()
+        if not line and proc.poll() is not None:
+            break
+    assert text in line, proc.stderr.read()
+
+
 def test_ctrl_c_ends_in_zero_effort(tmp_path, ros_env):
     bag = tmp_path / 'bag'
     proc = subprocess.Popen([sys.executable, '-m', 'fdtsmc_ros.excite', '--duration', '60',
                              '--bag', str(bag)], env=ros_env, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     try:
-        end = time.monotonic() + 120
-        line = ''
-        while 'exciting for' not in line and time.monotonic() < end:
-            line = proc.stdout.readline()
-            if not line and proc.poll() is not None:
-                break
-        assert 'exciting for' in line, proc.stderr.read()
+        read_until(proc, 'exciting for')
         time.sleep(3.0)
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=60)
@@ -259,13 +264,7 @@ def test_rig_fault_of_the_drive_ends_the_run_even_with_rearm(tmp_path, ros_env):
                                  *rig.excite_args(tmp_path, 30.0, 10)], env=ros_env,
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
-            end = time.monotonic() + 120
-            line = ''
-            while 'armed (' not in line and time.monotonic() < end:
-                line = proc.stdout.readline()
-                if not line and proc.poll() is not None:
-                    break
-            assert 'armed (' in line, proc.stderr.read()
+            read_until(proc, 'armed (')
             time.sleep(2.0)
             rig.emu.proc.stdin.write('undervoltage\n')
             rig.emu.proc.stdin.flush()
