@@ -20,13 +20,9 @@ from pathlib import Path
 import sys
 import time
 
-from fdtsmc_ros.can.emulator_config import EmulatorConfig
+from fdtsmc_ros.can.emulator import RIG_FLAGS
+from fdtsmc_ros.can.emulator_config import EmulatorConfig, for_case
 from fdtsmc_ros.core.family import RigCase
-
-#: emulator flag -> value of a case (fdtsmc_ros.can.emulator RIG_FLAGS)
-FLAGS = ('--m-c', '--m-p', '--pole-length', '--cart-coulomb', '--cart-viscous',
-         '--pole-damping', '--actuation-delay', '--actuation-lag', '--pole-zero-offset',
-         '--cart-zero-offset')
 
 
 @dataclass
@@ -40,12 +36,11 @@ class EmulatedRun:
 
 
 def case_flags(case: RigCase) -> list[str]:
-    p = case.plant
-    values = (p.m_c, p.m_p, p.L, p.cart_coulomb, p.cart_viscous, p.pole_damping, case.delay,
-              case.lag, case.pole_zero_offset, case.cart_zero_offset)
-    out = []
-    for flag, v in zip(FLAGS, values):
-        out += [flag, repr(float(v))]
+    """The emulator's rig flags (can.emulator.RIG_FLAGS) that put ``case`` behind the drive."""
+    cfg = for_case(case, 'draw')
+    out: list[str] = []
+    for flag, name, _ in RIG_FLAGS:
+        out += [flag, repr(getattr(cfg, name))]
     return out
 
 
