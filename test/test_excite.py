@@ -22,6 +22,7 @@ import yaml
 from fdtsmc_ros.core.family import load_family
 from fdtsmc_ros.excite import default_sim_params
 from fdtsmc_ros.ident.bagdata import read_record
+from fdtsmc_ros.ident.emulated import EmulatedDrive
 from fdtsmc_ros.ident.excitation import GUARD_END
 
 
@@ -173,41 +174,6 @@ def test_timing_faults_are_the_only_ones_re_armed_after():
         assert not timing_fault(reason), reason
 
 
-class EmulatedRig:
-    """pty hub + emulated ODrive (realistic rig, pole held until armed), as fdtsmc hil."""
-
-    def __init__(self, tmp_path: Path, env: dict, control: bool = False) -> None:
-        from fdtsmc_ros.procs import raise_priority, start
-        py = sys.executable
-        self.hub = start('pty_hub', [py, '-m', 'fdtsmc_ros.can.pty_hub', '--ports', '2'],
-                         tmp_path, env=env, stdout_pipe=True, preexec=raise_priority)
-        self.emu = None
-        try:
-            self.paths = [self.hub.proc.stdout.readline().strip() for _ in range(2)]
-            assert all(p.startswith('/dev/') for p in self.paths), self.paths
-            self.emu = start('emulator', [py, '-m', 'fdtsmc_ros.can.emulator', '--interface',
-                                          'slcan-fast', '--channel', self.paths[1], '--rig',
-                                          'realistic', '--hold-until-armed'] +
-                             (['--control'] if control else []), tmp_path, env=env,
-                             stdin=control, preexec=raise_priority)
-            time.sleep(1.0)
-        except BaseException:
-            self.stop()
-            raise
-
-    def excite_args(self, tmp_path: Path, duration: float, rearm: int) -> list[str]:
-        return ['--rig', '--params', 'config/rig.yaml', '--duration', f'{duration:g}',
-                '--bag', str(tmp_path / 'bag'), '--can-interface', 'slcan-fast',
-                '--can-channel', self.paths[0], '--out', str(tmp_path), '--rearm', str(rearm)]
-
-    def stop(self) -> None:
-        try:
-            if self.emu is not None:
-                self.emu.stop()
-        finally:
-            self.hub.stop()
-
-
 def test_rig_path_over_the_can_hub(tmp_path, ros_env):
     """The emulated ODrive behind the pty hub, as fdtsmc hil runs it: the run completes.
 
@@ -219,7 +185,7 @@ def test_rig_path_over_the_can_hub(tmp_path, ros_env):
     waiting meanwhile (30: under another engineer's CPU-bound study faults came ~1 a second).
     """
     duration = 15.0
-    rig = EmulatedRig(tmp_path, ros_env)
+    rig = EmulatedDrive(tmp_path, [], env=ros_env)
     try:
         r = excite(rig.excite_args(tmp_path, duration, 30), ros_env)
         print(r.stdout, r.stderr)
@@ -258,7 +224,7 @@ def test_rig_fault_of_the_drive_ends_the_run_even_with_rearm(tmp_path, ros_env):
     if it lands while excite re-arms after a host stall, the drive reports it and excite
     does not re-arm (or the bridge refuses): the run ends either way, naming it.
     """
-    rig = EmulatedRig(tmp_path, ros_env, control=True)
+    rig = EmulatedDrive(tmp_path, [], env=ros_env, control=True)
     try:
         proc = subprocess.Popen([sys.executable, '-m', 'fdtsmc_ros.excite',
                                  *rig.excite_args(tmp_path, 30.0, 10)], env=ros_env,

@@ -52,37 +52,64 @@ def case_truth(case: RigCase) -> dict[str, float]:
             'delay': case.delay + case.lag + EmulatorConfig.plant_dt_s}
 
 
+class EmulatedDrive:
+    """pty hub (two ports) + the emulated ODrive on its second port, pole held until armed.
+
+    ``paths[0]`` is the port for the bridge; ``control`` lets the caller write faults to the
+    drive's stdin (``emu.proc.stdin``). Hub and drive run SCHED_FIFO where permitted, as
+    ``fdtsmc hil`` runs them. ``stop()`` ends both.
+    """
+
+    def __init__(self, workdir: Path, flags: list[str], env: dict | None = None,
+                 control: bool = False) -> None:
+        from fdtsmc_ros.procs import raise_priority, start
+        py = sys.executable
+        self.hub = start('pty_hub', [py, '-m', 'fdtsmc_ros.can.pty_hub', '--ports', '2'],
+                         workdir, env=env, stdout_pipe=True, preexec=raise_priority)
+        self.emu = None
+        try:
+            self.paths = [self.hub.proc.stdout.readline().strip() for _ in range(2)]
+            if not all(p.startswith('/dev/') for p in self.paths):
+                raise RuntimeError(f'pty_hub gave no ports: {self.paths}\n{self.hub.tail()}')
+            self.emu = start('emulator', [py, '-m', 'fdtsmc_ros.can.emulator', '--interface',
+                                          'slcan-fast', '--channel', self.paths[1], '--rig',
+                                          'realistic', '--hold-until-armed', *flags]
+                             + (['--control'] if control else []), workdir, env=env,
+                             stdin=control, preexec=raise_priority)
+            time.sleep(1.0)
+        except BaseException:
+            self.stop()
+            raise
+
+    def excite_args(self, workdir: Path, duration: float, rearm: int,
+                    params: str = 'config/rig.yaml') -> list[str]:
+        """``fdtsmc excite --rig`` arguments for a run against this drive."""
+        return ['--rig', '--params', params, '--duration', f'{duration:g}', '--bag',
+                str(workdir / 'bag'), '--can-interface', 'slcan-fast', '--can-channel',
+                self.paths[0], '--out', str(workdir), '--rearm', str(rearm)]
+
+    def stop(self) -> None:
+        try:
+            if self.emu is not None:
+                self.emu.stop()
+        finally:
+            self.hub.stop()
+
+
 def excite_on_emulator(case: RigCase, duration: float, workdir: Path, rearm: int = 20,
                        params: str = 'config/rig.yaml', seed: int = 0,
                        timeout: float | None = None) -> EmulatedRun:
     """Run ``fdtsmc excite --rig`` against the emulated drive with ``case`` behind it."""
     import subprocess
-
-    from fdtsmc_ros.procs import raise_priority, start
     workdir.mkdir(parents=True, exist_ok=True)
-    py = sys.executable
-    hub = start('pty_hub', [py, '-m', 'fdtsmc_ros.can.pty_hub', '--ports', '2'], workdir,
-                stdout_pipe=True, preexec=raise_priority)
+    drive = EmulatedDrive(workdir, case_flags(case))
     try:
-        paths = [hub.proc.stdout.readline().strip() for _ in range(2)]
-        if not all(p.startswith('/dev/') for p in paths):
-            raise RuntimeError(f'pty_hub gave no ports: {paths}\n{hub.tail()}')
-        emu = start('emulator', [py, '-m', 'fdtsmc_ros.can.emulator', '--interface',
-                                 'slcan-fast', '--channel', paths[1], '--rig', 'realistic',
-                                 '--hold-until-armed', *case_flags(case)], workdir,
-                    preexec=raise_priority)
-        try:
-            time.sleep(1.0)
-            bag = workdir / 'bag'
-            r = subprocess.run([py, '-m', 'fdtsmc_ros.excite', '--rig', '--params', params,
-                                '--duration', f'{duration:g}', '--bag', str(bag),
-                                '--can-interface', 'slcan-fast', '--can-channel', paths[0],
-                                '--out', str(workdir), '--rearm', str(rearm), '--seed',
-                                str(seed)], capture_output=True, text=True,
-                               timeout=timeout or duration + 120.0)
-        finally:
-            emu.stop()
+        r = subprocess.run([sys.executable, '-m', 'fdtsmc_ros.excite',
+                            *drive.excite_args(workdir, duration, rearm, params), '--seed',
+                            str(seed)], capture_output=True, text=True,
+                           timeout=timeout or duration + 120.0)
     finally:
-        hub.stop()
+        drive.stop()
     rearmed = r.stdout.count('re-arming (')
-    return EmulatedRun(bag, case_truth(case), r.returncode, r.stdout, r.stderr, rearmed)
+    return EmulatedRun(workdir / 'bag', case_truth(case), r.returncode, r.stdout, r.stderr,
+                       rearmed)
