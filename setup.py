@@ -41,6 +41,8 @@ setup(
         'test': [
             'pytest>=7',
             'pytest-timeout>=2.2',
+            # A test over real processes and DDS runs once more if it fails (test/conftest.py).
+            'pytest-rerunfailures>=14',
             'hypothesis>=6',
             'ruff>=0.4',
             # Independent readers for the bags the package writes with its own writer.

@@ -30,11 +30,21 @@ REALTIME_MODULES = {'test_timing', 'test_bag_play', 'test_nodes_loop', 'test_hil
                     'test_swing_up_node', 'test_can_bridge', 'test_bench'}
 
 
+# A test that starts ROS 2 processes runs once more if it fails, and a second failure fails
+# the suite; pytest's summary lists every rerun (R). Why: this VM stops every process for
+# 30-110 ms about every 120 s (docs/rig_safety.md, Soak), so in an 8-minute suite about four
+# such events land somewhere, and one landing inside a 50 ms watchdog or a 20 ms bound under
+# test fails a test that is right. The pure tests are never rerun.
+ROS_RERUNS = 1
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     for item in items:
         module = item.module.__name__.rsplit('.', 1)[-1] if item.module else ''
         if module not in PURE_MODULES:
             item.add_marker(pytest.mark.ros)
+            if item.get_closest_marker('flaky') is None:
+                item.add_marker(pytest.mark.flaky(reruns=ROS_RERUNS, reruns_delay=1))
         if module in SLOW_MODULES:
             item.add_marker(pytest.mark.slow)
         if module in REALTIME_MODULES:

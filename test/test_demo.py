@@ -16,6 +16,7 @@ from rosbags.highlevel import AnyReader
 
 from fdtsmc_ros.core.config import sim_config
 from fdtsmc_ros.core.family import realistic_rig, worst_corner
+from fdtsmc_ros.core.metrics import RIG_GOAL
 from fdtsmc_ros.demo_cases import RIG_FORCE_LIMIT, rig_params, sim_parameters
 from fdtsmc_ros.rig_physics import sim_plant
 
@@ -141,7 +142,9 @@ def test_demo_swing_up_from_hanging_and_its_bag_replays_bit_exact(tmp_path: Path
         assert text in log, log
     counts, sensed, truth = read_bag(bag)
     assert abs(abs(sensed[0]) - math.pi) < 0.05          # started hanging
-    assert max(abs(math.remainder(a, 2 * math.pi)) for a in truth[-2000:]) < 0.02  # up
+    # up at the end, by the goal's own bound (true pole within RIG_GOAL's counts of 500/rev)
+    up = RIG_GOAL['pole_counts'] * 2 * math.pi / 500
+    assert max(abs(math.remainder(a, 2 * math.pi)) for a in truth[-2000:]) <= up
     params = tmp_path / f'out{attempt}' / 'demo_swing_up_realistic.yaml'
     result = replay(bag, make_config(load_params(params)))
     assert result.identical, result.report()
