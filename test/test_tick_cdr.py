@@ -11,7 +11,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from fdtsmc_ros.core.joints import STATUS_FIELDS
-from fdtsmc_ros.nodes.tick_cdr import Float64ArrayWriter, JointStateView
+from fdtsmc_ros.nodes.tick_cdr import Float64ArrayWriter, JointStateView, JointStateWriter
 
 
 def random_joint_state(rng: np.random.Generator) -> JointState:
@@ -65,3 +65,28 @@ def test_float64_array_writer_matches_rclpy(n, label):
         assert write(*values) == serialize_message(template)
     assert deserialize_message(write(*([math.nan] * n)), Float64MultiArray).layout == \
         template.layout
+
+
+@pytest.mark.parametrize('names,lengths', [
+    (['slider_to_cart', 'cart_to_pole'], (2, 0, 2)),      # the sim's joint states
+    (['slider_to_cart', 'cart_to_pole'], (2, 2, 2)),      # its ground truth
+    (['a', 'joint_é', ''], (3, 0, 0)), (['abc'], (1, 1, 0)), ([], (0, 0, 1))])
+def test_joint_state_writer_matches_rclpy(names, lengths):
+    write = JointStateWriter(names, *lengths)
+    rng = np.random.default_rng(len(names) + sum(lengths))
+    specials = [math.nan, math.inf, -math.inf, 1e308, 0.0, -5e-324, -1e-300]
+    for _ in range(300):
+        msg = JointState(name=names)
+        msg.header.stamp.sec = int(rng.integers(0, 2**31 - 1))
+        msg.header.stamp.nanosec = int(rng.integers(0, 10**9))
+        arrays = []
+        for field, n in zip(('position', 'velocity', 'effort'), lengths):
+            values = [float(specials[rng.integers(0, len(specials))]) if rng.random() < 0.2
+                      else float(rng.normal()) for _ in range(n)]
+            setattr(msg, field, values)
+            if n:
+                arrays.append(values)
+        raw = write(msg.header.stamp.sec, msg.header.stamp.nanosec, *arrays)
+        assert raw == serialize_message(msg)
+    with pytest.raises(ValueError):
+        write(0, 0)                                               # arrays missing

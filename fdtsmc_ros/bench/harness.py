@@ -149,7 +149,12 @@ def controller_run(rate: float, timer: str, seconds: float, work: Path, rt: int 
     # What of the latency is the way there: stamp to arrival at the controller (latency
     # less the tick's compute and the wait from arrival to the tick), sample mode's floor.
     transit = lat - (rows[:, F['compute_s']] + rows[:, F['sample_age_s']]) * 1e6
+    # The sim's own send jitter: its sample stamps against its 1/sensor_rate grid (a sample
+    # the controller skipped counts as a gap of whole periods), the clock sample mode follows.
+    gaps = np.diff(rows[:, F['sample_stamp']]) * sensor_rate
+    stamp_err = np.abs(gaps - np.round(gaps))[gaps > 0.5] / sensor_rate * 1e6
     return {'err': err, 'lat': lat, 'age': rows[:, F['sample_age_s']] * 1e6,
+            'sim_stamp_err': stamp_err,
             'compute': s[:, F['compute_s']] * 1e6, 'transit': transit, 'ticks': len(s),
             'seconds': seconds, 'cpu': cpu}
 
@@ -157,13 +162,14 @@ def controller_run(rate: float, timer: str, seconds: float, work: Path, rt: int 
 def _pooled(timer: str, rate: float, rt: int, parts: list[dict]) -> dict:
     """Figures of one mode over its interleaved slices (see loop_and_latency)."""
     cat = {k: np.concatenate([p[k] for p in parts])
-           for k in ('err', 'lat', 'age', 'compute', 'transit')}
+           for k in ('err', 'lat', 'age', 'compute', 'transit', 'sim_stamp_err')}
     wall = sum(p['seconds'] for p in parts)
     return {'timer': timer, 'rate_hz': rate, 'sensor_rate_hz': 1000.0, 'rt_priority': rt,
             'period_err_us': _percentiles(cat['err']), 'latency_us': _percentiles(cat['lat']),
             'sample_age_at_tick_us': _percentiles(cat['age']),
             'sim_to_controller_transit_us': _percentiles(cat['transit'][np.isfinite(
                 cat['transit'])]),
+            'sim_stamp_period_err_us': _percentiles(cat['sim_stamp_err']),
             'compute_us_p50': float(np.median(cat['compute'])) if cat['compute'].size
             else math.nan,
             'ticks_per_s': sum(p['ticks'] for p in parts) / wall,
@@ -572,6 +578,8 @@ def table(r: dict) -> str:
                         _get(run, 'sim_to_controller_transit_us.p50'), '{:.0f}')
                     add(f'loop.{hz}.sample.sim_to_controller_transit_p99_us',
                         _get(run, 'sim_to_controller_transit_us.p99'), '{:.0f}')
+                    add(f'loop.{hz}.sample.sim_stamp_period_err_p99_us',
+                        _get(run, 'sim_stamp_period_err_us.p99'), '{:.0f}')
         add('loop.period_err_p99_us (sample, 1 kHz)', _get(r, 'loop.period_err_p99_us'),
             '{:.0f}')
         add('loop.rclpy_timer_period_err_p99_us', _get(r, 'loop.rclpy_timer_period_err_p99_us'),

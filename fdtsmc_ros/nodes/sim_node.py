@@ -42,6 +42,7 @@ from fdtsmc_ros.nodes.common import (
     sensor_qos,
 )
 from fdtsmc_ros.nodes.markers import make_marker_array
+from fdtsmc_ros.nodes.tick_cdr import JointStateWriter
 from fdtsmc_ros.rig_physics import RigPhysics, finite, sim_plant
 from fdtsmc_ros.sim_input import InterleaveWatch, KindThrottle, check_effort, publishers_message
 
@@ -80,10 +81,10 @@ class SimNode(Node):
         self._order = [(j1, 0), (j3, 2)]
         self._order.sort(key=lambda item: names.index(item[0]))
         self._actuated_index = names.index(ACTUATED_JOINT[c.system])
-        self._msg = JointState()
-        self._msg.name = list(names)
-        self._truth = JointState()
-        self._truth.name = list(names)
+        # Published as CDR bytes from rclpy's own template (nodes.tick_cdr): no Python
+        # message objects between the stamp and the send.
+        self._write_sample = JointStateWriter(list(names), 2, 0, 2)
+        self._write_truth = JointStateWriter(list(names), 2, 2, 2)
         self.pub = self.create_publisher(JointState, JOINT_STATES_TOPIC, sensor_qos())
         self.truth_pub = (self.create_publisher(JointState, '~/ground_truth', sensor_qos())
                           if c.publish_ground_truth else None)
@@ -215,24 +216,20 @@ class SimNode(Node):
         if not finite(x):   # never: RigPhysics keeps the last finite state; a last guard
             self._warn('nonfinite_state', f'not publishing a non-finite state {list(x)}')
             return
-        stamp = self.get_clock().now().to_msg()
+        sec, nanosec = divmod(self.get_clock().now().nanoseconds, 1_000_000_000)
         enc = {0: c.pole_encoder, 2: c.cart_encoder} if c.system == 'cartpole' else {}
         positions = []
         for _, i in self._order:
             e = enc.get(i)
             positions.append(e.measure(x[i]) if e is not None else x[i])
-        self._msg.header.stamp = stamp
-        self._msg.position = positions
         effort = [0.0, 0.0]
         effort[self._actuated_index] = u
-        self._msg.effort = effort
-        self.pub.publish(self._msg)
+        self.pub.publish(self._write_sample(sec, nanosec, positions, effort))
         if self.truth_pub is not None:
-            self._truth.header.stamp = stamp
-            self._truth.position = [x[i] for _, i in self._order]
-            self._truth.velocity = [x[i + 1] for _, i in self._order]
-            self._truth.effort = effort  # non-empty: some readers reject a trailing empty array
-            self.truth_pub.publish(self._truth)
+            # effort non-empty: some readers reject a trailing empty array
+            self.truth_pub.publish(self._write_truth(
+                sec, nanosec, [x[i] for _, i in self._order], [x[i + 1] for _, i in self._order],
+                effort))
 
     def _publish_markers(self) -> None:
         x = self.physics.x

@@ -1,16 +1,19 @@
-"""The control tick's messages as CDR bytes: a JointState read and two Float64MultiArray writes.
+"""The loops' messages as CDR bytes: a JointState read and write, and Float64MultiArray writes.
 
 rclpy turns every taken message into Python objects (JointState, Header, Time: about 45 us
 of CPU here) and every published one back; the tick needs a stamp, two positions and two
 arrays of doubles. Reading the serialized JointState (``take_message(..., raw=True)``) and
 publishing bytes built from a template that rclpy serialized once cut that to a few us.
-Both are checked byte for byte against rclpy's own (de)serialization in test_tick_cdr.py.
+The sim publishes its JointState the same way (``JointStateWriter``), so the sample leaves
+it as soon after its stamp as the controller's command leaves the controller. All are
+checked byte for byte against rclpy's own (de)serialization in test_tick_cdr.py.
 """
 from __future__ import annotations
 
 import struct
 
 from rclpy.serialization import serialize_message
+from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 _U32 = struct.Struct('<I')
@@ -77,3 +80,46 @@ class Float64ArrayWriter:
 
     def __call__(self, *values: float) -> bytes:
         return self._prefix + self._pack(*values)
+
+
+class JointStateWriter:
+    """CDR bytes of a JointState with fixed names and array lengths: stamp and values patched.
+
+    The template is serialized by rclpy once with sentinel values, so the arrays' offsets
+    (alignment after the names) come from rclpy's own layout, not from a second encoder.
+    """
+
+    def __init__(self, names: list[str], n_position: int, n_velocity: int = 0,
+                 n_effort: int = 0) -> None:
+        msg = JointState()
+        msg.name = list(names)
+        sentinel = iter(range(1, 1 + n_position + n_velocity + n_effort))
+        arrays = []
+        for field, n in (('position', n_position), ('velocity', n_velocity),
+                         ('effort', n_effort)):
+            values = [-1.0e-300 * next(sentinel) for _ in range(n)]
+            setattr(msg, field, values)
+            arrays.append(struct.pack(f'<{n}d', *values))
+        raw = serialize_message(msg)
+        pieces, at = [], 12                     # after the encapsulation header and the stamp
+        for packed in arrays:
+            if not packed:
+                continue
+            start = raw.index(packed, at)
+            pieces.append(raw[at:start])
+            at = start + len(packed)
+        self._between = pieces                  # bytes before each non-empty array
+        self._tail = raw[at:]
+        self._head = raw[:4]
+        self._lengths = [n for n in (n_position, n_velocity, n_effort) if n]
+        self._packs = [struct.Struct(f'<{n}d').pack for n in self._lengths]
+
+    def __call__(self, sec: int, nanosec: int, *arrays: list[float] | tuple[float, ...]
+                 ) -> bytes:
+        """The non-empty arrays of the template, in the order position, velocity, effort."""
+        out = [self._head, _STAMP.pack(sec, nanosec)]
+        for between, pack, values in zip(self._between, self._packs, arrays, strict=True):
+            out.append(between)
+            out.append(pack(*values))
+        out.append(self._tail)
+        return b''.join(out)
