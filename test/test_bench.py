@@ -12,7 +12,8 @@ import sys
 
 KEYS = ('latency_us.p50', 'latency_us.p99', 'latency_us.dds_floor.p50',
         'latency_us.dds_floor.p99', 'loop.period_err_p99_us',
-        'loop.rclpy_timer_period_err_p99_us', 'controller_cpu_fraction', 'rig_latency_us.p99')
+        'loop.rclpy_timer_period_err_p99_us', 'controller_cpu_fraction', 'rig_latency_us.p99',
+        'tick_costs.sim_publish_message_us', 'tick_costs.sim_publish_cdr_bytes_us')
 
 
 def _has(d: dict, dotted: str) -> bool:

@@ -220,7 +220,9 @@ def tick_costs(quick: bool) -> dict:
     """CPU per call (time.thread_time) of the tick's message handling, rclpy against tick_cdr.
 
     A Float64MultiArray publish with a subscriber in this process, as a message and as
-    bytes from a template; a JointState turned into Python objects, and read from its CDR.
+    bytes from a template; a JointState turned into Python objects, and read from its CDR;
+    the sim's JointState publish (stamp, two positions, two efforts), as a message and as
+    bytes (``JointStateWriter``).
     """
     import rclpy
     from rclpy.serialization import deserialize_message, serialize_message
@@ -228,7 +230,7 @@ def tick_costs(quick: bool) -> dict:
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
     from fdtsmc_ros.nodes.common import sensor_qos
-    from fdtsmc_ros.nodes.tick_cdr import Float64ArrayWriter, JointStateView
+    from fdtsmc_ros.nodes.tick_cdr import Float64ArrayWriter, JointStateView, JointStateWriter
     n = 2000 if quick else 10000
     node = rclpy.create_node('bench_tick_costs')
     pub = node.create_publisher(Float64MultiArray, '/bench/tick_costs', sensor_qos())
@@ -241,6 +243,9 @@ def tick_costs(quick: bool) -> dict:
     js = JointState(name=['slider_to_cart', 'cart_to_pole'], position=[0.1, 0.2])
     raw = serialize_message(js)
     values = [0.5] * k
+    js_pub = node.create_publisher(JointState, '/bench/tick_costs_js', sensor_qos())
+    node.create_subscription(JointState, '/bench/tick_costs_js', lambda m: None, sensor_qos())
+    write_js = JointStateWriter(list(js.name), 2, 0, 2)
 
     def per_call(fn) -> float:
         t0 = time.thread_time()
@@ -251,6 +256,16 @@ def tick_costs(quick: bool) -> dict:
     def publish_message() -> None:
         msg.data = values
         pub.publish(msg)
+
+    def publish_joint_state_message() -> None:
+        js.header.stamp = node.get_clock().now().to_msg()
+        js.position = [0.1, 0.2]
+        js.effort = [0.0, 0.5]
+        js_pub.publish(js)
+
+    def publish_joint_state_cdr() -> None:
+        sec, nanosec = divmod(node.get_clock().now().nanoseconds, 1_000_000_000)
+        js_pub.publish(write_js(sec, nanosec, [0.1, 0.2], [0.0, 0.5]))
     try:
         time.sleep(0.5)
         return {'publish_message_us': per_call(publish_message),
@@ -258,6 +273,8 @@ def tick_costs(quick: bool) -> dict:
                 'deserialize_to_python_us': per_call(lambda: deserialize_message(
                     raw, JointState)),
                 'read_cdr_view_us': per_call(lambda: JointStateView(raw).positions),
+                'sim_publish_message_us': per_call(publish_joint_state_message),
+                'sim_publish_cdr_bytes_us': per_call(publish_joint_state_cdr),
                 'calls': n}
     finally:
         node.destroy_node()
@@ -599,7 +616,7 @@ def table(r: dict) -> str:
         add('recorder.msgs_per_s', _get(r, 'recorder.msgs_per_s'), '{:.0f}')
         add('recorder.dropped', _get(r, 'recorder.dropped'), '{:.0f}')
     for key in ('publish_message_us', 'publish_cdr_bytes_us', 'deserialize_to_python_us',
-                'read_cdr_view_us'):
+                'read_cdr_view_us', 'sim_publish_message_us', 'sim_publish_cdr_bytes_us'):
         add(f'tick_costs.{key}', _get(r, f'tick_costs.{key}'), '{:.1f}')
     add('effort_publish_us.p50 (reader in another process)', _get(r, 'effort_publish_us.p50'),
         '{:.1f}')
