@@ -24,7 +24,7 @@ setup(
         'pyserial>=3.5',
         'zstandard>=0.19',
         'lz4>=4',
-        'matplotlib>=3.6',
+        'matplotlib>=3.10',  # boxplot(orientation=...), tick_labels
         'PyYAML>=6',
         # Bags are written and read through the mcap library (with its ROS 2 support).
         'mcap>=1.1',
