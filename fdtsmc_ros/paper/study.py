@@ -168,7 +168,8 @@ def figure(out: Path, table: dict) -> Path:
             v = np.array(r[k], dtype=float) * scale
             data.append(np.where(np.array(r['survived']), v, np.nan))
         ax.boxplot([d[np.isfinite(d)] if np.isfinite(d).any() else [np.nan] for d in data],
-                   orientation='horizontal', tick_labels=labels if ax is axes[0] else [''] * len(labels))
+                   orientation='horizontal',
+                   tick_labels=labels if ax is axes[0] else [''] * len(labels))
         ax.axvline(goal, color='k', ls=':', lw=1)
         ax.set(xscale='log', xlabel=name + ' (survivors)')
         ax.grid(alpha=0.3)
