@@ -46,7 +46,7 @@ from typing import Any
 from fdtsmc_ros import hil_analysis as analysis
 from fdtsmc_ros.can.emulator import RIG_FLAGS
 from fdtsmc_ros.can.emulator_config import CASES
-from fdtsmc_ros.procs import Child, raise_priority, start, start_node
+from fdtsmc_ros.procs import Child, raise_priority, start, start_node, start_pty_hub
 
 FAULTS = ('controller-crash', 'encoder-stall', 'drive-error', 'bus-off')
 LIMIT_S = analysis.DEFAULT.fault_to_idle_s
@@ -177,13 +177,8 @@ class Hil:
         return cmd
 
     def start_bus_and_drive(self) -> None:
-        hub = start('pty_hub', self._python('-m', 'fdtsmc_ros.can.pty_hub', '--ports', '2'),
-                    self.logdir, env=self.env, stdout_pipe=True, preexec=raise_priority,
-                    cwd=ROOT, new_session=True)
-        self.children['hub'] = hub
-        paths = [hub.proc.stdout.readline().strip() for _ in range(2)]
-        if not all(p.startswith('/dev/') for p in paths):
-            raise RuntimeError(f'pty hub did not start: {paths} {hub.output()}')
+        self.children['hub'], paths = start_pty_hub(self.logdir, 2, env=self.env, cwd=ROOT,
+                                                    new_session=True)
         self.paths = paths
         emu = start('odrive_emulator', self.emulator_command(paths[1]), self.logdir,
                     env=self.env, stdin=True, stdout_pipe=True, preexec=raise_priority,

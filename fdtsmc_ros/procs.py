@@ -98,6 +98,23 @@ def start(name: str, cmd: list[str], log_dir: Path, *, env: dict[str, str] | Non
     return Child(name, proc, log_path, log)
 
 
+def start_pty_hub(log_dir: Path, ports: int = 2, *, env: dict[str, str] | None = None,
+                  cwd: Path | None = None, new_session: bool = False,
+                  preexec: Callable[[], None] | None = raise_priority) -> tuple[Child, list[str]]:
+    """The CAN bus here (``fdtsmc_ros.can.pty_hub``) and its ports' paths, in port order.
+
+    SCHED_FIFO where permitted (``raise_priority``), as every loop process of the rig path.
+    """
+    hub = start('pty_hub', [sys.executable, '-m', 'fdtsmc_ros.can.pty_hub', '--ports',
+                            str(ports)], log_dir, env=env, stdout_pipe=True, preexec=preexec,
+                cwd=cwd, new_session=new_session)
+    paths = [hub.proc.stdout.readline().strip() for _ in range(ports)]
+    if not all(p.startswith('/dev/') for p in paths):
+        hub.stop()
+        raise RuntimeError(f'pty hub did not start (ports {paths}): {hub.tail()}')
+    return hub, paths
+
+
 def node_command(executable: str, ros_args: list[str]) -> list[str]:
     """``python -m <module> --ros-args ...``: what ``ros2 run`` runs."""
     return [sys.executable, '-m', NODE_MODULES[executable], '--ros-args', *ros_args]

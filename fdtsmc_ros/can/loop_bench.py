@@ -9,9 +9,11 @@ matches each count reply to its poll (FIFO per axis) for the reply latency.
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from typing import Sequence
 
@@ -21,9 +23,9 @@ from fdtsmc_ros.can.buses import open_bus
 
 def loop_bench(rate_hz: float, interface: str = 'slcan', duration_s: float = 3.0) -> dict:
     """Run the load; returns replies received/expected, latency stats and lateness."""
-    hub = subprocess.Popen([sys.executable, '-m', 'fdtsmc_ros.can.pty_hub', '--ports', '2'],
-                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    paths = [hub.stdout.readline().strip() for _ in range(2)]
+    from fdtsmc_ros.procs import start_pty_hub
+    logs = Path(tempfile.mkdtemp(prefix='fdtsmc-loop-bench-'))
+    hub, paths = start_pty_hub(logs, 2, preexec=None)
     emu = subprocess.Popen([sys.executable, '-m', 'fdtsmc_ros.can.emulator', '--channel',
                             paths[1], '--interface', interface,
                             '--duration', str(duration_s + 5)],
@@ -54,9 +56,8 @@ def loop_bench(rate_hz: float, interface: str = 'slcan', duration_s: float = 3.0
         host.shutdown()
     finally:
         emu.terminate()
-        hub.terminate()
         emu.wait(5)
-        hub.wait(5)
+        hub.stop()
     latencies.sort()
     return {'rate_hz': rate_hz, 'interface': interface, 'replies': len(latencies),
             'expected': 2 * periods, 'late_s': elapsed - duration_s,

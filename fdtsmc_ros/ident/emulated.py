@@ -62,15 +62,11 @@ class EmulatedDrive:
 
     def __init__(self, workdir: Path, flags: list[str], env: dict | None = None,
                  control: bool = False) -> None:
-        from fdtsmc_ros.procs import raise_priority, start
+        from fdtsmc_ros.procs import raise_priority, start, start_pty_hub
         py = sys.executable
-        self.hub = start('pty_hub', [py, '-m', 'fdtsmc_ros.can.pty_hub', '--ports', '2'],
-                         workdir, env=env, stdout_pipe=True, preexec=raise_priority)
+        self.hub, self.paths = start_pty_hub(workdir, 2, env=env)
         self.emu = None
         try:
-            self.paths = [self.hub.proc.stdout.readline().strip() for _ in range(2)]
-            if not all(p.startswith('/dev/') for p in self.paths):
-                raise RuntimeError(f'pty_hub gave no ports: {self.paths}\n{self.hub.tail()}')
             self.emu = start('emulator', [py, '-m', 'fdtsmc_ros.can.emulator', '--interface',
                                           'slcan-fast', '--channel', self.paths[1], '--rig',
                                           'realistic', '--hold-until-armed', *flags]
