@@ -30,6 +30,7 @@ from fdtsmc_ros.core.integrate import saturate
 from fdtsmc_ros.core.laws import LQR
 from fdtsmc_ros.core.plants import CartPole
 from fdtsmc_ros.core.swing_up import EnergySwingUp, PoleUnwrap
+from fdtsmc_ros.core.swing_up_catch import CatchPredictor
 from fdtsmc_ros.core.swing_up_modes import BALANCE, CATCH, MODE_CODE, SWING_UP, SwingUpModes
 from fdtsmc_ros.core.swing_up_params import SwingUpConfig
 
@@ -45,6 +46,13 @@ OBSERVER_RESTART_GAP = 0.05
 def catch_law(plant: CartPole, config: SwingUpConfig, u_max: float) -> LQR:
     """LQR about upright on the law's nominal model: the wide basin a swung-up pole needs."""
     return LQR(plant, Gains(lqr_q=config.catch_q, lqr_r=config.catch_r, u_max=u_max))
+
+
+def catch_predictor(config: ControllerConfig, catcher: LQR) -> CatchPredictor:
+    """The catch law's verdict on a pass, on the law's nominal model at the control rate."""
+    su = config.swing_up
+    return CatchPredictor(config.plant, catcher.k, config.gains.u_max, 1.0 / config.rate_hz,
+                          su.catch_predict, su.catch_track, su.release_angle, su.rate_tau)
 
 
 def _swing_rates(config: SwingUpConfig) -> tuple[VelocityEstimator, VelocityEstimator]:
@@ -78,8 +86,13 @@ class ControlCore:
         self._swing_rates = _swing_rates(su)
         self.swing = EnergySwingUp(config.plant, su, u_max)
         self.catcher = catch_law(config.plant, su, u_max)
-        self.modes = SwingUpModes(su)
+        self.predictor = catch_predictor(config, self.catcher)
+        self.modes = SwingUpModes(su, self._catch_keeps)
         self.swing_state = self.state
+
+    def _catch_keeps(self, x) -> bool:
+        """The predictor's verdict; the effort applied last acts for the first period."""
+        return self.predictor.keeps(x, self._u)
 
     @property
     def mode(self) -> str | None:
@@ -137,6 +150,7 @@ class ControlCore:
         u_max = config.gains.u_max
         self.swing = EnergySwingUp(config.plant, new, u_max)
         self.catcher = catch_law(config.plant, new, u_max)
+        self.predictor = catch_predictor(config, self.catcher)
         self.modes.reconfigure(new)
         rates = _swing_rates(new)
         for r_new, r_old in zip(rates, self._swing_rates):
@@ -229,6 +243,9 @@ class ControlCore:
         dt = 1.0 / self.config.rate_hz
         if mode == CATCH:
             u, diag = self.catcher.step(xs, dt)
+            # The swing-up's friction compensation: the catch acts on the nominal model
+            # the predictor runs (up to 1.5 N + 3 N s/m of the family's friction otherwise).
+            u = saturate(u + self.swing.friction(xs[3]), self.config.gains.u_max)
             diag = {**diag, 'boost': 0.0, 'brake': 0.0}
         elif mode == SWING_UP:
             if modes.changed:

@@ -11,8 +11,9 @@ wrapped to [-pi, pi) (0 upright). The modes and what acts in each:
   (raised by hand, as before swing-up existed) goes to CATCH at once instead.
 * SWING_UP: the energy law (core.swing_up) acts.
 * CATCH: the pole entered the catch window (``catchable``: |x1| <= catch_angle, |x2| <=
-  catch_rate, not falling away, the cart slower than catch_cart_rate and not more than
-  catch_cart out on the side the pole leans to):
+  catch_rate, not falling away, and the cart: with ``catch_predict`` > 0 the verdict of
+  ``predict`` (core.swing_up_catch: would the catch law keep the cart inside catch_track?),
+  else slower than catch_cart_rate and not more than catch_cart out on the lean side):
   the balancing law acts, starting fresh. Inside ``balance_angle`` for ``hold`` seconds the
   catch is confirmed (BALANCE).
 * BALANCE: the balancing law acts.
@@ -26,7 +27,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
-from typing import Sequence
+from typing import Callable, Sequence
 
 from fdtsmc_ros.core.swing_up import from_hanging
 from fdtsmc_ros.core.swing_up_params import SwingUpConfig
@@ -51,8 +52,12 @@ class ModeEvent:
 
 
 class SwingUpModes:
-    def __init__(self, config: SwingUpConfig) -> None:
+    def __init__(self, config: SwingUpConfig,
+                 predict: Callable[[Sequence[float]], bool] | None = None) -> None:
         self.config = config
+        # With swing_up_catch_predict > 0 the cart part of the window is this verdict
+        # (core.swing_up_catch.CatchPredictor.keeps): would the catch law keep the cart?
+        self.predict = predict
         self.events: list[ModeEvent] = []
         self.falls = 0            # fall-backs from CATCH or BALANCE
         self.catches = 0
@@ -136,15 +141,20 @@ class SwingUpModes:
         """The catch window: near upright, slow, not moving away, the cart with room.
 
         The pole leans towards -x3 for x1 > 0, so the catch must move the cart that way; a
-        cart already more than catch_cart out on that side, or racing, would be lost.
+        cart already more than catch_cart out on that side, or racing, would be lost. With
+        ``catch_predict`` > 0 a forward simulation of the catch law decides the cart part
+        instead (a racing cart the law can stop in time is taken, a slow one it cannot is not).
         """
         c = self.config
         x1, x2, x3, x4 = x[0], x[1], x[2], x[3]
-        if not (abs(x1) <= c.catch_angle and abs(x2) <= c.catch_rate
-                and abs(x4) <= c.catch_cart_rate):
+        if not (abs(x1) <= c.catch_angle and abs(x2) <= c.catch_rate):
             return False
         if x1 * x2 > 0.0 and abs(x2) > APPROACH_RATE:
             return False                                     # falling away from upright
+        if self.predict is not None and c.catch_predict > 0.0:
+            return self.predict(x)
+        if abs(x4) > c.catch_cart_rate:
+            return False
         lean_side = -x3 if x1 > 0.0 else x3
         return lean_side <= c.catch_cart
 

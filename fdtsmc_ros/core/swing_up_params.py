@@ -61,6 +61,12 @@ SWING_UP_PARAMS: tuple[Param, ...] = (
     Param('swing_up_catch_cart_rate', 0.5, '... and |cart rate| <= this, m/s (> 0): a pole that '
           'comes up with the cart racing goes round again rather than into a lost catch', 0.0,
           100.0),
+    Param('swing_up_catch_predict', 0.0, 'catch by prediction: run the catch law on the '
+          'nominal model for up to this long from each pass near upright and catch only if it '
+          'keeps the pole and the cart inside swing_up_catch_track, s (>= 0; 0: the fixed window '
+          'of swing_up_catch_cart and swing_up_catch_cart_rate)', 0.0, 10.0),
+    Param('swing_up_catch_track', 0.25, 'catch by prediction: the predicted cart must stay '
+          'inside +-this, m (> 0, below track_limit)', 0.0, 10.0),
     Param('swing_up_catch_q', (100.0, 1.0, 50.0, 5.0), 'the catch law (LQR on the nominal model, '
           "the swing-up's rates) state weights [q1, q2, q3, q4] (>= 0)"),
     Param('swing_up_catch_r', 0.1, "the catch law's effort weight (> 0)", 0.0, 1000.0),
@@ -110,6 +116,8 @@ class SwingUpConfig:
     catch_rate: float = 3.0
     catch_cart: float = 0.1
     catch_cart_rate: float = 0.5
+    catch_predict: float = 0.0
+    catch_track: float = 0.25
     catch_q: tuple[float, float, float, float] = (100.0, 1.0, 50.0, 5.0)
     catch_r: float = 0.1
     release_angle: float = 0.8
@@ -144,6 +152,8 @@ _RULES: dict[str, Rule] = {
     'swing_up_catch_rate': POSITIVE,
     'swing_up_catch_cart': POSITIVE,
     'swing_up_catch_cart_rate': POSITIVE,
+    'swing_up_catch_predict': NON_NEGATIVE,
+    'swing_up_catch_track': POSITIVE,
     'swing_up_catch_r': POSITIVE,
     'swing_up_release_angle': ANGLE,
     'swing_up_balance_angle': ANGLE,
@@ -190,5 +200,8 @@ def swing_up_config(values: dict[str, Any], track_limit: float | None = None) ->
     if track_limit is not None and checked['swing_up_track_limit'] >= track_limit:
         raise ParameterError('swing_up_track_limit', f'< track_limit ({track_limit:g})',
                              v['swing_up_track_limit'])
+    if track_limit is not None and checked['swing_up_catch_track'] >= track_limit:
+        raise ParameterError('swing_up_catch_track', f'< track_limit ({track_limit:g})',
+                             v['swing_up_catch_track'])
     return SwingUpConfig(enabled=v['swing_up'],
                          **{n.removeprefix('swing_up_'): checked[n] for n in SWING_UP_NAMES[1:]})

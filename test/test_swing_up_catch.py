@@ -1,0 +1,123 @@
+"""Catch by prediction: the catch law run forward on the nominal model decides each pass."""
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from fdtsmc_ros.core.config import controller_config
+from fdtsmc_ros.core.control_core import ControlCore, catch_law
+from fdtsmc_ros.core.family import load_family
+from fdtsmc_ros.core.params import ParameterError
+from fdtsmc_ros.core.plants import CartPole
+from fdtsmc_ros.core.swing_up_catch import CatchPredictor
+from fdtsmc_ros.core.swing_up_modes import SwingUpModes
+from fdtsmc_ros.core.swing_up_params import SwingUpConfig, swing_up_config
+from fdtsmc_ros.paper import swing_up_study as st
+
+RIG = CartPole(m_c=0.411, m_p=0.078, L=0.175)
+SU = SwingUpConfig(enabled=True, catch_predict=2.0, catch_track=0.25)
+
+
+def predictor(**kw) -> CatchPredictor:
+    su = SwingUpConfig(**{**SU.__dict__, **kw})
+    k = catch_law(RIG, su, 10.0).k
+    return CatchPredictor(RIG, k, 10.0, 0.005, su.catch_predict, su.catch_track,
+                          su.release_angle, su.rate_tau)
+
+
+def test_slow_pole_over_a_still_cart_is_caught_near_the_middle():
+    p = predictor()
+    assert p.keeps((0.1, -0.5, 0.0, 0.0))
+    assert 0.0 < p.peak < 0.1 and p.why.startswith('caught')
+
+
+def test_racing_cart_refused_by_the_window_accepted_when_the_law_can_stop_it():
+    """The old window refuses any cart faster than 0.5 m/s; the law stops this one in time."""
+    x = (0.2, -2.5, 0.0, -0.8)       # leans to -x3, the cart already moving under it
+    assert not SwingUpModes(SU).catchable(x)               # no predictor: the fixed window
+    p = predictor()
+    assert p.keeps(x) and p.peak < SU.catch_track
+    assert SwingUpModes(SU, p.keeps).catchable(x)
+
+
+@pytest.mark.parametrize('x', [
+    (0.2, -1.0, -0.18, -0.8),        # cart out on the lean side, racing further out
+    (0.25, -0.5, -0.2, -0.7),        # a family pass (rig #6 of seed 0) the window also refused
+    (0.05, 0.0, 0.2, 1.5),           # the cart cannot even stop inside 0.25 m at u_max
+])
+def test_cart_that_would_leave_the_track_refused(x):
+    p = predictor()
+    assert not p.keeps(x)
+    assert p.peak > SU.catch_track and 'cart would run' in p.why
+
+
+def test_mirror_symmetric_and_deterministic():
+    p = predictor()
+    for x in ((0.2, -2.5, 0.0, -0.8), (0.15, -1.0, 0.1, 0.4), (0.25, -0.5, -0.2, -0.7)):
+        a, pa = p.keeps(x), p.peak
+        b, pb = p.keeps(tuple(-v for v in x)), p.peak
+        assert a == b and pa == pytest.approx(pb, abs=1e-12)
+        assert p.keeps(x) == a and p.peak == pa
+
+
+def test_short_horizon_is_not_a_catch():
+    p = predictor(catch_predict=0.05)                      # 10 periods: not at rest yet
+    assert not p.keeps((0.2, -1.0, 0.0, 0.0)) and 'horizon' in p.why
+
+
+def test_falling_pole_refused():
+    p = predictor(catch_track=10.0)                       # no track: only the pole decides
+    assert not p.keeps((0.5, 6.0, 0.0, 0.0))               # falling away at 6 rad/s
+    assert p.why == 'the pole would fall'
+    assert p.keeps((0.2, -1.0, 0.0, 0.0))
+
+
+def test_window_angle_and_falling_away_still_gate_the_predictor():
+    calls = []
+    m = SwingUpModes(SU, lambda x: calls.append(x) or True)
+    assert not m.catchable((0.35, -1.0, 0.0, 0.0))         # outside catch_angle
+    assert not m.catchable((0.2, 2.0, 0.0, 0.0))           # falling away
+    assert not m.catchable((0.2, -3.5, 0.0, 0.0))          # faster than catch_rate
+    assert calls == []
+    assert m.catchable((0.2, -1.0, -0.2, -1.0)) and len(calls) == 1
+    off = SwingUpModes(SwingUpConfig(enabled=True, catch_predict=0.0),
+                       lambda x: calls.append(x) or True)
+    assert not off.catchable((0.2, -1.0, -0.2, -1.0)) and len(calls) == 1
+
+
+def test_parameters_checked():
+    assert swing_up_config({'swing_up_catch_predict': 1.5}, 0.35).catch_predict == 1.5
+    for name, value in (('swing_up_catch_predict', -1.0), ('swing_up_catch_track', 0.0),
+                        ('swing_up_catch_track', 0.35)):
+        with pytest.raises(ParameterError) as e:
+            swing_up_config({name: value}, 0.35)
+        assert e.value.name == name
+
+
+def test_control_core_predicts_with_its_catch_law_and_last_effort():
+    cfg = controller_config({'m_c': 0.411, 'm_p': 0.078, 'L': 0.175, 'law': 'LQR',
+                             'track_limit': 0.35, 'rate_hz': 200.0, 'swing_up': True,
+                             'swing_up_catch_predict': 2.0})
+    core = ControlCore(cfg)
+    assert core.predictor.k == tuple(core.catcher.k) and core.predictor.period == 0.005
+    x = (0.2, -1.0, 0.0, 0.0)
+    core._u = 0.0
+    a = core._catch_keeps(x)
+    peak0 = core.predictor.peak
+    core._u = -10.0              # the effort last applied acts for the first period
+    assert core._catch_keeps(x) == a and core.predictor.peak != peak0
+
+
+@pytest.mark.parametrize('index', [4, 11])
+def test_family_catches_the_old_window_lost_stay_on_the_track(index):
+    """Rigs #4 and #11 of the study's draw (seed 0): caught by prediction and held.
+
+    The fixed window took a catch that ran the cart past the 0.35 m track (44-46 cm).
+    """
+    ctrl, su, _ = st.controller_from(None, {'swing_up_catch_predict': 2.0})
+    case = load_family().sample(12, seed=0)[index]
+    v = st.verdict(st.run_case(case, ctrl, su, 20.0), window=5.0)
+    assert v['caught_in_time'] and v['held'] and v['falls'] == 0, v
+    assert v['peak_cart_m'] <= st.CART_GOAL, v
+    assert math.isfinite(v['time_to_upright_s'])
