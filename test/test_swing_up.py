@@ -54,7 +54,7 @@ def test_energy_rate_is_m_p_L_a_x2_cos_x1():
 
 
 def test_first_push_from_rest_hanging_is_the_accel_limit():
-    # e = -2, target 0: 5 * 9.81 * 2 = 98.1 m/s^2, limited to 6; no rate: direction +1.
+    # e = -2, target 0.4: 0.8 * 9.81 * 2.4 = 18.8 m/s^2, limited to 6; no rate: direction +1.
     # Force at x1 = pi (sin 0, cos -1): a (4 m_t - 3 m_p) / 4 = 6 * (1.956 - 0.234) / 4.
     lw = law()
     u, diag = lw.step((math.pi, 0.0, 0.0, 0.0), 0.005)
@@ -68,7 +68,7 @@ def test_pumping_force_hand_computed():
     x1, x2, x3, x4 = 2.0, -1.0, 0.1, 0.2
     e = 1.0 / (2 * W0SQ) + math.cos(x1) - 1.0                      # -1.404254
     direction = max(-1.0, min(1.0, x2 * math.cos(x1) / 0.3))       # +0.416147 / 0.3 -> 1
-    pump = min(6.0, 5.0 * 9.81 * (0.0 - e) * direction)            # 68.9 -> 6
+    pump = min(6.0, 0.8 * 9.81 * (0.4 - e) * direction)            # 14.2 -> 6
     a = pump - 6.0 * x3 - 3.0 * x4                                 # 6 - 0.6 - 0.6 = 4.8
     s, c = math.sin(x1), math.cos(x1)
     f = (a * (4 * M_T - 3 * 0.078 * c * c)
@@ -82,13 +82,27 @@ def test_pumping_force_hand_computed():
 
 
 def test_energy_above_target_is_taken_out():
-    # Upright-ish at 8 rad/s: e = 64 / 84.09 + cos(0.5) - 1 > 0: pump opposes x2 cos x1.
+    # Upright-ish at 8 rad/s: e = 64 / 84.09 + cos(0.5) - 1 = 0.6387 > 0.4: pump opposes
+    # x2 cos x1, in proportion to the excess: 0.8 * 9.81 * (0.4 - 0.6387) = -1.873 m/s^2.
     lw = law(cart_gain=0.0, cart_damping=0.0, friction_coulomb=0.0, friction_viscous=0.0)
     a, e, brake = lw.accel((0.5, 8.0, 0.0, 0.0))
-    assert e > 0.5 and not brake
-    assert a == pytest.approx(-6.0)
+    assert e == pytest.approx(64.0 / (2 * W0SQ) + math.cos(0.5) - 1.0) and not brake
+    assert a == pytest.approx(0.8 * 9.81 * (0.4 - e))
+    assert a == pytest.approx(-1.873, abs=1e-3)
     a, _, _ = lw.accel((0.5, -8.0, 0.0, 0.0))
-    assert a == pytest.approx(6.0)
+    assert a == pytest.approx(1.873, abs=1e-3)
+    # The old gain (5) saturates: the limit, 6 m/s^2.
+    assert law(energy_gain=5.0, cart_gain=0.0, cart_damping=0.0).accel(
+        (0.5, 8.0, 0.0, 0.0))[0] == pytest.approx(-6.0)
+
+
+def test_pumping_eases_off_near_the_target():
+    # Upright at 2 rad/s (e = 0.048), 0.35 short of the target: 2.76 m/s^2, not the limit.
+    lw = law(cart_gain=0.0, cart_damping=0.0)
+    a, e, _ = lw.accel((0.0, -2.0, 0.0, 0.0))
+    assert e == pytest.approx(4.0 / (2 * W0SQ))
+    assert a == pytest.approx(-0.8 * 9.81 * (0.4 - e))
+    assert a == pytest.approx(-2.765, abs=1e-3)
 
 
 def test_effort_bounded_on_any_state():

@@ -109,15 +109,41 @@ def test_control_core_predicts_with_its_catch_law_and_last_effort():
     assert core._catch_keeps(x) == a and core.predictor.peak != peak0
 
 
+OLD_PUMPING = {'swing_up_energy_gain': 5.0, 'swing_up_energy_target': 0.0}
+
+
 @pytest.mark.parametrize('index', [4, 11])
 def test_family_catches_the_old_window_lost_stay_on_the_track(index):
-    """Rigs #4 and #11 of the study's draw (seed 0): caught by prediction and held.
+    """Rigs #4 and #11 of the study's draw (seed 0), pumped as before the energy shaping.
 
-    The fixed window took a catch that ran the cart past the 0.35 m track (44-46 cm).
+    The fixed window took a catch that ran the cart past the 0.35 m track (44-46 cm); by
+    prediction the same rigs are caught within 10 s and held with the cart inside 0.30 m.
     """
-    ctrl, su, _ = st.controller_from(None, {'swing_up_catch_predict': 2.0})
     case = load_family().sample(12, seed=0)[index]
-    v = st.verdict(st.run_case(case, ctrl, su, 20.0), window=5.0)
-    assert v['caught_in_time'] and v['held'] and v['falls'] == 0, v
-    assert v['peak_cart_m'] <= st.CART_GOAL, v
-    assert math.isfinite(v['time_to_upright_s'])
+    runs = {}
+    for predict in (0.0, 2.0):
+        ctrl, su, _ = st.controller_from(None, {**OLD_PUMPING, 'swing_up_catch_predict': predict})
+        runs[predict] = st.verdict(st.run_case(case, ctrl, su, 20.0), window=5.0)
+    old, new = runs[0.0], runs[2.0]
+    assert old['peak_cart_m'] > 0.35 and not old['held'], old
+    assert new['caught_in_time'] and new['held'] and new['falls'] == 0, new
+    assert new['peak_cart_m'] <= st.CART_GOAL, new
+    assert math.isfinite(new['time_to_upright_s'])
+
+
+@pytest.mark.parametrize('index', [20, 47])
+def test_energy_shaping_brings_up_rigs_the_bang_bang_pumping_never_did(index):
+    """Rigs #20 and #47 of the draw (seed 0): caught by the energy shaping, never before.
+
+    The old pumping (k_E 5 on the upright energy: bang-bang up to the top) never brought
+    them into a catch in 20 s; the default (k_E 0.8, target 0.4: the push eases off near the
+    target) has them caught within 10 s and held.
+    """
+    case = load_family().sample(48, seed=0)[index]
+    ctrl, su, _ = st.controller_from(None, OLD_PUMPING)
+    old = st.verdict(st.run_case(case, ctrl, su, 20.0), window=5.0)
+    ctrl, su, _ = st.controller_from(None)
+    new = st.verdict(st.run_case(case, ctrl, su, 20.0), window=5.0)
+    assert old['catch_s'] is None, old
+    assert new['caught_in_time'] and new['held'] and new['falls'] == 0, new
+    assert new['peak_cart_m'] <= st.CART_GOAL, new

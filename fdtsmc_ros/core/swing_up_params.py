@@ -23,9 +23,9 @@ ANGLE = Rule('in (0, pi)', lambda v: 0.0 < v < PI)
 SWING_UP_PARAMS: tuple[Param, ...] = (
     Param('swing_up', False, 'stand the pole up from hanging by energy pumping, then hand over '
           'to the law (false: the law engages inside engage_angle as before)'),
-    Param('swing_up_energy_gain', 5.0, 'energy pumping gain k_E: cart acceleration k_E g '
+    Param('swing_up_energy_gain', 0.8, 'energy pumping gain k_E: cart acceleration k_E g '
           '(E_ref - E)/(m_p g L) in the pumping direction, before its limit (> 0)', 0.0, 100.0),
-    Param('swing_up_energy_target', 0.0, 'pole energy to pump to, relative to upright at rest '
+    Param('swing_up_energy_target', 0.4, 'pole energy to pump to, relative to upright at rest '
           'in units of m_p g L (0: exactly the upright energy; in [-0.5, 0.5])', -0.5, 0.5),
     Param('swing_up_energy_adapt', 1.0, 'target adaptation (>= 0; 0: off): a swing whose apex '
           'falls short of the catch window raises the target by this times the shortfall, a pass '
@@ -61,7 +61,7 @@ SWING_UP_PARAMS: tuple[Param, ...] = (
     Param('swing_up_catch_cart_rate', 0.5, '... and |cart rate| <= this, m/s (> 0): a pole that '
           'comes up with the cart racing goes round again rather than into a lost catch', 0.0,
           100.0),
-    Param('swing_up_catch_predict', 0.0, 'catch by prediction: run the catch law on the '
+    Param('swing_up_catch_predict', 2.0, 'catch by prediction: run the catch law on the '
           'nominal model for up to this long from each pass near upright and catch only if it '
           'keeps the pole and the cart inside swing_up_catch_track, s (>= 0; 0: the fixed window '
           'of swing_up_catch_cart and swing_up_catch_cart_rate)', 0.0, 10.0),
@@ -98,8 +98,8 @@ class SwingUpConfig:
     """Checked swing-up settings (see SWING_UP_PARAMS for what each means)."""
 
     enabled: bool = False
-    energy_gain: float = 5.0
-    energy_target: float = 0.0
+    energy_gain: float = 0.8
+    energy_target: float = 0.4
     energy_adapt: float = 1.0
     energy_boost: float = 0.3
     accel: float = 6.0
@@ -116,7 +116,7 @@ class SwingUpConfig:
     catch_rate: float = 3.0
     catch_cart: float = 0.1
     catch_cart_rate: float = 0.5
-    catch_predict: float = 0.0
+    catch_predict: float = 2.0
     catch_track: float = 0.25
     catch_q: tuple[float, float, float, float] = (100.0, 1.0, 50.0, 5.0)
     catch_r: float = 0.1
