@@ -162,6 +162,9 @@ def basin(params: str | Path | None = None, overrides: dict[str, Any] | None = N
     params file's law from the first tick (hand-over at once).
     """
     ctrl, su, _ = controller_from(params, overrides)
+    # The law's basin, not the window's: the first tick's rates are 0 (a fresh estimator), so
+    # a prediction there would judge a start other than the one set; catch at once instead.
+    su = replace(su, catch_predict=0.0)
     at_once = replace(su, balance_angle=su.catch_angle, balance_rate=1e3, balance_cart=1e3,
                       balance_cart_rate=1e3, hold=0.0)
     out: dict[str, list[bool]] = {}
@@ -219,10 +222,36 @@ def study(n: int, seed: int, params: str | Path | None = None,
             'realistic_rig': rows[0] if realistic else None, 'family': fam}
 
 
+OUTCOMES = ('ok', 'never caught', 'lost', 'late', 'beyond 0.30 m', 'not tight')
+
+
+def outcome(r: dict) -> str:
+    """The first goal a run misses, in the order of docs/swing_up.md's family table.
+
+    ``lost``: a catch that fell back, or one within CATCH_BY that the law no longer holds at
+    the end (the cart ran past the track: the supervisor cut the effort); ``late``: the
+    first catch after CATCH_BY.
+    """
+    if r['ok']:
+        return 'ok'
+    if r['catch_s'] is None:
+        return 'never caught'
+    if r['falls']:
+        return 'lost'
+    if not r['caught_in_time']:
+        return 'late'
+    if not r['held']:
+        return 'lost'
+    if r['peak_cart_m'] > CART_GOAL:
+        return 'beyond 0.30 m'
+    return 'not tight'
+
+
 def summary(rows: list[dict]) -> dict[str, Any]:
     tu = [r['time_to_upright_s'] for r in rows if r['time_to_upright_s'] is not None]
     ok = sum(r['ok'] for r in rows)
     return {'rigs': len(rows), 'ok': ok, 'ok_pct': 100.0 * ok / max(1, len(rows)),
+            'outcomes': {o: sum(outcome(r) == o for r in rows) for o in OUTCOMES},
             'caught_in_time': sum(r['caught_in_time'] for r in rows),
             'falls': sum(r['falls'] for r in rows),
             'tight': sum(r['tight'] for r in rows),
@@ -268,6 +297,7 @@ def markdown(res: dict) -> str:
              f"- time to upright (swing-up start to catch): median "
              f"{_fmt(s['time_to_upright_median_s'])} s, worst "
              f"{_fmt(s['time_to_upright_worst_s'])} s",
+             '- outcomes: ' + ', '.join(f'{o} {k}' for o, k in s['outcomes'].items()),
              f"- swings (two rate reversals each): median {s['swings_median']:.1f}, "
              f"most {s['swings_max']:.1f}",
              f"- peak cart excursion: median {_fmt(s['peak_cart_median_m'], 100, 1)} cm, worst "
