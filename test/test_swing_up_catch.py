@@ -147,3 +147,20 @@ def test_energy_shaping_brings_up_rigs_the_bang_bang_pumping_never_did(index):
     assert old['catch_s'] is None, old
     assert new['caught_in_time'] and new['held'] and new['falls'] == 0, new
     assert new['peak_cart_m'] <= st.CART_GOAL, new
+
+
+def test_no_prediction_while_a_law_acts_or_in_the_dwell():
+    calls = []
+    m = SwingUpModes(SwingUpConfig(enabled=True, catch_predict=2.0, dwell=0.5),
+                     lambda x: calls.append(x) or True)
+    up = (0.04, -0.3, 0.0, 0.0)
+    assert m.update(0.0, up, True) == 'catch' and len(calls) == 1
+    for k in range(1, 300):                      # catch, then balance: no prediction
+        m.update(0.005 * k, up, True)
+    assert m.mode == 'balance' and len(calls) == 1
+    m.update(2.0, (1.0, 0.0, 0.0, 0.0), True)    # falls past release: swing-up, the dwell
+    assert m.mode == 'swing_up'
+    m.update(2.2, up, True)
+    assert m.mode == 'swing_up' and len(calls) == 1
+    m.update(2.5, up, True)                      # the dwell is over: judged, caught
+    assert m.mode == 'catch' and len(calls) == 2

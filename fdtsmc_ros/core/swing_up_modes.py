@@ -89,7 +89,11 @@ class SwingUpModes:
                 self._to(now, DISARMED, f'{why_not}: zero effort')
                 self._rest_since = self._inside_since = None
             return self.mode
-        in_window = self.catchable(x)
+        # Only where a catch may begin: the prediction costs up to ~1 ms a tick, so it is not
+        # run while a law acts or during the dwell after a fall-back.
+        may_catch = mode in (DISARMED, WAIT_REST) or (
+            mode == SWING_UP and now - self._fell_at >= c.dwell)
+        in_window = may_catch and self.catchable(x)
         if mode == DISARMED:
             if in_window:
                 return self._catch(now, x1, x2)
@@ -113,7 +117,7 @@ class SwingUpModes:
                                         f'swinging up')
             return self.mode
         if mode == SWING_UP:
-            if in_window and now - self._fell_at >= c.dwell:
+            if in_window:
                 return self._catch(now, x1, x2)
             return mode
         # CATCH or BALANCE: the balancing law acts.
