@@ -1,4 +1,4 @@
-# The params file bags/swing_up_sim was recorded with (fdtsmc demo --swing-up --duration 12, at commit 5297275 plus the swing-up demo's recording order): replay with
+# The params file bags/swing_up_sim was recorded with (fdtsmc demo --swing-up --duration 12, at commit 88c48ab): replay with
 #   fdtsmc bag replay-controller bags/swing_up_sim --params bags/params/swing_up_sim.yaml
 # fdtsmc demo --swing-up: config/rig.yaml's controller with swing_up: true on the realistic sim plant (core.family), the pole hanging at rest.
 # Every swing_up* value is written out (the defaults when it was recorded), so a later change
@@ -62,10 +62,11 @@ fdtsmc_controller:
     disengage_angle: 0.5
     track_limit: 0.35
     stale_periods: 5
+    timer: sample
     rt_priority: 10
     swing_up: true
-    swing_up_energy_gain: 5.0
-    swing_up_energy_target: 0.0
+    swing_up_energy_gain: 0.8
+    swing_up_energy_target: 0.4
     swing_up_energy_adapt: 1.0
     swing_up_energy_boost: 0.3
     swing_up_accel: 6.0
@@ -82,6 +83,8 @@ fdtsmc_controller:
     swing_up_catch_rate: 3.0
     swing_up_catch_cart: 0.1
     swing_up_catch_cart_rate: 0.5
+    swing_up_catch_predict: 2.0
+    swing_up_catch_track: 0.25
     swing_up_catch_q:
     - 100.0
     - 1.0
