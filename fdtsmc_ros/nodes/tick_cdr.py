@@ -4,16 +4,15 @@ rclpy turns every taken message into Python objects (JointState, Header, Time: a
 of CPU here) and every published one back; the tick needs a stamp, two positions and two
 arrays of doubles. Reading the serialized JointState (``take_message(..., raw=True)``) and
 publishing bytes built from a template that rclpy serialized once cut that to a few us.
-The sim publishes its JointState the same way (``JointStateWriter``), so the sample leaves
-it as soon after its stamp as the controller's command leaves the controller. All are
-checked byte for byte against rclpy's own (de)serialization in test_tick_cdr.py.
+The sim publishes its JointState the same way (``JointStateWriter``, laid out by the CDR
+rules: see there why not from rclpy's template). test_tick_cdr.py checks every one byte
+for byte against rclpy's or rosbags' serialization, and that both read them back.
 """
 from __future__ import annotations
 
 import struct
 
 from rclpy.serialization import serialize_message
-from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 _U32 = struct.Struct('<I')
@@ -83,41 +82,58 @@ class Float64ArrayWriter:
 
 
 class JointStateWriter:
-    """CDR bytes of a JointState with fixed names and array lengths: stamp and values patched.
+    """CDR bytes of a JointState with fixed names and array lengths: stamp and values filled in.
 
-    The template is serialized by rclpy once with sentinel values, so the arrays' offsets
-    (alignment after the names) come from rclpy's own layout, not from a second encoder.
+    Laid out by the XCDR1 rules (little endian; a primitive aligned to its size from the
+    body's start, so an empty array has no padding after its count), which is what Fast
+    DDS puts on the wire for a published JointState: test_tick_cdr.py checks it against
+    rosbags' serializer and a message the sim published as an object before. Not rclpy's
+    ``serialize_message``: that pads an empty float64 array to 8 bytes (116 bytes for the
+    sim's sample instead of 108), and rosbags rejects such a message ("CDR message size
+    mismatch").
     """
 
     def __init__(self, names: list[str], n_position: int, n_velocity: int = 0,
-                 n_effort: int = 0) -> None:
-        msg = JointState()
-        msg.name = list(names)
-        sentinel = iter(range(1, 1 + n_position + n_velocity + n_effort))
-        arrays = []
-        for field, n in (('position', n_position), ('velocity', n_velocity),
-                         ('effort', n_effort)):
-            values = [-1.0e-300 * next(sentinel) for _ in range(n)]
-            setattr(msg, field, values)
-            arrays.append(struct.pack(f'<{n}d', *values))
-        raw = serialize_message(msg)
-        pieces, at = [], 12                     # after the encapsulation header and the stamp
-        for packed in arrays:
-            if not packed:
-                continue
-            start = raw.index(packed, at)
-            pieces.append(raw[at:start])
-            at = start + len(packed)
-        self._between = pieces                  # bytes before each non-empty array
-        self._tail = raw[at:]
-        self._head = raw[:4]
-        self._lengths = [n for n in (n_position, n_velocity, n_effort) if n]
-        self._packs = [struct.Struct(f'<{n}d').pack for n in self._lengths]
+                 n_effort: int = 0, frame_id: str = '') -> None:
+        chunk = bytearray()          # static bytes since the last array
+        size = 8                     # body bytes so far (the stamp first), for alignment
+        between: list[bytes] = []
+
+        def put(data: bytes) -> None:
+            nonlocal size
+            chunk.extend(data)
+            size += len(data)
+
+        def align(k: int) -> None:
+            put(b'\0' * (-size % k))
+
+        def string(text: str) -> None:
+            data = text.encode('utf-8') + b'\0'
+            align(4)
+            put(_U32.pack(len(data)) + data)
+        string(frame_id)
+        align(4)
+        put(_U32.pack(len(names)))
+        for name in names:
+            string(name)
+        lengths = []
+        for n in (n_position, n_velocity, n_effort):
+            align(4)
+            put(_U32.pack(n))
+            if n:
+                align(8)
+                between.append(bytes(chunk))
+                chunk.clear()
+                size += 8 * n
+                lengths.append(n)
+        self._between = between
+        self._tail = bytes(chunk)
+        self._packs = [struct.Struct(f'<{n}d').pack for n in lengths]
 
     def __call__(self, sec: int, nanosec: int, *arrays: list[float] | tuple[float, ...]
                  ) -> bytes:
-        """The non-empty arrays of the template, in the order position, velocity, effort."""
-        out = [self._head, _STAMP.pack(sec, nanosec)]
+        """The non-empty arrays of the layout, in the order position, velocity, effort."""
+        out = [b'\x00\x01\x00\x00', _STAMP.pack(sec, nanosec)]
         for between, pack, values in zip(self._between, self._packs, arrays, strict=True):
             out.append(between)
             out.append(pack(*values))
