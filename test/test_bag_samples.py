@@ -11,7 +11,8 @@ from rosbags.highlevel import AnyReader
 ROOT = Path(__file__).resolve().parent.parent
 # The params each sample was recorded with (bags store topics, not parameters; config/ moves
 # on as the defaults are retuned, so a copy is kept beside the bags).
-SAMPLES = {name: ROOT / 'bags' / 'params' / f'{name}.yaml' for name in ('cartpole_sim', 'hil_rig')}
+SAMPLES = {name: ROOT / 'bags' / 'params' / f'{name}.yaml'
+           for name in ('cartpole_sim', 'hil_rig', 'swing_up_sim')}
 
 
 @pytest.mark.parametrize('name', sorted(SAMPLES))
