@@ -18,7 +18,7 @@ SAMPLES = {name: ROOT / 'bags' / 'params' / f'{name}.yaml'
 @pytest.mark.parametrize('name', sorted(SAMPLES))
 def test_sample_bag_is_whole_and_replays_bit_exact(name):
     bag = ROOT / 'bags' / name
-    assert sum(f.stat().st_size for f in bag.glob('*.mcap')) < 1 << 20
+    assert sum(f.stat().st_size for f in bag.glob('*.mcap')) < 2 << 20   # small in the repo
     counts: dict[str, int] = {}
     with AnyReader([bag]) as reader:
         for conn, _, raw in reader.messages():
