@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 12595336120
+    nanoseconds: 12528664193
   starting_time:
-    nanoseconds_since_epoch: 1797363651127718442
-  message_count: 29255
+    nanoseconds_since_epoch: 1797364654004373803
+  message_count: 29201
   topics_with_message_count:
   - topic_metadata:
       name: /joint_states
@@ -28,7 +28,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e
-    message_count: 12213
+    message_count: 12192
   - topic_metadata:
       name: /fdtsmc_controller/status
       type: std_msgs/msg/Float64MultiArray
@@ -50,7 +50,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
-    message_count: 2412
+    message_count: 2410
   - topic_metadata:
       name: /effort_controller/commands
       type: std_msgs/msg/Float64MultiArray
@@ -72,7 +72,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
-    message_count: 2412
+    message_count: 2408
   - topic_metadata:
       name: /diagnostics
       type: diagnostic_msgs/msg/DiagnosticArray
@@ -116,7 +116,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e
-    message_count: 12206
+    message_count: 12179
   compression_format: ''
   compression_mode: ''
   relative_file_paths:
@@ -124,9 +124,9 @@ rosbag2_bagfile_information:
   files:
   - path: swing_up_sim_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797363651127718442
+      nanoseconds_since_epoch: 1797364654004373803
     duration:
-      nanoseconds: 12595336120
-    message_count: 29255
+      nanoseconds: 12528664193
+    message_count: 29201
   custom_data: null
   ros_distro: jazzy
