@@ -36,6 +36,28 @@ def test_every_node_parameter_is_documented():
     assert missing == []
 
 
+def _shown(value) -> str:
+    """A parameter default as the docs' tables print it."""
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    if isinstance(value, str):
+        return repr(value)
+    if isinstance(value, (tuple, list)):
+        return '[' + ', '.join(_shown(v) for v in value) + ']'
+    return f'{value:g}'
+
+
+def test_every_documented_default_is_the_codes():
+    wrong = []
+    for page, params in (('controller.md', CONTROLLER_PARAMS), ('simulation.md', SIM_PARAMS)):
+        text = (DOCS / page).read_text()
+        for p in params:
+            shown = re.findall(r'^\| `' + re.escape(p.name) + r'` \| ([^|]*) \|', text, re.M)
+            if _shown(p.default) not in [v.strip() for v in shown]:
+                wrong.append(f'{page}: {p.name} shows {shown}, the code has {_shown(p.default)}')
+    assert wrong == []
+
+
 def test_readme_is_a_newcomers_page_whose_links_resolve():
     assert len(README.encode()) < 10_000, 'reference belongs in docs/, not the README'
     links = re.findall(r'\]\(([^)#]+)\)', README)
