@@ -373,9 +373,13 @@ def loop_and_latency(rate: float, seconds: float, work: Path, rt: int = 0,
 
 
 def recorder_ramp(quick: bool, work: Path) -> dict:
-    """The recorder at rising rates; the figure is the highest rate recorded without a loss."""
+    """The recorder at rising rates; the figure is the highest rate recorded without a loss.
+
+    ``--quick`` offers one rate above the 5000 msg/s goal (it offered 2000 before, so its
+    verdict against the goal was always "no" and said nothing).
+    """
     runs = [recorder(rate, 1.0 if quick else 3.0, work / f'rec_{int(rate)}')
-            for rate in ((2000.0,) if quick else (6000.0, 12000.0, 20000.0))]
+            for rate in ((6000.0,) if quick else (6000.0, 12000.0, 20000.0))]
     lossless = [r for r in runs if r['dropped'] == 0]
     best = max(lossless, key=lambda r: r['msgs_per_s']) if lossless else runs[0]
     return {'msgs_per_s': best['msgs_per_s'], 'dropped': best['dropped'], 'sent': best['sent'],
