@@ -19,7 +19,7 @@ demo: $(STAMP)
 	scripts/netns $(VENV)/bin/fdtsmc demo
 
 test: $(STAMP)
-	scripts/netns $(PY) -m pytest -q test
+	scripts/netns $(PY) -m pytest -q -rfER test
 
 # The pure tests (no ROS 2 process, nothing slow).
 test-fast: $(STAMP)
