@@ -112,7 +112,31 @@ def test_armed_by_the_operator_modes_in_status_and_diagnostics(ros_node, tmp_pat
                  'mode swing_up -> disarmed: not armed: zero effort',
                  'parameter swing_up_accel set to 5.0'):
         assert text in log, log
+    assert 'swing-up catch prediction' not in log          # 400 steps at 200 Hz: no warning
     assert ctl.returncode == 0 and sim.returncode == 0
+
+
+def test_a_prediction_longer_than_the_period_is_warned_about(ros_node, tmp_path: Path):
+    """At 1 kHz the 2 s catch prediction is 2000 steps (docs/swing_up.md: ~2 ms a call).
+
+    Said at start, and again when a live change keeps it long; not when a change makes it
+    short or touches something else.
+    """
+    params = ['--params-file', str(swing_up_case('realistic', tmp_path).params),
+              '-p', 'rate_hz:=1000.0']
+    with nodes((CONTROLLER, params)) as procs:
+        (ctl,) = procs
+        pc = AsyncParameterClient(ros_node, 'fdtsmc_controller')
+        assert spin_until(ros_node, pc.services_are_ready, 30), ctl.output()
+        for name, value in (('swing_up_catch_predict', 0.5), ('swing_up_accel', 5.0),
+                            ('swing_up_catch_predict', 1.0)):
+            ok = ask(ros_node, lambda n=name, v=value: pc.set_parameters(
+                [Parameter(n, value=v)])).results[0]
+            assert ok.successful, ok.reason
+    lines = [line for line in ctl.output().splitlines() if 'swing-up catch prediction' in line]
+    assert len(lines) == 2, lines           # at start (2000 steps) and at 1.0 s (1000 steps)
+    assert '2000 steps per pass near upright at 1000 Hz' in lines[0], lines
+    assert '1000 steps per pass' in lines[1], lines
 
 
 def test_help_lists_the_swing_up_parameters_and_tora_refuses_it() -> None:

@@ -32,7 +32,12 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from std_srvs.srv import Trigger
 
-from fdtsmc_ros.core.config import CONTROLLER_PARAMS, PARAM_NAMES, controller_config
+from fdtsmc_ros.core.config import (
+    CONTROLLER_PARAMS,
+    PARAM_NAMES,
+    ControllerConfig,
+    controller_config,
+)
 from fdtsmc_ros.core.control_core import ZERO_DIAG, ControlCore
 from fdtsmc_ros.core.joints import STATE_JOINTS, STATUS_FIELDS
 from fdtsmc_ros.core.params import ParameterError
@@ -60,6 +65,7 @@ from fdtsmc_ros.nodes.sample_loop import SampleClockedLoop
 from fdtsmc_ros.nodes.tick_cdr import Float64ArrayWriter, JointStateView
 
 NODE_NAME = 'fdtsmc_controller'
+PREDICTION_STEPS_WARN = 800   # swing-up catch prediction steps per call (400 at 200 Hz)
 USE_SIM_TIME = 'use_sim_time'
 SIM_TIME_REFUSED = ('use_sim_time true is refused: the control loop runs on the steady clock '
                     '(absolute deadlines, sample ages), not on /clock')
@@ -160,12 +166,28 @@ class ControllerNode(Node):
             self.loop = FixedRateLoop(self.config.rate_hz, self._tick, self.config.spin_s,
                                       name='fdtsmc-control')
         c = self.config
+        self._warn_prediction_cost(c)
         self.get_logger().info(
             f'{c.law_name} on {c.system} at {c.rate_hz:g} Hz ({c.timer} timer), estimator '
             f'{c.estimator}, engage within +-{c.safety.engage_angle:g} rad, '
             f'u_max {c.gains.u_max:g}'
             + (f'; swing-up on (track +-{c.swing_up.track_limit:g} m): nothing pushed until '
                '~/swing_up_start' if c.swing_up.enabled else ''))
+
+    def _warn_prediction_cost(self, c: ControllerConfig) -> None:
+        """The swing-up's catch prediction runs its horizon in control periods (docs/swing_up.md).
+
+        At the rig's 200 Hz its 400 steps take 0.2-0.9 ms of a 5 ms period; at 1 kHz the
+        2000 steps take longer than the period, so the ticks near upright would overrun.
+        """
+        su = c.swing_up
+        steps = su.catch_predict * c.rate_hz
+        if su.enabled and steps > PREDICTION_STEPS_WARN:
+            self.get_logger().warning(
+                f'swing-up catch prediction: {steps:.0f} steps per pass near upright at '
+                f"{c.rate_hz:g} Hz (400 at the rig's 200 Hz take up to ~1 ms): ticks may "
+                'overrun their period; run swing-up at 200 Hz or shorten '
+                'swing_up_catch_predict')
 
     # --- parameters -------------------------------------------------------------------
     def _values(self, overrides: dict | None = None) -> dict:
@@ -205,7 +227,8 @@ class ControllerNode(Node):
             return
         pending = controller_config(self._values())
         with self._config_lock:
-            switched = pending.swing_up.enabled != (self._pending or self.config).swing_up.enabled
+            before = self._pending or self.config
+            switched = pending.swing_up.enabled != before.swing_up.enabled
             if switched:
                 # Switched on or off live: never armed by a start given under the other
                 # setting (here, before the reply, so a start asked after it counts).
@@ -214,6 +237,9 @@ class ControllerNode(Node):
         if switched:
             self.get_logger().info(f"swing-up {'on' if pending.swing_up.enabled else 'off'}: "
                                    'not armed (~/swing_up_start arms it)')
+        cost = (pending.swing_up.enabled, pending.swing_up.catch_predict, pending.rate_hz)
+        if cost != (before.swing_up.enabled, before.swing_up.catch_predict, before.rate_hz):
+            self._warn_prediction_cost(pending)
         for p in params:
             self.get_logger().info(f'parameter {p.name} set to {p.value!r}')
 
