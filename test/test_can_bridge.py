@@ -23,7 +23,7 @@ import pytest
 from rosproc import CONFIG, ROOT
 
 from fdtsmc_ros.can.buses import open_bus
-from fdtsmc_ros.procs import raise_priority
+from fdtsmc_ros.procs import raise_priority, start_pty_hub
 
 rclpy = pytest.importorskip('rclpy')
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
@@ -50,10 +50,7 @@ class Rig:
         self.env = env
         self.logdir = logdir
         self.bridge_params = bridge_params
-        self.hub = subprocess.Popen([sys.executable, '-m', 'fdtsmc_ros.can.pty_hub', '--ports',
-                                     '3'], stdout=subprocess.PIPE, text=True, cwd=ROOT,
-                                    preexec_fn=raise_priority)
-        self.paths = [self.hub.stdout.readline().strip() for _ in range(3)]
+        self.hub, self.paths = start_pty_hub(logdir, 3, env=env, cwd=ROOT)
         self.emu = subprocess.Popen(
             [sys.executable, '-m', 'fdtsmc_ros.can.emulator', '--interface', 'slcan-fast',
              '--channel', self.paths[1], '--watchdog-timeout', str(drive_watchdog),
@@ -244,9 +241,9 @@ class Rig:
             self.bridge.send_signal(signal.SIGINT)
             self.bridge.wait(10)
         self.port.shutdown()
-        for proc in (self.emu, self.hub):
-            proc.terminate()
-            proc.wait(5)
+        self.emu.terminate()
+        self.emu.wait(5)
+        self.hub.stop()
 
 
 @pytest.fixture(scope='module')

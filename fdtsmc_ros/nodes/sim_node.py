@@ -81,8 +81,8 @@ class SimNode(Node):
         self._order = [(j1, 0), (j3, 2)]
         self._order.sort(key=lambda item: names.index(item[0]))
         self._actuated_index = names.index(ACTUATED_JOINT[c.system])
-        # Published as CDR bytes from rclpy's own template (nodes.tick_cdr): no Python
-        # message objects between the stamp and the send.
+        # Published as CDR bytes (nodes.tick_cdr, the wire layout): no Python message
+        # objects between the stamp and the send.
         self._write_sample = JointStateWriter(list(names), 2, 0, 2)
         self._write_truth = JointStateWriter(list(names), 2, 2, 2)
         self.pub = self.create_publisher(JointState, JOINT_STATES_TOPIC, sensor_qos())
