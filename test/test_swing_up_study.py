@@ -114,3 +114,30 @@ def test_cli_bad_input_is_one_line(capsys):
     assert st.main(['--n', '1', '--set', 'swing_up_accel=-1']) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and 'swing_up_accel must be > 0' in err[0]
+
+
+def test_identifying_the_rig_first_stands_up_a_rig_the_defaults_cannot():
+    """Identify, then swing up: what the defaults cannot stand up, the rig's own values do.
+
+    Seed 0 #2 (viscous 2.99 N s/m, pivot 0.0029 N m s): the family-middle friction
+    compensation never brings it up; the params `fdtsmc identify` writes for it do.
+    """
+    case = load_family().sample(48, seed=0)[2]
+    base = st.read_params(None)
+    ctrl, su, _ = st.controller_from(base)
+    before = st.verdict(st.run_case(case, ctrl, su, 20.0), window=5.0)
+    assert before['catch_s'] is None, before
+    data, ident = st.identified_params(case, base, seed=2)
+    p = case.plant
+    assert ident['m_c'] == pytest.approx(p.m_c, rel=0.05)
+    assert ident['cart_viscous'] == pytest.approx(p.cart_viscous, rel=0.2)
+    section = data['fdtsmc_controller']['ros__parameters']
+    assert section['swing_up_friction_viscous'] == pytest.approx(ident['cart_viscous'], abs=1e-4)
+    assert section['m_p'] == pytest.approx(ident['m_p'], abs=1e-5)
+    ctrl, su, _ = st.controller_from(data)
+    r = st.run_case(case, ctrl, su, 20.0)
+    after = st.verdict(r, window=5.0)
+    assert after['caught_in_time'] and after['falls'] == 0, after
+    assert after['peak_cart_m'] <= st.CART_GOAL, after
+    assert after['held'] and after['pole_counts'] <= 2.0 and after['cart_tail_m'] <= 0.03, after
+    assert np.max(np.abs(r['u'])) <= ctrl.gains.u_max

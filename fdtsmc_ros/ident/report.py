@@ -1,7 +1,8 @@
 """What ``fdtsmc identify`` shows and writes: the table, the params YAML, the figure.
 
 The YAML has the two sections a user loads directly: ``fdtsmc_controller`` (the law's
-m_c, m_p, L, and friction compensation where the base file uses it or it is asked for) and
+m_c, m_p, L, friction compensation where the base file uses it or it is asked for, and the
+swing-up's friction compensation always) and
 ``cartpole_sim`` (the identified plant, for rehearsing on it). With a base params file
 (``--params``) every other section and value of it is kept. An unidentifiable parameter
 keeps the base (or Table 1) value and is named in the header comment.
@@ -105,6 +106,12 @@ def params_yaml(res: FitResult, base: dict | None = None, compensation: bool = F
     elif 'friction_coulomb' in PARAM_NAMES:
         notes.append('friction compensation left as it was (--friction-compensation sets '
                      'friction_coulomb / friction_viscous to the identified values)')
+    if 'swing_up_friction_coulomb' in PARAM_NAMES:
+        # The swing-up always compensates friction (its default is the family's middle), and
+        # its catch prediction runs a frictionless model: both want this rig's own values.
+        ctl['swing_up_friction_coulomb'] = round(v['cart_coulomb'], 4)
+        ctl['swing_up_friction_viscous'] = round(v['cart_viscous'], 4)
+        notes.append('swing-up friction compensation set to the identified cart friction')
     known = {p.name for p in SIM_PARAMS}
     sim.setdefault('system', 'cartpole')
     for k, name in SIM_NAMES.items():

@@ -47,20 +47,24 @@ TV_GOAL = 50.0
 PHYSICS_DT = 1e-3
 
 
-def controller_from(params: str | Path | None, overrides: dict[str, Any] | None = None
+def read_params(params: str | Path | None) -> dict:
+    """A params file's contents (config/rig.yaml when None); ValueError if unreadable."""
+    from fdtsmc_ros.ident.report import read_params_file
+    from fdtsmc_ros.resources import config_file
+    return read_params_file(params if params is not None else config_file('rig'))
+
+
+def controller_from(params: str | Path | dict | None, overrides: dict[str, Any] | None = None
                     ) -> tuple[ControllerConfig, SwingUpConfig, dict]:
     """(controller config, swing-up config, flat values) from a params file plus overrides.
 
+    ``params``: a path, a params file's contents already read, or None (config/rig.yaml).
     Swing-up is on unless the file or the overrides say otherwise; the swing-up config is
     also the controller config's ``swing_up``.
     """
-    import yaml
-
     from fdtsmc_ros.bag.replay import make_config
     from fdtsmc_ros.core.config import PARAM_NAMES
-    from fdtsmc_ros.resources import config_file
-    path = Path(params) if params is not None else config_file('rig')
-    data = yaml.safe_load(path.read_text(encoding='utf-8')) or {}
+    data = params if isinstance(params, dict) else read_params(params)
     section = dict((data.get('fdtsmc_controller') or {}).get('ros__parameters') or {})
     section.setdefault('swing_up', True)
     section.update(overrides or {})
@@ -190,21 +194,60 @@ def pivot_accel(case: RigCase) -> float:
     return 2.0 * p.pole_damping * w0 / (p.m_p * p.L)
 
 
+IDENT_DURATION = 60.0
+
+
+def identified_params(case: RigCase, base: dict, seed: int = 0
+                      ) -> tuple[dict, dict[str, float]]:
+    """(params, identified values): what ``fdtsmc identify --out`` writes for ``case``.
+
+    The 60 s excitation of ``fdtsmc excite`` is run on the rig without ROS (ident.rehearse:
+    the plant, actuator and encoders as sim_node steps them, commands arriving with up to
+    0.5 ms of jitter), fitted from its whole counts (ident.fit) and written into ``base``
+    (ident.report.params_yaml): the law's m_c, m_p, L, the balancing law's friction
+    compensation where ``base`` uses it, and the swing-up's. The truth is never read.
+    """
+    import yaml
+
+    from fdtsmc_ros.ident import report
+    from fdtsmc_ros.ident.excitation import ExcitationDesign
+    from fdtsmc_ros.ident.fit import identify
+    from fdtsmc_ros.ident.rehearse import rehearse
+    res = identify(rehearse(case, ExcitationDesign(duration=IDENT_DURATION), seed=seed,
+                            command_jitter=0.0005))
+    text, _ = report.params_yaml(res, base, False, case.label or 'a rehearsal')
+    return yaml.safe_load(text), {k: float(v) for k, v in res.values.items()}
+
+
 def _one(args: tuple) -> dict[str, Any]:
-    case, ctrl, su, duration = args
+    case, params, overrides, duration, ident_seed = args
+    ident = None
+    if ident_seed is not None:
+        params, ident = identified_params(case, params, ident_seed)
+    ctrl, su, _ = controller_from(params, overrides)
     r = verdict(run_case(case, ctrl, su, duration), window=min(WINDOW, duration / 2.0))
     r['rig'] = case.describe()
     r['pivot_accel'] = pivot_accel(case)
+    if ident is not None:
+        r['identified'] = ident
     return r
 
 
 def study(n: int, seed: int, params: str | Path | None = None,
           overrides: dict[str, Any] | None = None, duration: float = DURATION,
-          jobs: int = 1, realistic: bool = True) -> dict[str, Any]:
-    ctrl, su, section = controller_from(params, overrides)
+          jobs: int = 1, realistic: bool = True, identified: bool = False) -> dict[str, Any]:
+    """The swing-up on ``n`` rigs of the family (and the realistic rig first).
+
+    ``identified``: each rig runs the params ``fdtsmc identify`` writes for it from a
+    rehearsed excitation (identified_params), ``overrides`` on top; else the one params
+    file on every rig.
+    """
+    base = read_params(params)
+    ctrl, su, section = controller_from(base, overrides)     # checked once, up front
     family = load_family()
     cases = ([realistic_rig()] if realistic else []) + family.sample(n, seed)
-    work = [(c, ctrl, su, duration) for c in cases]
+    work = [(c, base, overrides, duration, i if identified else None)
+            for i, c in enumerate(cases)]
     if jobs > 1:
         with ProcessPoolExecutor(jobs) as pool:
             rows = list(pool.map(_one, work))
@@ -216,6 +259,7 @@ def study(n: int, seed: int, params: str | Path | None = None,
         print(file=sys.stderr)
     fam = rows[1:] if realistic else rows
     return {'n': n, 'seed': seed, 'duration_s': duration, 'params': str(params or 'rig.yaml'),
+            'identified': identified,
             'rig_yaml_commit': _commit(), 'swing_up': {k: section.get(k) for k in SWING_UP_NAMES
                                                         if k in section},
             'swing_up_config': su.__dict__, 'summary': summary(fam),
@@ -266,7 +310,7 @@ def summary(rows: list[dict]) -> dict[str, Any]:
             'tv_median': float(np.median([r['tv_per_s'] for r in rows])),
             'failures': [{'rig': r['rig'], **{k: r[k] for k in (
                 'catch_s', 'falls', 'peak_cart_m', 'pole_counts', 'cart_tail_m', 'tv_per_s',
-                'held', 'pivot_accel')}} for r in rows if not r['ok']]}
+                'held', 'pivot_accel', 'identified') if k in r}} for r in rows if not r['ok']]}
 
 
 def _commit() -> str:
@@ -288,8 +332,9 @@ def _fmt(v: Any, scale: float = 1.0, d: int = 2) -> str:
 
 def markdown(res: dict) -> str:
     s = res['summary']
+    how = ', each on the params `fdtsmc identify` wrote for it' if res.get('identified') else ''
     lines = [f"Swing-up on {s['rigs']} rigs of the family (seed {res['seed']}), "
-             f"{res['duration_s']:g} s each, rig.yaml at {res['rig_yaml_commit']}:",
+             f"{res['duration_s']:g} s each, rig.yaml at {res['rig_yaml_commit']}{how}:",
              '',
              f"- meets every goal: {s['ok']} of {s['rigs']} ({s['ok_pct']:.0f} %); caught within "
              f"{CATCH_BY:g} s: {s['caught_in_time']}; tight: {s['tight']}; fall-backs: "
@@ -333,6 +378,9 @@ def main(argv: list[str] | None = None) -> int:
                     help='override controller or swing_up* parameters')
     ap.add_argument('--duration', type=float, default=DURATION, help='seconds a run (60)')
     ap.add_argument('--jobs', type=int, default=1, help='local processes (1)')
+    ap.add_argument('--identified', action='store_true',
+                    help='each rig first identified as `fdtsmc identify` does (a rehearsed 60 s '
+                    'excitation, fitted from counts) and run on the params it writes')
     ap.add_argument('--basin', action='store_true', help='only the catch basin on the '
                     'realistic rig: the catch law against the balancing law')
     args = ap.parse_args(argv)
@@ -351,8 +399,9 @@ def main(argv: list[str] | None = None) -> int:
                 print(f'{label}: kept {sum(k)} of {len(k)} starts (x1 0.15 rad, x2 +-1 rad/s, '
                       f'x3 0 or 0.1 m, x4 -0.6..0.6 m/s)')
             return 0
-        res = study(args.n, args.seed, args.params, overrides, args.duration, args.jobs)
-    except (ParameterError, OSError) as e:
+        res = study(args.n, args.seed, args.params, overrides, args.duration, args.jobs,
+                    identified=args.identified)
+    except (ParameterError, OSError, ValueError) as e:
         print(f'swing_up_study: {e}', file=sys.stderr)
         return 2
     text = markdown(res)
