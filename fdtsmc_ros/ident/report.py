@@ -28,6 +28,13 @@ SIM_NAMES = {'m_c': 'm_c', 'm_p': 'm_p', 'L': 'L', 'cart_coulomb': 'cart_coulomb
              'delay': 'actuation_delay'}
 
 
+# The balancing law compensates 90 % of the identified Coulomb friction: on the family with
+# each rig identified (docs/swing_up.md) full compensation left 15 of 144 rigs outside the
+# tight criteria (mostly the effort budget: its tanh switches on the estimate's noise), 90 %
+# left 7.
+BALANCE_COULOMB_FRACTION = 0.9
+
+
 def read_params_file(path: str | Path, what: str = 'params file') -> dict:
     """A ROS params file as a mapping of node sections; ValueError (one line) if it is not."""
     try:
@@ -100,9 +107,10 @@ def params_yaml(res: FitResult, base: dict | None = None, compensation: bool = F
     uses = any(float(ctl.get(n, 0.0) or 0.0) > 0.0 for n in ('friction_coulomb',
                                                             'friction_viscous'))
     if (compensation or uses) and 'friction_coulomb' in PARAM_NAMES:
-        ctl['friction_coulomb'] = round(v['cart_coulomb'], 4)
+        ctl['friction_coulomb'] = round(BALANCE_COULOMB_FRACTION * v['cart_coulomb'], 4)
         ctl['friction_viscous'] = round(v['cart_viscous'], 4)
-        notes.append('friction compensation set to the identified cart friction')
+        notes.append(f'friction compensation set to the identified cart friction (Coulomb '
+                     f'{BALANCE_COULOMB_FRACTION:.0%} of it)')
     elif 'friction_coulomb' in PARAM_NAMES:
         notes.append('friction compensation left as it was (--friction-compensation sets '
                      'friction_coulomb / friction_viscous to the identified values)')
