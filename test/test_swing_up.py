@@ -216,6 +216,25 @@ def hang_until_swinging(core: ControlCore) -> tuple[float, dict]:
     return u, diag
 
 
+def test_the_first_push_comes_after_a_flicker_and_on_the_wrap():
+    """A pole that flickered a count while it hung still, and rests on the wrap (+-pi).
+
+    Its swing-up rates are the low-pass's tail and the unwrap's rounding (1e-10..1e-14
+    rad/s), not 0; the first push must still be a push (seed 2 #35 of the family waited
+    60 s for one).
+    """
+    core = rig_core()
+    step = 2.0 * math.pi / 500
+    for k in range(1, 130):
+        t = 0.005 * k
+        angle = math.pi - step if k < 10 else math.pi + (1e-15 if k % 2 else -1e-15)
+        x = core.measure(t, wrap_angle(angle), 0.0)
+        u, _ = core.act(x, True, t, armed=True)
+    assert core.mode == 'swing_up'
+    assert 0.0 < abs(core.swing_state[1]) < 1e-6           # the tail, not 0
+    assert u > 1.0, u                                      # a push (+1 at rest), not ~0
+
+
 def test_observer_is_fed_the_swing_up_effort_and_reconfigure_keeps_the_mode():
     core = rig_core(estimator='observer')
     u, diag = hang_until_swinging(core)

@@ -112,14 +112,14 @@ def test_control_core_predicts_with_its_catch_law_and_last_effort():
 OLD_PUMPING = {'swing_up_energy_gain': 5.0, 'swing_up_energy_target': 0.0}
 
 
-@pytest.mark.parametrize('index', [4, 11])
+@pytest.mark.parametrize('index', [11, 21])
 def test_family_catches_the_old_window_lost_stay_on_the_track(index):
-    """Rigs #4 and #11 of the study's draw (seed 0), pumped as before the energy shaping.
+    """Rigs #11 and #21 of the study's draw (seed 0), pumped as before the energy shaping.
 
-    The fixed window took a catch that ran the cart past the 0.35 m track (44-46 cm); by
+    The fixed window took a catch that ran the cart past the 0.35 m track (42-45 cm); by
     prediction the same rigs are caught within 10 s and held with the cart inside 0.30 m.
     """
-    case = load_family().sample(12, seed=0)[index]
+    case = load_family().sample(22, seed=0)[index]
     runs = {}
     for predict in (0.0, 2.0):
         ctrl, su, _ = st.controller_from(None, {**OLD_PUMPING, 'swing_up_catch_predict': predict})

@@ -33,6 +33,7 @@ from fdtsmc_ros.core.swing_up_params import SwingUpConfig
 
 HANGING = math.pi
 ADAPT_RATE = 1.0           # rad/s: a pole slower than this is at an apex (count noise below)
+REST_RATE = 1e-3           # rad/s: a pole slower than this is at rest (one count in 12 s)
 FRICTION_VELOCITY = 0.05   # m/s: tanh width of the Coulomb compensation (counts flicker below)
 
 
@@ -94,9 +95,15 @@ class EnergySwingUp:
         return x2 * x2 / (2.0 * self._w0sq) + math.cos(x1) - 1.0
 
     def pump_direction(self, x1: float, x2: float) -> float:
-        """sat(x2 cos x1 / band); +1 when the pole is exactly at rest (the first push)."""
+        """sat(x2 cos x1 / band); +1 when the pole is at rest (the first push).
+
+        At rest means slower than REST_RATE, not exactly 0: the rates of a pole that hangs
+        still after a count's flicker are the low-pass's tail (1e-10 rad/s after 0.5 s), or
+        on the wrap of the published angle (+-pi) the unwrap's rounding (1e-14), and sat()
+        of that is no push at all (a family rig that never started).
+        """
         v = x2 * math.cos(x1)
-        if v == 0.0:
+        if abs(v) < REST_RATE:
             return 1.0
         s = v / self.config.sign_band
         return 1.0 if s > 1.0 else (-1.0 if s < -1.0 else s)
