@@ -26,6 +26,26 @@ def predictor(**kw) -> CatchPredictor:
                           su.release_angle, su.rate_tau)
 
 
+def test_friction_is_felt_only_where_the_catch_law_saturates():
+    """The believed friction is compensated while the effort has room, felt when it has not.
+
+    A gentle pass: the same prediction with and without 2.7 N s/m of friction. A racing
+    cart: the law saturates and the friction takes its share of the 10 N, so the cart runs
+    further (seed 2 #10 of the family: predicted 0.248 m frictionless, ran to 0.345 m).
+    """
+    def peak(x, **friction):
+        su = SU
+        k = catch_law(RIG, su, 10.0).k
+        p = CatchPredictor(RIG, k, 10.0, 0.005, su.catch_predict, 1.0, su.release_angle,
+                           su.rate_tau, **friction)
+        p.keeps(x)
+        return p.peak
+    gentle = (0.05, -0.2, 0.0, 0.05)
+    assert peak(gentle, coulomb=1.0, viscous=2.7) == pytest.approx(peak(gentle), abs=1e-3)
+    racing = (0.28, -1.9, 0.08, -0.95)
+    assert peak(racing, coulomb=1.0, viscous=2.7) > peak(racing) + 0.008     # 0.219 vs 0.207
+
+
 def test_slow_pole_over_a_still_cart_is_caught_near_the_middle():
     p = predictor()
     assert p.keeps((0.1, -0.5, 0.0, 0.0))

@@ -52,7 +52,8 @@ def catch_predictor(config: ControllerConfig, catcher: LQR) -> CatchPredictor:
     """The catch law's verdict on a pass, on the law's nominal model at the control rate."""
     su = config.swing_up
     return CatchPredictor(config.plant, catcher.k, config.gains.u_max, 1.0 / config.rate_hz,
-                          su.catch_predict, su.catch_track, su.release_angle, su.rate_tau)
+                          su.catch_predict, su.catch_track, su.release_angle, su.rate_tau,
+                          su.friction_coulomb, su.friction_viscous)
 
 
 def _swing_rates(config: SwingUpConfig) -> tuple[VelocityEstimator, VelocityEstimator]:

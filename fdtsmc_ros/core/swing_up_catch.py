@@ -6,18 +6,21 @@ could have stopped in time, and accepts some it could not: on the family most ne
 rigs went over the top with the cart at 0.5-1 m/s, and the lost catches ran the cart past the
 track. The region of attraction under a saturated effort and a short track is not a box, so
 instead each pass near upright is judged by running the law's nominal model (the plant of the
-params file, frictionless) under the catch law itself, at the control period with the effort
-held over a period and one period of dead time, for up to ``horizon`` seconds. The catch is
+params file, with the cart friction the swing-up compensates) under the catch law itself, at
+the control period with the effort held over a period and one period of dead time, for up to
+``horizon`` seconds. The catch is
 taken if the predicted pole stays inside ``release_angle``, the predicted cart inside
 ``track``, and the pole is back near upright at rest by the end. Deterministic, no ROS: the
 same state gives the same verdict in the node and in a replay.
 """
 from __future__ import annotations
 
+from dataclasses import replace
 import math
 from typing import Sequence
 
 from fdtsmc_ros.core.plants import CartPole
+from fdtsmc_ros.core.swing_up import FRICTION_VELOCITY
 
 SETTLED_ANGLE = 0.03    # rad: the predicted pole counts as caught inside this ...
 SETTLED_RATE = 0.3      # rad/s: ... this slow ...
@@ -29,8 +32,15 @@ class CatchPredictor:
 
     def __init__(self, plant: CartPole, gain: Sequence[float], u_max: float, period: float,
                  horizon: float, track: float, release_angle: float,
-                 rate_tau: float = 0.0) -> None:
-        self.plant = plant.nominal()
+                 rate_tau: float = 0.0, coulomb: float = 0.0, viscous: float = 0.0) -> None:
+        # The cart's friction as the catch law believes it (its compensation), on the plant and
+        # in the law: they cancel while the effort has room, and the friction is felt in full
+        # when the law saturates, which a frictionless prediction missed (a catch predicted to
+        # stay inside 0.25 m ran to 0.35 m on a 2.7 N s/m rig). Its tanh has the compensation's
+        # width, which also keeps RK4 at the control period stable.
+        self.plant = replace(plant.nominal(), cart_coulomb=float(coulomb),
+                             cart_viscous=float(viscous), coulomb_velocity=FRICTION_VELOCITY)
+        self.coulomb, self.viscous = float(coulomb), float(viscous)
         self.k = tuple(float(v) for v in gain)
         self.u_max, self.period = float(u_max), float(period)
         self.steps = max(1, int(round(horizon / period)))
@@ -49,8 +59,9 @@ class CatchPredictor:
         r2, r4, g = x2, x4, self.rate_gain
         u_applied = u_last
         peak = abs(x3)
+        fc, bc, wv = self.coulomb, self.viscous, 1.0 / FRICTION_VELOCITY
         for _ in range(self.steps):
-            u = -(k0 * x1 + k1 * r2 + k2 * x3 + k3 * r4)
+            u = -(k0 * x1 + k1 * r2 + k2 * x3 + k3 * r4) + fc * math.tanh(r4 * wv) + bc * r4
             u = u_max if u > u_max else (-u_max if u < -u_max else u)
             uu = u_applied
             u_applied = u
