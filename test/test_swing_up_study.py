@@ -141,3 +141,19 @@ def test_identifying_the_rig_first_stands_up_a_rig_the_defaults_cannot():
     assert after['peak_cart_m'] <= st.CART_GOAL, after
     assert after['held'] and after['pole_counts'] <= 2.0 and after['cart_tail_m'] <= 0.03, after
     assert np.max(np.abs(r['u'])) <= ctrl.gains.u_max
+
+
+def test_identification_raises_the_excitation_when_the_pole_stays_unknown():
+    """A sticky cart is identified at a higher --u-max, as docs/identification.md says.
+
+    Seed 0 #37 (Coulomb 1.44 N): at excite's 5 N the pole barely swings, m_p, L and the
+    pivot come out unidentifiable (and would be left at Table 1's); the
+    study raises --u-max to 8 N and gets them.
+    """
+    case = load_family().sample(48, seed=0)[37]
+    data, ident = st.identified_params(case, st.read_params(None), seed=38)
+    p = case.plant
+    assert ident['excite_u_max'] == 8.0 and ident['unidentifiable'] == []
+    assert ident['m_p'] == pytest.approx(p.m_p, rel=0.05)
+    assert ident['L'] == pytest.approx(p.L, rel=0.05)
+    assert data['fdtsmc_controller']['ros__parameters']['m_p'] == pytest.approx(p.m_p, rel=0.05)

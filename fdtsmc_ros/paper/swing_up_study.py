@@ -195,6 +195,10 @@ def pivot_accel(case: RigCase) -> float:
 
 
 IDENT_DURATION = 60.0
+# excite's default --u-max, then what docs/identification.md says to do when `identify`
+# reports a parameter unidentifiable: raise it (the family's stickiest carts, 1.4-1.5 N of
+# Coulomb friction, barely swing the pole at 5 N, and m_p, L and the pivot stay unknown).
+IDENT_U_MAX = (5.0, 8.0)
 
 
 def identified_params(case: RigCase, base: dict, seed: int = 0
@@ -203,7 +207,8 @@ def identified_params(case: RigCase, base: dict, seed: int = 0
 
     The 60 s excitation of ``fdtsmc excite`` is run on the rig without ROS (ident.rehearse:
     the plant, actuator and encoders as sim_node steps them, commands arriving with up to
-    0.5 ms of jitter), fitted from its whole counts (ident.fit) and written into ``base``
+    0.5 ms of jitter), at 5 N and again at 8 N if anything came out unidentifiable, fitted
+    from its whole counts (ident.fit) and written into ``base``
     (ident.report.params_yaml): the law's m_c, m_p, L, the balancing law's friction
     compensation where ``base`` uses it, and the swing-up's. The truth is never read.
     """
@@ -213,10 +218,16 @@ def identified_params(case: RigCase, base: dict, seed: int = 0
     from fdtsmc_ros.ident.excitation import ExcitationDesign
     from fdtsmc_ros.ident.fit import identify
     from fdtsmc_ros.ident.rehearse import rehearse
-    res = identify(rehearse(case, ExcitationDesign(duration=IDENT_DURATION), seed=seed,
-                            command_jitter=0.0005))
+    for u_max in IDENT_U_MAX:
+        res = identify(rehearse(case, ExcitationDesign(duration=IDENT_DURATION, u_max=u_max),
+                                seed=seed, command_jitter=0.0005))
+        if all(res.identified.values()):
+            break
     text, _ = report.params_yaml(res, base, False, case.label or 'a rehearsal')
-    return yaml.safe_load(text), {k: float(v) for k, v in res.values.items()}
+    values = {k: float(v) for k, v in res.values.items()}
+    values['excite_u_max'] = u_max
+    values['unidentifiable'] = sorted(k for k, ok in res.identified.items() if not ok)
+    return yaml.safe_load(text), values
 
 
 def _one(args: tuple) -> dict[str, Any]:
