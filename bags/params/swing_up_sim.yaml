@@ -1,4 +1,4 @@
-# The params file bags/swing_up_sim was recorded with (fdtsmc demo --swing-up --duration 12, at commit 88c48ab; re-recorded after the first-push fix, see git log): replay with
+# The params file bags/swing_up_sim was recorded with (fdtsmc demo --swing-up --duration 12, at commit 88c48ab; re-recorded after the first-push fix and the friction-aware catch prediction, see git log): replay with
 #   fdtsmc bag replay-controller bags/swing_up_sim --params bags/params/swing_up_sim.yaml
 # fdtsmc demo --swing-up: config/rig.yaml's controller with swing_up: true on the realistic sim plant (core.family), the pole hanging at rest.
 # Every swing_up* value is written out (the defaults when it was recorded), so a later change
