@@ -78,7 +78,12 @@ def test_swing_up_sample_replays_bit_exact_through_every_mode() -> None:
     assert mode[first] == 2 and changed.recorded[first] != 0.0
     # Off, the law would act on the hanging pole's samples from the start: not the recording.
     values.update(swing_up=False, swing_up_accel=6.0)
-    assert replay(SWING_UP_BAG, make_config(values)).mismatches > 100
+    off = replay(SWING_UP_BAG, make_config(values))
+    assert off.mismatches > 100
+    # There the observer (its upright gain) is lost on the hanging pole until the estimate
+    # overflows: the replay takes the node's tick fault path (zero effort, a fresh core)
+    # and says so, instead of dying on a math domain error.
+    assert off.core_faults >= 1 and 'core faults' in off.report()
 
 
 def test_rows_from_before_swing_up_still_replay() -> None:

@@ -200,6 +200,7 @@ class ReplayResult:
     missing_samples: int
     effort_messages: int
     problems: list[Problem] = field(default_factory=list)
+    core_faults: int = 0
 
     @property
     def diff(self) -> np.ndarray:
@@ -236,6 +237,9 @@ class ReplayResult:
         if self.missing_samples:
             lines.append(f'missing samples:    {self.missing_samples} rows whose joint state '
                          'is not in the bag (the replay diverges there)')
+        if self.core_faults:
+            lines.append(f'core faults:        {self.core_faults} ticks the controller could '
+                         'not compute (zero effort and a fresh core, as the node does)')
         lines += [
             f'max |du|:           {self.max_abs_diff:.6g} N',
             f'rms du:             {self.rms_diff:.6g} N',
@@ -294,7 +298,7 @@ def replay(path: str | os.PathLike[str], config: ControllerConfig) -> ReplayResu
         raise MissingTopicError(f'{path}: {STATUS} has no messages')
     core = ControlCore(config)
     started = False
-    skipped = missing = 0
+    skipped = missing = faults = 0
     t, rec_u, new_u, engaged = [], [], [], []
     for row in rows:
         stamp = float(row[F['sample_stamp']])
@@ -310,10 +314,18 @@ def replay(path: str | os.PathLike[str], config: ControllerConfig) -> ReplayResu
                     skipped += 1
                 continue
             started = True
-            x = core.measure(stamp, sample[0], sample[1])
         # Armed unless the recorded mode says the swing-up's gate was shut (disarmed).
         armed = not (row.size > F['mode'] and row[F['mode']] == DISARMED_CODE)
-        u, _diag = core.act(x, flag, None, armed)
+        try:
+            if not math.isnan(stamp):
+                x = core.measure(stamp, sample[0], sample[1])
+                if not all(map(math.isfinite, x)):
+                    raise ValueError(f'state estimate not finite: {x}')
+            u, _diag = core.act(x, flag, None, armed)
+        except (ArithmeticError, ValueError):
+            # The node's tick fault path (controller_node): zero effort, a fresh core.
+            faults += 1
+            core, u = ControlCore(config), 0.0
         t.append(row[F['stamp']])
         rec_u.append(row[F['u']])
         new_u.append(u)
@@ -321,7 +333,7 @@ def replay(path: str | os.PathLike[str], config: ControllerConfig) -> ReplayResu
     times = np.asarray(t, dtype=float)
     return ReplayResult(times - times[0] if times.size else times, np.asarray(rec_u, float),
                         np.asarray(new_u, float), np.asarray(engaged, bool), len(rows),
-                        skipped, missing, efforts, problems)
+                        skipped, missing, efforts, problems, faults)
 
 
 def plot_replay(result: ReplayResult, out: Path, title: str) -> Path:
