@@ -43,6 +43,8 @@ def test_bench_quick_writes_the_documented_keys(tmp_path: Path):
         _number_or_null(r, key)
     for law in ('FDTSMC12', 'FDTSMC13', 'NDTSMC', 'DSMC', 'LQR'):
         assert r['controller_step_us'][law] > 0
+    cp = r['catch_predict_us']                           # 2 s at 200 Hz: 400 steps at most
+    assert cp['steps'] == 400 and 0 < cp['p50'] <= cp['p99'] <= cp['max'] and cp['n'] == 200
     assert r['loop']['rate_hz'] == 1000.0 and r['loop']['mode'] == 'sample'
     modes = r['loop']['by_rate'][0]['by_mode']
     assert sorted(modes) == ['deadline', 'rclpy', 'sample']     # every mode in one run

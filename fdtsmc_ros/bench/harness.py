@@ -55,6 +55,29 @@ def controller_step_us(quick: bool) -> tuple[dict[str, float], dict[str, float]]
     return out, numpy_out
 
 
+def catch_predict_us(quick: bool) -> dict[str, float]:
+    """Per-call cost of the swing-up's catch prediction (docs/swing_up.md) at the rig's 200 Hz.
+
+    config/rig.yaml with ``swing_up: true``, random passes in the catch window: the prediction
+    runs on the ticks near upright, inside the control period.
+    """
+    from fdtsmc_ros.bag.replay import make_config
+    from fdtsmc_ros.core.control_core import ControlCore
+    from fdtsmc_ros.ident.report import read_params_file
+    section = read_params_file(config_file('rig'))['fdtsmc_controller']['ros__parameters']
+    core = ControlCore(make_config({**section, 'swing_up': True}))
+    rng = np.random.default_rng(1)
+    states = rng.uniform([-0.3, -3.0, -0.2, -1.0], [0.3, 3.0, 0.2, 1.0],
+                         size=(200 if quick else 2000, 4))
+    keeps, times = core.predictor.keeps, []
+    for x in states:
+        x = tuple(float(v) for v in x)
+        t0 = time.perf_counter()
+        keeps(x)
+        times.append(time.perf_counter() - t0)
+    return {**_percentiles(np.asarray(times) * 1e6), 'steps': core.predictor.steps}
+
+
 def sim_realtime_factor(quick: bool, control_rate: float = 1000.0) -> float:
     """One rollout: FDTSMC12, 1 kHz RK4 physics, 500 count/rev encoders, disturbances."""
     plant = CartPole()
@@ -531,6 +554,7 @@ def run_all(quick: bool = False, ros: bool = True, rt: int = 0) -> dict:
     out['controller_step_us'], out['controller_step_numpy_scalar_us'] = controller_step_us(quick)
     out['controller_step_numpy_ratio'] = (out['controller_step_numpy_scalar_us']['FDTSMC12']
                                           / out['controller_step_us']['FDTSMC12'])
+    out['catch_predict_us'] = catch_predict_us(quick)
     print('simulation ...', file=sys.stderr, flush=True)
     out['sim_realtime_factor'] = sim_realtime_factor(quick)
     out['sim_realtime_factor_control_200hz'] = sim_realtime_factor(quick, 200.0)
@@ -579,6 +603,8 @@ def table(r: dict) -> str:
     add('controller_step_numpy_scalar_us.FDTSMC12',
         r['controller_step_numpy_scalar_us']['FDTSMC12'], '{:.2f}')
     add('controller_step_numpy_ratio', r['controller_step_numpy_ratio'], '{:.1f}')
+    for key in ('p50', 'p99', 'max'):
+        add(f'catch_predict_us.{key}', _get(r, f'catch_predict_us.{key}'), '{:.0f}')
     add('sim_realtime_factor', r['sim_realtime_factor'], '{:.1f}')
     add('sim_realtime_factor_control_200hz', r['sim_realtime_factor_control_200hz'], '{:.1f}')
     add('batch_rollout_steps_per_s', r['batch_rollout_steps_per_s'], '{:.3g}')
