@@ -1,8 +1,9 @@
 """What ``fdtsmc identify`` shows and writes: the table, the params YAML, the figure.
 
 The YAML has the two sections a user loads directly: ``fdtsmc_controller`` (the law's
-m_c, m_p, L, friction compensation where the base file uses it or it is asked for, and the
-swing-up's friction compensation always) and
+m_c, m_p, L, friction compensation where the base file uses it or it is asked for, the
+observer's model-error force where it uses the observer, and the swing-up's friction
+compensation always) and
 ``cartpole_sim`` (the identified plant, for rehearsing on it). With a base params file
 (``--params``) every other section and value of it is kept. An unidentifiable parameter
 keeps the base (or Table 1) value and is named in the header comment.
@@ -33,6 +34,12 @@ SIM_NAMES = {'m_c': 'm_c', 'm_p': 'm_p', 'L': 'L', 'cart_coulomb': 'cart_coulomb
 # tight criteria (mostly the effort budget: its tanh switches on the estimate's noise), 90 %
 # left 7.
 BALANCE_COULOMB_FRACTION = 0.9
+# The observer's model-error force (observer_force, rms N) for an identified model: the
+# shipped 1.0 N allows for the family's 25 % model error, an identified model misses far
+# less, and trusting it more smooths the estimate the law acts on. On the identified family
+# (docs/swing_up.md, 144 rigs) 1.0 left 8 outside the tight criteria, 0.3 4, 0.5 2, 0.6 2,
+# 0.7 1: the middle of the plateau.
+IDENTIFIED_OBSERVER_FORCE = 0.6
 
 
 def read_params_file(path: str | Path, what: str = 'params file') -> dict:
@@ -114,6 +121,10 @@ def params_yaml(res: FitResult, base: dict | None = None, compensation: bool = F
     elif 'friction_coulomb' in PARAM_NAMES:
         notes.append('friction compensation left as it was (--friction-compensation sets '
                      'friction_coulomb / friction_viscous to the identified values)')
+    if ctl.get('estimator') == 'observer' and 'observer_force' in PARAM_NAMES:
+        ctl['observer_force'] = IDENTIFIED_OBSERVER_FORCE
+        notes.append(f'observer_force {IDENTIFIED_OBSERVER_FORCE:g}: the identified model '
+                     'misses less force than the nominal one')
     if 'swing_up_friction_coulomb' in PARAM_NAMES:
         # The swing-up always compensates friction (its default is the family's middle), and
         # its catch prediction runs a frictionless model: both want this rig's own values.
