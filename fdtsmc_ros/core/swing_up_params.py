@@ -65,7 +65,7 @@ SWING_UP_PARAMS: tuple[Param, ...] = (
           'nominal model for up to this long from each pass near upright and catch only if it '
           'keeps the pole and the cart inside swing_up_catch_track, s (>= 0; 0: the fixed window '
           'of swing_up_catch_cart and swing_up_catch_cart_rate)', 0.0, 10.0),
-    Param('swing_up_catch_track', 0.25, 'catch by prediction: the predicted cart must stay '
+    Param('swing_up_catch_track', 0.24, 'catch by prediction: the predicted cart must stay '
           'inside +-this, m (> 0, below track_limit)', 0.0, 10.0),
     Param('swing_up_catch_q', (100.0, 1.0, 50.0, 5.0), 'the catch law (LQR on the nominal model, '
           "the swing-up's rates) state weights [q1, q2, q3, q4] (>= 0)"),
@@ -117,7 +117,7 @@ class SwingUpConfig:
     catch_cart: float = 0.1
     catch_cart_rate: float = 0.5
     catch_predict: float = 2.0
-    catch_track: float = 0.25
+    catch_track: float = 0.24
     catch_q: tuple[float, float, float, float] = (100.0, 1.0, 50.0, 5.0)
     catch_r: float = 0.1
     release_angle: float = 0.8
