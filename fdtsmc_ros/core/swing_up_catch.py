@@ -8,10 +8,9 @@ track. The region of attraction under a saturated effort and a short track is no
 instead each pass near upright is judged by running the law's nominal model (the plant of the
 params file, with the cart friction the swing-up compensates) under the catch law itself, at
 the control period with the effort held over a period and one period of dead time, for up to
-``horizon`` seconds. The catch is
-taken if the predicted pole stays inside ``release_angle``, the predicted cart inside
-``track``, and the pole is back near upright at rest by the end. Deterministic, no ROS: the
-same state gives the same verdict in the node and in a replay.
+``horizon`` seconds. The catch is taken if the predicted pole stays inside ``release_angle``,
+the predicted cart inside ``track``, and the pole is back near upright at rest by the end.
+Deterministic, no ROS: the same state gives the same verdict in the node and in a replay.
 """
 from __future__ import annotations
 

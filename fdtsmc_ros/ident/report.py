@@ -32,7 +32,7 @@ SIM_NAMES = {'m_c': 'm_c', 'm_p': 'm_p', 'L': 'L', 'cart_coulomb': 'cart_coulomb
 # The balancing law compensates 90 % of the identified Coulomb friction: on the family with
 # each rig identified (docs/swing_up.md) full compensation left 15 of 144 rigs outside the
 # tight criteria (mostly the effort budget: its tanh switches on the estimate's noise), 90 %
-# left 7.
+# left 7 (both with observer_force 1.0).
 BALANCE_COULOMB_FRACTION = 0.9
 # The observer's model-error force (observer_force, rms N) for an identified model: the
 # shipped 1.0 N allows for the family's 25 % model error, an identified model misses far
@@ -127,7 +127,7 @@ def params_yaml(res: FitResult, base: dict | None = None, compensation: bool = F
                      'misses less force than the nominal one')
     if 'swing_up_friction_coulomb' in PARAM_NAMES:
         # The swing-up always compensates friction (its default is the family's middle), and
-        # its catch prediction runs a frictionless model: both want this rig's own values.
+        # its catch prediction runs the friction it compensates: both want this rig's own.
         ctl['swing_up_friction_coulomb'] = round(v['cart_coulomb'], 4)
         ctl['swing_up_friction_viscous'] = round(v['cart_viscous'], 4)
         notes.append('swing-up friction compensation set to the identified cart friction')

@@ -202,7 +202,7 @@ IDENT_U_MAX = (5.0, 8.0)
 
 
 def identified_params(case: RigCase, base: dict, seed: int = 0
-                      ) -> tuple[dict, dict[str, float]]:
+                      ) -> tuple[dict, dict[str, Any]]:
     """(params, identified values): what ``fdtsmc identify --out`` writes for ``case``.
 
     The 60 s excitation of ``fdtsmc excite`` is run on the rig without ROS (ident.rehearse:
@@ -210,7 +210,9 @@ def identified_params(case: RigCase, base: dict, seed: int = 0
     0.5 ms of jitter), at 5 N and again at 8 N if anything came out unidentifiable, fitted
     from its whole counts (ident.fit) and written into ``base``
     (ident.report.params_yaml): the law's m_c, m_p, L, the balancing law's friction
-    compensation where ``base`` uses it, and the swing-up's. The truth is never read.
+    compensation where ``base`` uses it, the observer's model-error force, and the swing-up's
+    friction compensation. The truth is never read. The values also say at which
+    ``excite_u_max`` they were found and what stayed ``unidentifiable``.
     """
     import yaml
 
