@@ -112,6 +112,20 @@ def test_measure_drops_non_finite_and_absurd_positions(p1, p3, key):
     assert c.fresh                                           # recovers with the next good one
 
 
+def test_measure_raises_on_an_estimate_that_is_not_finite():
+    """An estimate that overflows is an error of measure, not a state to act on.
+
+    Stamps a denormal apart: the rate overflows. measure raises ValueError and does not
+    take the sample; the node's tick and the bag replay answer with zero effort and a fresh
+    core (test_nodes_bad_input, test_bag_replay).
+    """
+    c = core()
+    c.measure(5e-324, 0.0, 0.0)
+    with pytest.raises(ValueError, match='not finite'):
+        c.measure(1e-323, 0.0, 0.1)
+    assert not c.fresh
+
+
 @pytest.mark.parametrize('stamp', [0.0, -1.0, math.nan, math.inf, 0.5])
 def test_measure_drops_stamps_that_are_not_new(stamp):
     c = core()

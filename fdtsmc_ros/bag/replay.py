@@ -319,8 +319,6 @@ def replay(path: str | os.PathLike[str], config: ControllerConfig) -> ReplayResu
         try:
             if not math.isnan(stamp):
                 x = core.measure(stamp, sample[0], sample[1])
-                if not all(map(math.isfinite, x)):
-                    raise ValueError(f'state estimate not finite: {x}')
             u, _diag = core.act(x, flag, None, armed)
         except (ArithmeticError, ValueError):
             # The node's tick fault path (controller_node): zero effort, a fresh core.

@@ -210,6 +210,10 @@ class ControlCore:
             self.swing_state = (a, r1.update(p1, sdt), p3, r3.update(p3, sdt))
             s = self.state
             self.state = (a, s[1], s[2], s[3])
+        if not all(map(math.isfinite, self.state)):
+            # e.g. a rate over a nanosecond-apart pair: the caller's fault path (the node's
+            # tick, the bag replay) answers with zero effort and a fresh core.
+            raise ValueError(f'state estimate not finite: {self.state}')
         self._stamp = stamp
         self.fresh = True
         return self.state

@@ -389,8 +389,6 @@ class ControllerNode(Node):
                 x = core.measure(sample[1], sample[2], sample[3])
             if core.fresh:
                 self._fresh = sample
-            if not all(map(math.isfinite, x)):   # e.g. a rate over a nanosecond-apart pair
-                raise ValueError(f'state estimate not finite: {x}')
         else:
             x = core.state
         fresh = self._fresh
