@@ -37,6 +37,15 @@ REST_RATE = 1e-3           # rad/s: a pole slower than this is at rest (one coun
 FRICTION_VELOCITY = 0.05   # m/s: tanh width of the Coulomb compensation (counts flicker below)
 
 
+def friction_compensation(coulomb: float, viscous: float, x4: float) -> float:
+    """The swing-up's friction compensation at cart rate x4 (N).
+
+    The swing-up and the catch law add it; the catch prediction (core.swing_up_catch) adds
+    it in its law and runs the same friction on its model.
+    """
+    return coulomb * math.tanh(x4 / FRICTION_VELOCITY) + viscous * x4
+
+
 def pole_energy(plant: CartPole, x1: float, x2: float) -> float:
     """Pole energy relative to upright at rest, in units of m_p g L (hanging at rest: -2)."""
     w0sq = 3.0 * plant.g / (4.0 * plant.L)
@@ -138,7 +147,7 @@ class EnergySwingUp:
     def friction(self, x4: float) -> float:
         """The friction force the cart must overcome at rate x4 (tanh width as in core.plants)."""
         c = self.config
-        return c.friction_coulomb * math.tanh(x4 / FRICTION_VELOCITY) + c.friction_viscous * x4
+        return friction_compensation(c.friction_coulomb, c.friction_viscous, x4)
 
     def step(self, x: Sequence[float], dt: float) -> tuple[float, dict[str, float]]:
         a, e, brake = self.accel(x, dt)

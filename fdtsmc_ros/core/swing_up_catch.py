@@ -19,7 +19,7 @@ import math
 from typing import Sequence
 
 from fdtsmc_ros.core.plants import CartPole
-from fdtsmc_ros.core.swing_up import FRICTION_VELOCITY
+from fdtsmc_ros.core.swing_up import FRICTION_VELOCITY, friction_compensation
 
 SETTLED_ANGLE = 0.03    # rad: the predicted pole counts as caught inside this ...
 SETTLED_RATE = 0.3      # rad/s: ... this slow ...
@@ -39,7 +39,6 @@ class CatchPredictor:
         # width, which also keeps RK4 at the control period stable.
         self.plant = replace(plant.nominal(), cart_coulomb=float(coulomb),
                              cart_viscous=float(viscous), coulomb_velocity=FRICTION_VELOCITY)
-        self.coulomb, self.viscous = float(coulomb), float(viscous)
         self.k = tuple(float(v) for v in gain)
         self.u_max, self.period = float(u_max), float(period)
         self.steps = max(1, int(round(horizon / period)))
@@ -58,9 +57,9 @@ class CatchPredictor:
         r2, r4, g = x2, x4, self.rate_gain
         u_applied = u_last
         peak = abs(x3)
-        fc, bc, wv = self.coulomb, self.viscous, 1.0 / FRICTION_VELOCITY
+        fc, bc = self.plant.cart_coulomb, self.plant.cart_viscous
         for _ in range(self.steps):
-            u = -(k0 * x1 + k1 * r2 + k2 * x3 + k3 * r4) + fc * math.tanh(r4 * wv) + bc * r4
+            u = -(k0 * x1 + k1 * r2 + k2 * x3 + k3 * r4) + friction_compensation(fc, bc, r4)
             u = u_max if u > u_max else (-u_max if u < -u_max else u)
             uu = u_applied
             u_applied = u
