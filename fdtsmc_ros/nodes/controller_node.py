@@ -177,15 +177,16 @@ class ControllerNode(Node):
     def _warn_prediction_cost(self, c: ControllerConfig) -> None:
         """The swing-up's catch prediction runs its horizon in control periods (docs/swing_up.md).
 
-        At the rig's 200 Hz its 400 steps take 0.2-0.9 ms of a 5 ms period; at 1 kHz the
-        2000 steps take longer than the period, so the ticks near upright would overrun.
+        At the rig's 200 Hz its 400 steps take 0.35 ms median, ~1 ms p99 of a 5 ms period
+        (fdtsmc bench, catch_predict_us); at 1 kHz the 2000 steps take longer than the
+        period, so the ticks near upright would overrun.
         """
         su = c.swing_up
         steps = su.catch_predict * c.rate_hz
         if su.enabled and steps > PREDICTION_STEPS_WARN:
             self.get_logger().warning(
                 f'swing-up catch prediction: {steps:.0f} steps per pass near upright at '
-                f"{c.rate_hz:g} Hz (400 at the rig's 200 Hz take up to ~1 ms): ticks may "
+                f"{c.rate_hz:g} Hz (400 at the rig's 200 Hz take ~1 ms at p99): ticks may "
                 'overrun their period; run swing-up at 200 Hz or shorten '
                 'swing_up_catch_predict')
 
