@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from fdtsmc_ros.model.family import load_family
@@ -17,6 +18,7 @@ TINY = [
     '--train-plants', '2', '--train-duration', '3', '--train-window', '1.5',
     '--plants', '3', '--duration', '4',
     '--knocks', '0.5',
+    '--train-knocks', '1.0',
     '--catch-rigs', '1', '--catch-duration', '3',
     '--workers', '1',
 ]  # fmt: skip
@@ -64,6 +66,24 @@ def test_compare_is_seeded_and_never_tunes_on_a_scoring_draw(tmp_path, monkeypat
     assert [h[0] for h in history] == [4, 8]  # evaluations after the start and one generation
     assert history[1][1] <= history[0][1]  # DE keeps the best
     assert (tmp_path / 'a' / 'laws.md').read_text().startswith('<!-- results')
+    assert a['budget']['train_knocks'] == [1.0]
+    assert 'knock staircase 1 rad/s' in (tmp_path / 'a' / 'laws.md').read_text()
+
+
+def test_recovery_cost_on_a_hand_case() -> None:
+    """Two sets, one rig, a staircase of three knocks (gap 8 s)."""
+    inf = float('inf')
+    raw = {
+        # set 0: back in 2 s, then 4 s, then survived but never tight again
+        # set 1: back in 1 s, then fell at the second (the third never happened)
+        'survived': np.array([[[True, True, True]], [[True, False, True]]]),
+        'recover_s': np.array([[[2.0, 4.0, inf]], [[1.0, inf, inf]]]),
+    }
+    got = compare.recovery_cost(raw)
+    gap, fell = compare.KNOCK_GAP, compare.KNOCK_FELL_COST
+    assert got == pytest.approx([(2.0 / gap + 4.0 / gap + 1.0) / 3, (1.0 / gap + 2 * fell) / 3])
+    # recovering faster costs less; surviving costs less than any fall
+    assert got[0] < got[1]
 
 
 def test_a_scoring_seed_cannot_be_a_training_seed() -> None:

@@ -74,6 +74,12 @@ PAPER_LAWS = ('FDTSMC12', 'FDTSMC13')
 KNOCKS = (0.5, 1.0, 1.5, 2.0, 3.0, 4.0)
 KNOCK_FIRST = 5.0
 KNOCK_GAP = 8.0
+# Training knocks (rad/s): every training rig also runs a staircase of these, and the
+# search's cost adds its recovery cost (``recovery_cost``), so each law is tuned for what it
+# is scored on (precision and recovery), not for precision alone. Chosen where the laws
+# tuned for precision alone parted: all survived 2, most fell at 3 (docs/results/laws.md).
+TRAIN_KNOCKS = (2.0, 3.0)
+KNOCK_FELL_COST = 1.5  # a knock not survived (and every later one): more than any recovery
 DURATION = 60.0
 CATCH_DURATION = 20.0
 SPREAD = 0.1  # the first population around each law's start, this fraction of a box
@@ -118,6 +124,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--duration', type=float, default=DURATION, help='scoring run (60)')
     parser.add_argument(
         '--knocks', type=float, nargs='*', default=list(KNOCKS), help='knock sizes, rad/s'
+    )
+    parser.add_argument(
+        '--train-knocks',
+        type=float,
+        nargs='*',
+        default=list(TRAIN_KNOCKS),
+        help='knock staircase every training rig also runs; its recovery cost is added to '
+        'the search cost (rad/s; default '
+        + ' '.join(f'{k:g}' for k in TRAIN_KNOCKS)
+        + '; none: tune for precision alone)',
     )
     parser.add_argument(
         '--catch-rigs', type=int, default=12, help='held-out rigs the catch is run on (12)'
@@ -209,13 +225,22 @@ def tune_law(
     if seed_info:  # a decoupled law's boxes hold its LQR-matched seed (not its clipped one)
         space.contain_start(keep_floor=GAMMAS)
     ev = Evaluator(executor, cases, args.train_duration, args.pop, None, args.train_window)
+    knocks = sorted(args.train_knocks)
 
     def fun(rows: np.ndarray) -> np.ndarray:
-        return cost(ev.results([space.params(r) for r in rows]), args.train_duration)
+        ps = [space.params(r) for r in rows]
+        # the knock runs are queued first, so the workers take them while precision runs
+        jobs = [_submit(executor, knock_task, ps[i : i + args.pop], cases, knocks)
+                for i in range(0, len(ps), args.pop)] if knocks else []  # fmt: skip
+        c = cost(ev.results(ps), args.train_duration)
+        if jobs:
+            raw = {k: np.concatenate([j.result()[k] for j in jobs]) for k in ('survived', 'recover_s')}
+            c = c + recovery_cost(raw)
+        return c
 
     key = _key(start, law, space.names, space.lo.tolist(), space.hi.tolist(), SPREAD,
                args.pop, args.train_seed, args.train_plants,
-               args.train_duration, args.train_window)  # fmt: skip
+               args.train_duration, args.train_window, knocks)  # fmt: skip
     state_path = Path(args.out) / f'state_{law}.json'
     state = None
     if state_path.is_file():
@@ -302,6 +327,19 @@ def knock_task(
         'recover_s': np.asarray(res['knock_recover_s']).reshape(shape),
         'peak_pole': np.asarray(res['knock_peak_pole']).reshape(shape),
     }
+
+
+def recovery_cost(raw: dict[str, np.ndarray]) -> np.ndarray:
+    """Per set (arrays (sets, cases, knocks) in): mean over rigs and knocks of each knock's cost.
+
+    Recovered: the time back to tight over the gap to the next knock (below 1); survived
+    but not back to tight before the next knock: 1; not survived: KNOCK_FELL_COST, and so
+    is every later knock of that staircase (the run has ended).
+    """
+    alive = np.cumprod(np.asarray(raw['survived'], dtype=bool), axis=-1).astype(bool)
+    rec = np.asarray(raw['recover_s'], dtype=float)
+    c = np.where(alive, np.minimum(rec / KNOCK_GAP, 1.0), KNOCK_FELL_COST)
+    return c.mean(axis=(-2, -1))
 
 
 def knock_scores(raw: dict, sizes: Sequence[float]) -> dict[str, Any]:
@@ -759,6 +797,7 @@ def analyse(
             'train_duration_s': args.train_duration,
             'train_window_s': args.train_window,
             'rollouts_per_law': args.pop * (args.gens + 1) * args.train_plants,
+            'train_knocks': sorted(args.train_knocks),
             'workers': args.workers,
             'tune_wall_s': t_tune,
             'score_wall_s': t_score,
@@ -926,6 +965,18 @@ def _n(v: Any, d: int = 2) -> str:
     return f'{v:.{d}f}'
 
 
+def _train_knocks_text(b: dict) -> str:
+    ks = b.get('train_knocks') or []
+    if not ks:
+        return '; the cost: precision alone'
+    return (
+        f'; every training rig also ran the knock staircase {", ".join(f"{k:g}" for k in ks)}'
+        ' rad/s, and the cost is the mean precision cost plus the mean recovery cost '
+        f'(`recovery_cost`: time back to tight over the {KNOCK_GAP:g} s gap, 1 if not back, '
+        f'{KNOCK_FELL_COST:g} a knock not survived)'
+    )
+
+
 def markdown(res: dict, command: str, figs: Sequence[str]) -> str:
     """The results page: header, budget, tables, paired statistics, goals, figures."""
     b = res['budget']
@@ -950,8 +1001,9 @@ def markdown(res: dict, command: str, figs: Sequence[str]) -> str:
         f'{b["gens"]} generations ({b["evaluations_per_law"]} parameter sets, '
         f'{b["rollouts_per_law"]} rollouts of {b["train_duration_s"]:g} s, tail '
         f'{b["train_window_s"]:g} s) on {b["train_plants"]} training rigs (seed '
-        f"{b['train_seed']}), with the base file's sensing and the same remedies "
-        '(observer force, Coulomb friction compensation, cart integral). LQR first; each '
+        f"{b['train_seed']}){_train_knocks_text(b)}, with the base file's sensing and the "
+        'same remedies (observer force, Coulomb friction compensation, cart integral). '
+        'LQR first; each '
         "decoupled law's search starts at the set whose local gain matches the tuned LQR "
         f'(`control.linearise.match_lqr`). Tuning took {b["tune_wall_s"] / 60:.1f} min, '
         f'scoring {b["score_wall_s"] / 60:.1f} min on {b["workers"]} worker(s).',
