@@ -234,7 +234,8 @@ def tune_law(
                 for i in range(0, len(ps), args.pop)] if knocks else []  # fmt: skip
         c = cost(ev.results(ps), args.train_duration)
         if jobs:
-            raw = {k: np.concatenate([j.result()[k] for j in jobs]) for k in ('survived', 'recover_s')}
+            parts = [j.result() for j in jobs]
+            raw = {k: np.concatenate([r[k] for r in parts]) for k in ('survived', 'recover_s')}
             c = c + recovery_cost(raw)
         return c
 
