@@ -20,7 +20,7 @@ import tempfile
 
 import yaml
 
-from fdtsmc_ros.ident.bagdata import DESCRIPTION_TOPIC, SIM_TRUTH_TOPIC
+from fdtsmc_ros.ident.bagdata import DESCRIPTION_TOPIC, TRUTH_CHANNEL
 from fdtsmc_ros.ident.excitation import (
     CUTOFF,
     MIN_IDENT_DURATION,
@@ -212,7 +212,7 @@ def run(args: argparse.Namespace) -> int:
             for t in (JOINT_STATES_TOPIC, EFFORT_TOPIC, DESCRIPTION_TOPIC, DIAGNOSTICS_TOPIC)
         ]
         if not args.rig:
-            topics.append(absolute(SIM_TRUTH_TOPIC))
+            topics.append(TRUTH_CHANNEL)
         rec_args = ['-p', f'output:={bag}', '-p', 'topics:=' + json.dumps(topics)]
         if args.params:
             rec_args = ['--params-file', str(Path(args.params).resolve())] + rec_args

@@ -17,13 +17,13 @@ from pathlib import Path
 import numpy as np
 
 from fdtsmc_ros.model.joints import CART_JOINT, POLE_JOINT
-from fdtsmc_ros.model.names import EFFORT_TOPIC, JOINT_STATES_TOPIC, absolute
+from fdtsmc_ros.model.names import EFFORT_TOPIC, GROUND_TRUTH_TOPIC, JOINT_STATES_TOPIC, absolute
 
 DESCRIPTION_TOPIC = '/fdtsmc_excite/description'
-SIM_TRUTH_TOPIC = '/cartpole_sim/ground_truth'
 # The channels a bag of a rig in the root namespace holds (the nodes' names are relative).
 JS_CHANNEL = absolute(JOINT_STATES_TOPIC)
 EFFORT_CHANNEL = absolute(EFFORT_TOPIC)
+TRUTH_CHANNEL = absolute(GROUND_TRUTH_TOPIC)  # the sim's true state, when it was recorded
 
 
 class IdentError(Exception):
@@ -81,7 +81,7 @@ def read_record(path: str | Path) -> Record:
                 try:
                     summary = reader.get_summary()
                     if summary is not None and any(
-                        c.topic == SIM_TRUTH_TOPIC for c in summary.channels.values()
+                        c.topic == TRUTH_CHANNEL for c in summary.channels.values()
                     ):
                         simulated = True
                 except (McapError, ValueError, EOFError):

@@ -21,6 +21,14 @@ from pathlib import Path
 from typing import Any
 
 from fdtsmc_ros.model.encoder import TWO_PI
+from fdtsmc_ros.model.names import (
+    DIAGNOSTICS_TOPIC,
+    EFFORT_TOPIC,
+    GROUND_TRUTH_TOPIC,
+    JOINT_STATES_TOPIC,
+    STATUS_TOPIC,
+    absolute,
+)
 from fdtsmc_ros.params.resources import config_file
 
 RIG_CASES = ('realistic', 'worst')
@@ -34,11 +42,14 @@ RIG_TRACK_HALF_LENGTH = 0.4
 PAPER_POLE_RAD = 0.1
 PAPER_WINDOW_S = 5.0
 RECORDED = [
-    '/joint_states',
-    '/effort_controller/commands',
-    '/fdtsmc_controller/status',
-    '/diagnostics',
-    '/cartpole_sim/ground_truth',
+    absolute(t)
+    for t in (
+        JOINT_STATES_TOPIC,
+        EFFORT_TOPIC,
+        STATUS_TOPIC,
+        DIAGNOSTICS_TOPIC,
+        GROUND_TRUTH_TOPIC,
+    )
 ]
 
 
