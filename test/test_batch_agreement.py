@@ -101,6 +101,8 @@ def _agreement_configs():
         out.append(controller_config({**rig, 'law': law, **gains, 'u_max': 20.0}))
     zdot = controller_config({**rig, 'law': 'FDTSMC12', 'use_zdot': True})
     out.append(zdot)
+    # the observer fed the force the bridge reports applied (the command sent last; 0 first)
+    out.append(controller_config({**rig, 'observer_input': 'applied'}))
     return out
 
 
@@ -153,3 +155,28 @@ def test_per_run_parameters_are_each_runs_own():
         np.testing.assert_allclose(
             both['u'][:, i], alone['u'][:, 0], rtol=0.0, atol=AGREE * cfgs[i].gains.u_max
         )
+
+
+def test_a_batch_shares_its_observer_input():
+    from fdtsmc_ros.control.control_core import ControlCore
+
+    rig = read_params(config_file('rig'))
+    mixed = [controller_config({**rig, 'observer_input': v}) for v in ('commanded', 'applied')]
+    with pytest.raises(ValueError, match='observer input'):
+        ControlCore.stacked(mixed)
+
+
+def test_applied_input_holds_the_integral_while_nothing_is_applied():
+    """A stack fed 0 applied on one run holds that run's integral; the other integrates."""
+    from fdtsmc_ros.control.control_core import ControlCore
+
+    rig = read_params(config_file('rig'))
+    cfg = controller_config({**rig, 'observer_input': 'applied'})
+    core = ControlCore.stacked([cfg, cfg])
+    engaged = np.ones(2, dtype=bool)
+    for k in range(20):
+        x = core.measure((k + 1) * 0.005, np.zeros(2), np.full(2, 0.05), np.array([0.0, 1.0]))
+        core.act(x, engaged)
+    held, integrated = core._integral
+    assert held == 0.0
+    assert integrated == pytest.approx(20 * 0.05 / cfg.rate_hz, rel=0.2)

@@ -109,7 +109,7 @@ class ControlCore:
         self._u: Any = 0.0  # the effort act() returned last: what the observer is fed
         self._integral: Any = 0.0  # integral of the cart position while engaged, m s
         self.faulted: Any = False  # a stack's rollouts whose estimate went non-finite
-        self._hold_integral = False  # the last sample reported nothing applied
+        self._hold_integral: Any = False  # the last sample reported nothing applied
         self._stamp: float | None = None
         self.state = (0.0, 0.0, 0.0, 0.0)
         self._engaged = False
@@ -126,9 +126,10 @@ class ControlCore:
     def stacked(cls, configs: Sequence[ControllerConfig]) -> ControlCore:
         """One core ticking N rollouts at once: the same measure/act code on arrays (N,).
 
-        The configs share law, rate, estimator kind, nominal plant and encoders and have
-        swing-up off; gains, velocity_tau, the observer's and the remedies' parameters may
-        differ per rollout. ``measure(stamp, p1, p3)`` takes count arrays and one stamp;
+        The configs share law, rate, estimator kind, observer input, nominal plant and
+        encoders and have swing-up off; gains, velocity_tau, the observer's and the remedies'
+        parameters may differ per rollout. ``measure(stamp, p1, p3, applied)`` takes count
+        arrays (and the applied forces, one a rollout) and one stamp;
         ``act(x, engaged)`` a bool array. A rollout that disengages stays disengaged (its
         effort is 0 from then on, its law and integral are not reset: they are not used
         again), which is what the batch engine (studies.batch.rig_rollout) needs. A rollout
@@ -136,15 +137,20 @@ class ControlCore:
         """
         c0 = configs[0]
         for c in configs:
-            if (c.law_name, c.rate_hz, c.estimator, c.plant, c.pole_encoder, c.cart_encoder) != (
+            shared = (c.law_name, c.rate_hz, c.estimator, c.observer_input, c.plant)
+            if shared + (c.pole_encoder, c.cart_encoder) != (
                 c0.law_name,
                 c0.rate_hz,
                 c0.estimator,
+                c0.observer_input,
                 c0.plant,
                 c0.pole_encoder,
                 c0.cart_encoder,
             ):
-                raise ValueError('a batch shares law, rate, estimator, nominal plant and encoders')
+                raise ValueError(
+                    'a batch shares law, rate, estimator, observer input, nominal plant and '
+                    'encoders'
+                )
             if c.swing_up.enabled:
                 raise ValueError('a batch has swing-up off')
         core = cls(c0)
@@ -273,7 +279,7 @@ class ControlCore:
         self._swing_rates = rates
 
     def measure(
-        self, stamp: float, p1: float, p3: float, applied: float | None = None
+        self, stamp: float, p1: Any, p3: Any, applied: Any = None
     ) -> tuple[float, float, float, float]:
         """Positions as whole encoder counts, rates by the estimator over the stamp interval.
 
@@ -320,11 +326,16 @@ class ControlCore:
                 dt = 1.0 / c.rate_hz
         e1, e3 = self.estimators
         v1, v3 = e1.update(p1, dt), e3.update(p3, dt)
-        applies = c.observer_input == 'applied' and c.system == 'cartpole' and not self.batch
+        applies = c.observer_input == 'applied' and c.system == 'cartpole'
         fed = applied if applies else None
-        if fed is not None and not math.isfinite(fed):
-            fed = None  # a reported effort that is not a number: the commanded one, as before
-        self._hold_integral = fed == 0.0
+        if self.batch:
+            if fed is not None:  # a report that is not a number: the commanded one, as before
+                fed = np.where(np.isfinite(fed), fed, self._u)
+            self._hold_integral = False if fed is None else fed == 0.0
+        else:
+            if fed is not None and not math.isfinite(fed):
+                fed = None  # a reported effort that is not a number: the commanded one
+            self._hold_integral = fed == 0.0
         obs = self.observer
         if obs is None:
             self.state = (p1, v1, p3, v3)
@@ -335,7 +346,7 @@ class ControlCore:
                     obs.d = 0.0
                 x = obs.x
             elif self.batch:
-                x = obs.update(p1, p3, self._u, dt, np.sin, np.cos)
+                x = obs.update(p1, p3, self._u if fed is None else fed, dt, np.sin, np.cos)
             else:
                 # Its gain is designed for the control period: a spacing of several periods
                 # (a loaded host, a bus hiccup) in one prediction and one correction is
@@ -480,13 +491,12 @@ class ControlCore:
         batch = self.batch
         if self._integral_on:
             ki, lim = self._ki, self._lim
-            if not self._hold_integral:  # nothing applied (disarmed): the integral holds
+            if batch:  # a run with nothing applied (disarmed) holds its integral
+                i = np.clip(self._integral + x[2] * dt, -lim, lim)
+                self._integral = np.where(self._hold_integral, self._integral, i)
+            elif not self._hold_integral:  # nothing applied (disarmed): the integral holds
                 i = self._integral + x[2] * dt
-                self._integral = (
-                    np.clip(i, -lim, lim)
-                    if batch
-                    else (lim if i > lim else (-lim if i < -lim else i))
-                )
+                self._integral = lim if i > lim else (-lim if i < -lim else i)
             x = (x[0], x[1], x[2] + ki * self._integral, x[3])
         u, diag = self.law.step(x, dt)
         if self._friction_on:

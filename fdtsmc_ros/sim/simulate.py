@@ -166,9 +166,10 @@ def simulate_rig(
 
     ``armed_at`` > 0: the drive is disarmed until then. Nothing is applied, a hand holds the
     rig at its start pose at rest (the emulator's ``hold_until_armed``), the law runs all
-    the same, and each sample reports the force applied over its interval (0 until armed,
-    the commanded one after) as the bridge's JointState effort does. With 0 the samples
-    carry no effort (the sim node's), the behaviour before efforts were reported.
+    the same. Each sample reports the force applied over its interval as the bridge's
+    JointState effort does: 0 until armed (and before the first command), the command sent
+    last after that (what ``observer_input: applied`` feeds the observer; the batch engine
+    reports the same).
     """
     from fdtsmc_ros.control.control_core import ControlCore
 
@@ -196,7 +197,7 @@ def simulate_rig(
         if engaged and (abs(x[0]) > fell or abs(x[2]) > track_limit):
             engaged = False
         # the force applied over the interval this sample closes: last tick's, once armed
-        applied = (u if t - period >= armed_at else 0.0) if armed_at > 0.0 else None
+        applied = u if t - period >= armed_at else 0.0
         meas = core.measure(t + period, enc_pole.measure(x[0]), enc_cart.measure(x[2]), applied)
         u, _ = core.act(meas, engaged)
         ts.append(t)

@@ -139,12 +139,12 @@ def rig_rollout(
     """``sim.simulate.simulate_rig`` for N (case, config) pairs at once, scored online.
 
     Run i is ``configs[i]`` (a core.config.ControllerConfig) on ``cases[i]`` (a
-    core.family.RigCase). The configs must share law, rate, estimator kind, nominal plant and
-    encoders; gains, velocity_tau, observer_force, friction compensation and cart_integral
-    may differ per run. Every tick is ``ControlCore.stacked(configs)``: the node's own
-    measure/act code on arrays (test_batch_agreement holds it to the scalar core), so the
-    tuner scores the controller the node runs. A rollout whose estimate goes non-finite
-    (the node's fault path) counts as fallen there.
+    core.family.RigCase). The configs must share law, rate, estimator kind, observer input,
+    nominal plant and encoders; gains, velocity_tau, observer_force, friction compensation
+    and cart_integral may differ per run. Every tick is ``ControlCore.stacked(configs)``:
+    the node's own measure/act code on arrays (test_batch_agreement holds it to the scalar
+    core), so the tuner scores the controller the node runs. A rollout whose estimate goes
+    non-finite (the node's fault path) counts as fallen there.
     Returns core.metrics.rig_verdict's fields as arrays (N,) and 'fell_at' (s, inf if it
     survived): when the pole or cart first left its bound; ``record`` adds the true
     state 'x' (steps, N, 4) and effort 'u' (steps, N) at the control instants.
@@ -192,6 +192,7 @@ def rig_rollout(
     cart = np.zeros(n)
     tv = np.zeros(n)
     u_tail_prev = None
+    u_sent = np.zeros(n)
     kn = knock_schedule(knocks, n, rate, steps)
     kj = -1  # the knock interval the run is in (-1: before the first)
     last_loose = np.full((n, len(kn)), -1, dtype=np.int64)
@@ -219,8 +220,11 @@ def rig_rollout(
             # The encoders' counts (model.encoder.Encoder.measure on arrays), then the core.
             p1 = np.floor(x[0] / qp + fp) * qp
             p3 = np.floor(x[2] / qc + fc) * qc
-            m = core.measure(t + period, p1, p3)
+            # The force the bridge reports applied over this sample's interval: the command
+            # sent last (0 before the first); ``observer_input: applied`` feeds it.
+            m = core.measure(t + period, p1, p3, u_sent)
             u, _ = core.act(m, engaged)
+            u_sent = u
             if record:
                 xs.append(np.stack(x, axis=-1))
                 us.append(u)
