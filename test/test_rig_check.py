@@ -112,20 +112,23 @@ def test_each_miswired_rig_fails_naming_the_fault_and_the_fix(
 
 @pytest.mark.parametrize('fw', FIRMWARES)
 @pytest.mark.parametrize(
-    'fault, where, finding',
+    'fault, where, finding, words',
     [
-        ('cart-encoder', 'cart encoder', 'torque_sign'),
-        ('pole-encoder', 'pole encoder', 'pole_sign'),
+        ('cart-encoder', 'cart encoder', 'torque_sign', 'cart encoder reversed'),
+        ('pole-encoder', 'pole encoder', 'pole_sign', 'pole encoder reversed'),
     ],
 )
 def test_a_reversed_encoder_warns_and_the_params_fix_it(
-    fw: str, fault: str, where: str, finding: str
+    fw: str, fault: str, where: str, finding: str, words: str
 ) -> None:
     report, emu, link, _ = check(fw, fault)
     assert report.ok
     s = step(report, where)
-    assert s.status == rc.WARN and any('reversed' in line for line in s.saw)
+    assert s.status == rc.WARN and any(words in line for line in s.saw), s.saw
+    assert any(f'{finding} -1 is written to the params' in line for line in s.todo), s.todo
     assert report.findings[finding] == -1
+    doc = rc.params_document(report, {}, rc.Expect())  # the fix: the file carries the sign
+    assert doc['can_bridge']['ros__parameters'][finding] == -1
     if fault == 'cart-encoder':  # the pulse went along the reversed axis: still toward +x
         assert 'moved +5' in step(report, 'torque sign').saw[0]
     assert_safe(emu, link)
@@ -155,6 +158,46 @@ def test_a_wrong_node_id_fails_the_bus_step() -> None:
     bad = step(report, 'bus')
     assert bad.status == rc.FAIL and len(report.steps) == 1
     assert 'no heartbeat from node 3' in bad.saw[-1] and 'node id' in bad.todo[0]
+
+
+@pytest.mark.parametrize('fw', FIRMWARES)
+def test_swapped_node_ids_are_named_with_the_swap_as_the_fix(fw: str) -> None:
+    """The params' motor_node is the pole's drive and pole_node the motor's (or the cables).
+
+    The cart move then shows on the pole_node: the check names the swap, not a dead encoder.
+    """
+    report, emu, link, _ = check(fw, expect=rc.Expect(motor_node=1, pole_node=0))
+    bad = step(report, 'cart encoder')
+    assert bad.status == rc.FAIL and report.steps[-1] is bad
+    assert any('motor_node and pole_node swapped' in line for line in bad.saw), bad.saw
+    assert any('set motor_node: 0 and pole_node: 1' in line for line in bad.todo), bad.todo
+    assert link.peak_torque == 0.0
+    assert_safe(emu, link)
+
+
+def test_a_cart_encoder_that_does_not_count_is_not_called_a_swap() -> None:
+    """The cart not moved (the hand skips the move): the encoder/cable message, not the swap."""
+
+    class Still(ScriptedHand):
+        def __init__(self, emu):
+            super().__init__(emu)
+            self.poses['cart_move'] = self.poses['cart_start']
+
+    report, *_ = check('0.5', hand=Still)
+    bad = step(report, 'cart encoder')
+    assert bad.status == rc.FAIL and 'hardly counted' in bad.saw[-1]
+    assert not any('swapped' in line for line in bad.saw)
+    assert 'motor_node' in bad.todo[0]
+
+
+@pytest.mark.parametrize('fw', FIRMWARES)
+def test_a_pole_zero_off_by_half_a_turn_powered_on_upright(fw: str) -> None:
+    report, emu, link, _ = check(fw, pole_zero_angle=0.0)  # the drive counts from upright
+    bad = step(report, 'pole encoder')
+    assert bad.status == rc.FAIL
+    assert any('pole zero off by 180 deg' in line for line in bad.saw), bad.saw
+    assert any('let the pole hang still and power-cycle' in line for line in bad.todo)
+    assert link.peak_torque == 0.0
 
 
 def test_06_drive_cpr_read_by_sdo_must_match_the_params() -> None:

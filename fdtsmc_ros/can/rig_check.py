@@ -464,15 +464,27 @@ class RigCheck:
         x, n = self.x, self.x.motor_node
         self._hold('cart_start', 'Put the cart near the middle of the track.')
         c0 = self.count(n, x.cart_cpr, still=3)
+        other0 = self._poll_count(x.pole_node, x.cart_cpr)  # did the move land on the pole's?
         self._hold(
             'cart_move',
             f'Move the cart {x.move_m * 100:.0f} cm toward the +x end (the end you call '
             'positive; +x is where a positive effort pushes).',
         )
         c1 = self.count(n, x.cart_cpr, still=3)
+        other1 = self._poll_count(x.pole_node, x.cart_cpr)
         expected = x.move_m * x.cart_counts_per_m()
         ratio = (c1 - c0) / expected
         step.saw.append(f'{c1 - c0:+d} counts for {x.move_m:.2f} m (expected {expected:+.0f})')
+        if abs(ratio) < 0.1 and other0 is not None and other1 is not None:
+            moved = other1 - other0
+            if abs(moved / expected) >= 0.5:
+                raise StepFailed(
+                    f'motor_node and pole_node swapped: the cart move was counted on node '
+                    f'{x.pole_node} (the pole_node, {moved:+d} counts), not on node {n} (the '
+                    f'motor_node, {c1 - c0:+d})',
+                    f'set motor_node: {x.pole_node} and pole_node: {n} in the params file '
+                    "(or swap the drives' CAN node ids / the encoder cables), rerun",
+                )
         if abs(ratio) < 0.1:
             raise StepFailed(
                 f'the cart encoder hardly counted ({c1 - c0:+d}): unplugged, on another '
