@@ -367,6 +367,46 @@ def test_every_transition_with_a_fault_in_each_state(ros, request, firmware: str
     assert not ok and 'finalized' in msg
 
 
+@pytest.mark.parametrize('start', ('unconfigured', 'inactive'))
+def test_shutdown_from_unconfigured_and_inactive(ros, request, start: str) -> None:
+    """The two shutdown transitions the main test does not take: finalized, nothing energised.
+
+    From inactive with the drive put in closed loop behind the bridge (the fault), shutdown
+    still sends zero torque, then IDLE, and closes the bus; from unconfigured it sends
+    nothing at all (no bus). Arming is refused afterwards, naming the state.
+    """
+    rig = _rig(request)
+    idle = int(p.AxisState.IDLE)
+    if start == 'inactive':
+        assert rig.transition(Transition.TRANSITION_CONFIGURE)
+        assert rig.state() == 'inactive'
+        close_loop_behind_the_bridge(rig)
+        assert rig.wait(lambda: rig.motor_state() == idle, 1.0)  # the guard answered it
+    mark = rig.spy.mark()
+    tid = {
+        'unconfigured': Transition.TRANSITION_UNCONFIGURED_SHUTDOWN,
+        'inactive': Transition.TRANSITION_INACTIVE_SHUTDOWN,
+    }[start]
+    assert rig.transition(tid)
+    assert rig.state() == 'finalized'
+    assert rig.bridge.runner is None
+    sent = rig.spy.since(mark)
+    host = [m for m in sent if m.is_remote_frame or m.arbitration_id & 0x1F > 1]
+    if start == 'unconfigured':
+        assert [m for m in host if m.arbitration_id & 0x1F != 0x009] == []  # drive's own only
+    else:
+        assert torques(sent)[:1] == [0.0] and idle in states_requested(sent)
+        assert all(t == 0.0 for t in torques(sent))
+    assert rig.motor_state() == idle
+    time.sleep(0.1)
+    mark = rig.spy.mark()
+    time.sleep(0.2)
+    quiet = [m for m in rig.spy.since(mark) if m.is_remote_frame or m.arbitration_id & 0x1F > 1]
+    assert [m for m in quiet if m.arbitration_id & 0x1F != 0x009] == []  # the bus closed
+    ok, msg = rig.trigger('arm')
+    assert not ok and 'finalized' in msg
+
+
 def test_configure_fails_without_a_drive_and_stays_unconfigured(ros, request) -> None:
     rig = _rig(request, drive=False)
     mark = rig.spy.mark()
