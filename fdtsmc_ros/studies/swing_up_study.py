@@ -113,7 +113,8 @@ def run_case(
         stamp = t + period  # stamps must be > 0
         p1 = wrap_angle(enc_pole.measure(x[0]))  # as the bridge publishes it
         p3 = enc_cart.measure(x[2])
-        meas = core.measure(stamp, p1, p3)
+        # the force the bridge reports applied: the command sent last (0 before the first)
+        meas = core.measure(stamp, p1, p3, us[k - 1] if k else 0.0)
         engaged = sup.update(stamp, stamp, meas[0], meas[2]) == ENGAGED
         u, diag = core.act(meas, engaged, stamp, armed=True)
         boost[k], brake[k] = diag.get('boost', 0.0), diag.get('brake', 0.0)
