@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import replace
 import math
 
+import can
 import pytest
 import yaml
 
@@ -144,6 +145,7 @@ def test_an_unknown_firmware_is_refused_with_the_version_seen(fw_version, words)
     assert bad.status == rc.FAIL and report.steps[-1] is bad
     version = '.'.join(map(str, fw_version))
     assert any(words in line and version in line for line in bad.saw), bad.saw
+    assert bad.todo == [rc.firmware_fix(bad.saw[-1])] and '--endpoints' in bad.todo[0]
     assert_safe(emu, link)
 
 
@@ -151,6 +153,44 @@ def test_a_protocol_the_drive_does_not_speak_is_refused() -> None:
     report, *_ = check('0.5', expect=rc.Expect(protocol='0.6'))
     bad = step(report, 'firmware')
     assert bad.status == rc.FAIL and 'protocol 0.6 was asked for' in bad.saw[0]
+    assert 'set protocol: auto' in bad.todo[0]
+
+
+def _reply(node: int, cmd: int) -> can.Message:
+    return can.Message(
+        arbitration_id=p.arbitration_id(node, cmd), data=bytes(8), is_extended_id=False
+    )
+
+
+def test_every_firmware_refusal_gets_its_own_fix() -> None:
+    """detect_firmware's refusals, from the replies that cause them, each with its fix."""
+    v06 = can.Message(  # Get_Version: protocol 2, hw 4.4.0, fw 0.6.10
+        arbitration_id=p.arbitration_id(1, p.Cmd06.GET_VERSION),
+        data=bytes([2, 4, 4, 0, 0, 6, 10, 0]),
+        is_extended_id=False,
+    )
+    count = p.Cmd.GET_ENCODER_COUNT
+    cases = [
+        ([_reply(0, count), _reply(0, p.Cmd06.GET_VERSION)], 'answered both', 'own node id'),
+        ([_reply(0, count)], 'answered neither', 'check the node ids'),
+        ([_reply(0, count), v06], 'no flat endpoint list', '--endpoints'),  # hw 4.4: none
+    ]
+    for replies, words, fix in cases:
+        with pytest.raises(p.UnsupportedFirmware) as err:
+            p.detect_firmware(replies, [0, 1])
+        fault = str(err.value)
+        assert words in fault, fault
+        assert fix in rc.firmware_fix(fault)
+    table = p.shipped_endpoints()[0]
+    major, minor, variant = (int(t) for t in table.hw_version.split('.'))
+    good = can.Message(
+        arbitration_id=p.arbitration_id(1, p.Cmd06.GET_VERSION),
+        data=bytes([2, major, minor, variant, *map(int, table.fw_version.split('.')), 0]),
+        is_extended_id=False,
+    )
+    with pytest.raises(p.UnsupportedFirmware, match='different firmware') as err:
+        p.detect_firmware([_reply(0, count), good], [0, 1])
+    assert 'same firmware generation' in rc.firmware_fix(str(err.value))
 
 
 def test_a_wrong_node_id_fails_the_bus_step() -> None:

@@ -190,6 +190,24 @@ STEPS = (
 )
 
 
+#: What to do about each refusal of ``protocol.detect_firmware`` (words of its message).
+FIRMWARE_FIXES = (
+    ('was asked for', 'set protocol: auto in the params file (or --protocol auto); rerun'),
+    ('answered both', 'give every device on the bus its own node id; rerun'),
+    ('answered neither', 'check the node ids, the bitrate and that the drives are powered; rerun'),
+    ('different firmware', 'update both drives to the same firmware generation; rerun'),
+)
+
+
+def firmware_fix(fault: str) -> str:
+    """The fix for a firmware refusal: by its words; else a firmware without endpoint ids."""
+    return next(
+        (fix for words, fix in FIRMWARE_FIXES if words in fault),
+        'update the drive to a supported firmware, or pass its flat_endpoints.json '
+        '(--endpoints); rerun',
+    )
+
+
 def _nearest_zero(count: int, cpr: int) -> int:
     """``count`` modulo ``cpr``, as the residue nearest 0 (-cpr/2 .. cpr/2)."""
     r = count % cpr
@@ -323,10 +341,7 @@ class RigCheck:
                 except StepFailed as exc:
                     step.fail(exc.fault, exc.fix)
                 except p.UnsupportedFirmware as exc:
-                    step.fail(
-                        str(exc),
-                        'use a supported firmware, or pass its flat_endpoints.json (--endpoints)',
-                    )
+                    step.fail(str(exc), firmware_fix(str(exc)))
                 report.steps.append(step)
                 for line in step.saw:
                     self.user.say(f'   saw: {line}')
