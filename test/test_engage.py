@@ -15,7 +15,9 @@ from fdtsmc_ros.studies.tune_family import read_params
 
 pytestmark = pytest.mark.pure
 
-RIG = read_params(config_file('rig'))  # LQR + observer + friction compensation + integral
+SHIPPED = read_params(config_file('rig'))  # LQR + observer + friction compensation + integral
+# the node's default input (commanded), as a params file without observer_input runs
+RIG = {k: v for k, v in SHIPPED.items() if k != 'observer_input'}
 APPLIED = {**RIG, 'observer_input': 'applied'}
 
 
@@ -46,6 +48,11 @@ def test_commanded_input_or_no_report_is_the_old_behaviour() -> None:
     assert ignored == old
     nan = _ticks(ControlCore(controller_config(APPLIED)), math.nan)  # a report, not a number
     assert nan == old
+
+
+def test_the_rig_files_ship_the_applied_input() -> None:
+    for name in ('rig', 'rig_fdtsmc12', 'rig_fdtsmc13'):
+        assert controller_config(read_params(config_file(name))).observer_input == 'applied'
 
 
 def test_observer_input_is_validated() -> None:

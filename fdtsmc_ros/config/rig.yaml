@@ -20,6 +20,9 @@ fdtsmc_controller:
     rate_hz: 200.0
     estimator: observer
     observer_force: 1.0
+    # the observer is fed the force the bridge reports applied (0 while disarmed), so a law
+    # that runs before arming does not kick when the drive arms (docs/design/control.md)
+    observer_input: applied
     velocity_tau: 0.0832   # seeds the observer's first rates (and the lowpass estimator)
     friction_coulomb: 1.0
     friction_velocity: 0.02

@@ -14,6 +14,7 @@ fdtsmc_controller:
     rate_hz: 200.0
     estimator: observer
     observer_force: 0.5532
+    observer_input: applied
     velocity_tau: 0.0832
     friction_coulomb: 0.6272
     friction_velocity: 0.02
