@@ -5,14 +5,16 @@ rclpy-free ident.excitation.Excitation computes on /effort_controller/commands (
 as the controller does) at a fixed rate on absolute deadlines, and publishes the
 excitation's description as JSON on /fdtsmc_excite/description (reliable, latched, and
 again every second so a recorder that subscribes late still records it). On the rig it
-reads the bridge's /diagnostics and calls its ``~/arm`` and ``~/disarm``. rclpy's signal
+reads the bridge's diagnostics and calls its ``~/arm`` and ``~/disarm`` by relative names
+(``can_bridge/arm``, model.names), so in a namespace (``ros_args=['-r', '__ns:=/r1']``)
+it reaches that namespace's bridge, never the root one. rclpy's signal
 handler is off, so Ctrl-C reaches the command as KeyboardInterrupt and it can send zero
 effort and disarm before anything else. Every exit path calls ``stop()``: zero effort.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 import json
 import math
 import os
@@ -21,8 +23,8 @@ import time
 
 from fdtsmc_ros.ident.bagdata import DESCRIPTION_TOPIC
 from fdtsmc_ros.ident.excitation import Excitation
+from fdtsmc_ros.model.names import BRIDGE_NODE, service
 
-BRIDGE = 'can_bridge'
 STALE_S = 0.05  # no joint state for this long: zero effort until they come back
 ABORT_S = 2.0  # ... and for this long: the run ends (a loaded host stalls ~1 s)
 #: Bridge faults that say a process was late, not that the rig misbehaved: a stalled host
@@ -62,7 +64,12 @@ class ExciteNode:
         check: Callable[[], None] = lambda: None,
         description: dict | None = None,
         rearm: int = 0,
+        ros_args: Sequence[str] = (),
     ) -> None:
+        """The node; ``ros_args`` are ROS arguments for its context (``['-r', '__ns:=/r1']``).
+
+        Without them rclpy reads the process's own command line, as before.
+        """
         from diagnostic_msgs.msg import DiagnosticArray
         import rclpy
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -81,7 +88,10 @@ class ExciteNode:
         self.period = 1.0 / rate_hz
         self.rig = rig
         self.check = check
-        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+        rclpy.init(
+            args=['fdtsmc_excite', '--ros-args', *ros_args] if ros_args else None,
+            signal_handler_options=SignalHandlerOptions.NO,
+        )
         # Ctrl-C while rclpy turns a taken message into Python objects would surface as
         # pybind11's RuntimeError from inside spin_once, not as KeyboardInterrupt: inside a
         # spin the handler only notes it, and _spin raises it once the spin has returned.
@@ -117,7 +127,7 @@ class ExciteNode:
 
         def on_diag(msg: DiagnosticArray) -> None:
             for st in msg.status:
-                if st.name.startswith(BRIDGE):
+                if st.name.startswith(BRIDGE_NODE):
                     level = st.level[0] if isinstance(st.level, bytes) else int(st.level)
                     self.diag = (
                         time.monotonic(),
@@ -132,7 +142,8 @@ class ExciteNode:
                 DiagnosticArray, DIAGNOSTICS_TOPIC, on_diag, reliable_qos(10)
             )
             self.clients = {
-                k: self.node.create_client(Trigger, f'/{BRIDGE}/{k}') for k in ('arm', 'disarm')
+                k: self.node.create_client(Trigger, service(BRIDGE_NODE, k))
+                for k in ('arm', 'disarm')
             }
         self.log: list[tuple[float, float, str]] = []  # (t, u, segment)
         self.armed = False
@@ -175,7 +186,10 @@ class ExciteNode:
             self.spin(self.period)
 
     def call(self, name: str, timeout: float = 5.0) -> tuple[bool, str]:
-        """Call ``/can_bridge/<name>`` while streaming zero effort; (success, message)."""
+        """Call the bridge's ``<name>`` while streaming zero effort; (success, message).
+
+        ``can_bridge/<name>``, relative: the bridge in this node's namespace.
+        """
         client = self.clients[name]
         end = time.monotonic() + timeout
         while not client.wait_for_service(timeout_sec=0.0):

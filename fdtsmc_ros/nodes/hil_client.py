@@ -1,15 +1,17 @@
 """``fdtsmc hil``'s ROS side: one rclpy node that watches the loop and arms and disarms it.
 
 It subscribes to the controller's status (only until armed: to arm once the controller is
-engaged; with swing-up for the whole run, for its modes) and to /diagnostics (the bridge's
+engaged; with swing-up for the whole run, for its modes) and to the diagnostics (the bridge's
 faults), and calls the bridge's ``~/arm`` and ``~/disarm`` and the controller's
-``~/swing_up_start``. rclpy's own SIGINT handler is off: Ctrl-C must reach the orchestration as
+``~/swing_up_start``. Every name is relative (model.names): in a namespace
+(``ros_args=['-r', '__ns:=/r1']``) the client reaches that namespace's bridge and controller,
+never the root ones. rclpy's own SIGINT handler is off: Ctrl-C must reach the orchestration as
 KeyboardInterrupt, so that it disarms first.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 import os
 import time
 
@@ -17,7 +19,13 @@ import time
 class HilClient:
     """The rehearsal's probe node; ``check()`` runs at every spin (children still alive?)."""
 
-    def __init__(self, check: Callable[[], None] = lambda: None) -> None:
+    def __init__(
+        self, check: Callable[[], None] = lambda: None, ros_args: Sequence[str] = ()
+    ) -> None:
+        """The node; ``ros_args`` are ROS arguments for its context (``['-r', '__ns:=/r1']``).
+
+        Without them rclpy reads the process's own command line, as before.
+        """
         from diagnostic_msgs.msg import DiagnosticArray
         import rclpy
         from rclpy.signals import SignalHandlerOptions
@@ -25,14 +33,23 @@ class HilClient:
         from std_srvs.srv import Trigger
 
         from fdtsmc_ros.model.joints import STATUS_FIELDS
-        from fdtsmc_ros.model.names import DIAGNOSTICS_TOPIC, STATUS_TOPIC
+        from fdtsmc_ros.model.names import (
+            BRIDGE_NODE,
+            CONTROLLER_NODE,
+            DIAGNOSTICS_TOPIC,
+            STATUS_TOPIC,
+            service,
+        )
         from fdtsmc_ros.nodes.common import reliable_qos, sensor_qos
 
         os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')  # a rehearsal
         self.rclpy = rclpy
         self.Trigger = Trigger
         self.check = check
-        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+        rclpy.init(
+            args=['fdtsmc_hil', '--ros-args', *ros_args] if ros_args else None,
+            signal_handler_options=SignalHandlerOptions.NO,
+        )
         self.node = rclpy.create_node(f'fdtsmc_hil_{os.getpid()}')
         self.engaged: list[tuple[float, float]] = []
         self.diags: list[tuple[float, int, str]] = []
@@ -51,7 +68,7 @@ class HilClient:
 
         def on_diag(msg: DiagnosticArray) -> None:
             for st in msg.status:
-                if st.name.startswith('can_bridge'):
+                if st.name.startswith(BRIDGE_NODE):
                     self.diags.append(
                         (
                             time.monotonic(),
@@ -67,10 +84,10 @@ class HilClient:
             DiagnosticArray, DIAGNOSTICS_TOPIC, on_diag, reliable_qos(100)
         )
         self.clients = {
-            k: self.node.create_client(Trigger, f'/can_bridge/{k}') for k in ('arm', 'disarm')
+            k: self.node.create_client(Trigger, service(BRIDGE_NODE, k)) for k in ('arm', 'disarm')
         }
         self.clients['swing_up_start'] = self.node.create_client(
-            Trigger, '/fdtsmc_controller/swing_up_start'
+            Trigger, service(CONTROLLER_NODE, 'swing_up_start')
         )
 
     def spin(self, seconds: float) -> None:
@@ -82,7 +99,7 @@ class HilClient:
     def call(
         self, name: str, timeout: float = 5.0, resend_after: float | None = None
     ) -> tuple[bool, str]:
-        """Call ``/can_bridge/<name>`` (or the controller's ``swing_up_start``).
+        """Call the bridge's ``<name>`` (or the controller's ``swing_up_start``) in our namespace.
 
         (success, message), or why there was no answer. ``resend_after``: ask again if no
         answer came within it (Fast DDS can drop the first reply; only for idempotent calls).

@@ -26,11 +26,11 @@ from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 
-from fdtsmc_ros.model.names import JOINT_STATES_TOPIC
+from fdtsmc_ros.model.names import CONTROLLER_NODE, JOINT_STATES_TOPIC
 from fdtsmc_ros.nodes.common import sensor_qos
 
 FOREIGN_JOINTS = ['arm_joint', 'gripper_joint']
-CONTROLLER = '/fdtsmc_controller'
+CONTROLLER = CONTROLLER_NODE  # relative: a storm in namespace /r1 sets /r1's controller
 STORM_VALUES = (10.0, 9.5)  # u_max back and forth: both inside the rig's rules
 
 
