@@ -31,6 +31,7 @@ import numpy as np
 
 from fdtsmc_ros.control.swing_up_modes import BALANCE, CATCH, MODE_CODE, MODES, SWING_UP
 from fdtsmc_ros.model.joints import STATUS_FIELDS
+from fdtsmc_ros.model.names import CONTROLLER_NODE, service
 from fdtsmc_ros.nodes.realtime import normal_scheduling_here
 from fdtsmc_ros.runs.demo_cases import (
     PAPER_POLE_RAD,
@@ -51,7 +52,7 @@ SWING_UP_CATCH_BY_S = 10.0
 #: ... and the cart never beyond this, m.
 SWING_UP_CART_M = 0.30
 SWING_UP_DURATION_S = 30.0
-SERVICE_START = '/fdtsmc_controller/swing_up_start'
+SERVICE_START = service(CONTROLLER_NODE, 'swing_up_start')
 #: The controller asks for real time (SCHED_FIFO, mlockall, nodes.realtime); the summary
 #: says whether the host granted it.
 REALTIME = ['-p', 'realtime:=true']

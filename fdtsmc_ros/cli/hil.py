@@ -5,7 +5,7 @@ the family behind it (``--rig``, default the realistic rig ``model.family.realis
 friction, actuator delay and lag, off-centre encoder zeros; its watchdog on, the pole held
 inside the engage window by "a hand" until the drive is armed), ``can_bridge_node`` and
 ``controller_node`` with config/rig.yaml, and ``recorder_node`` with ``--bag``. This process
-(``hil_client``) arms the bridge through ``/can_bridge/arm``, watches the controller's
+(``hil_client``) arms the bridge through ``can_bridge/arm``, watches the controller's
 status and /diagnostics, injects the fault, disarms at the end and prints a summary
 (``hil_analysis``) that names the plant it ran. Children get their own sessions, so Ctrl-C
 reaches only this process, which then disarms and stops them in order (controller, bridge,
