@@ -5,7 +5,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.fdtsmc-installed
 
-.PHONY: demo test test-fast test-low-simd test-old-numpy old-numpy lint docs paper study bench setup clean
+.PHONY: demo test test-fast test-low-simd test-old-numpy old-numpy coverage lint docs paper study bench setup clean
 
 setup: $(STAMP)
 
@@ -64,6 +64,23 @@ test-old-numpy: $(OLD_NUMPY_DIR)/.installed
 	PYTHONPATH=$(OLD_NUMPY_DIR) scripts/netns $(PY) -m pytest $(PURE)
 	PYTHONPATH=$(OLD_NUMPY_DIR) scripts/netns $(PY) -m pytest -q -p no:cacheprovider \
 	  $(OLD_NUMPY_EXTRA)
+
+# Branch coverage of the safety core (docs/design/testing.md, "Safety core coverage"): the
+# bridge (BridgeCore's state machine and watchdogs, BridgeRunner's bus thread), arming, the
+# command gate, the axis monitor and the controller's supervisor, from the pure tests that
+# exercise them without ROS, listed here (about 15 s); the table names every missed branch
+# and the target fails below SAFETY_COVERAGE_MIN percent (statements and branches, total).
+SAFETY_CORE := fdtsmc_ros.can.bridge fdtsmc_ros.can.arming fdtsmc_ros.can.command_gate \
+  fdtsmc_ros.can.axis_monitor fdtsmc_ros.control.supervisor
+SAFETY_TESTS := test/test_bridge_stop_paths.py test/test_can_arming.py \
+  test/test_can_bridge_core.py test/test_supervisor_core.py \
+  test/test_safety_branches_core.py test/test_safety_branches_runner.py
+SAFETY_COVERAGE_MIN := 100
+
+coverage: $(STAMP)
+	COVERAGE_FILE=$(VENV)/.coverage-safety scripts/netns $(PY) -m pytest -q -p no:cacheprovider \
+	  -m "pure or slow" $(foreach m,$(SAFETY_CORE),--cov=$(m)) --cov-branch \
+	  --cov-report=term-missing --cov-fail-under=$(SAFETY_COVERAGE_MIN) $(SAFETY_TESTS)
 
 paper: $(STAMP)
 	$(VENV)/bin/fdtsmc paper --out out/paper
