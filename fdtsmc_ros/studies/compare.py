@@ -84,6 +84,10 @@ DURATION = 60.0
 CATCH_DURATION = 20.0
 SPREAD = 0.1  # the first population around each law's start, this fraction of a box
 GAMMAS = ('gamma1', 'gamma2', 'gamma3', 'gamma4')
+# What every law's search also moves (the sensing and the remedies): a decoupled law's search
+# starts from the tuned LQR's values of these.
+REMEDIES = ('observer_force', 'observer_disturbance', 'velocity_tau', 'friction_coulomb',
+            'cart_integral')  # fmt: skip
 GAMMA_BOUND = 1.01  # the search's floor on every gamma: the paper's open bound gamma > 1
 GAMMA_INSIDE = 1.2  # a point well inside the paper's range, for the bound check
 IDENTIFIED = ' + identify'  # a set scored with each rig's identified friction (--identified)
@@ -276,12 +280,20 @@ def tune_all(
     executor: Executor | None,
     args: argparse.Namespace,
 ) -> dict[str, dict]:
-    """LQR first (the decoupled laws start from its match), then the others side by side."""
+    """LQR first (the decoupled laws start from its match), then the others side by side.
+
+    A decoupled law starts from the tuned LQR's whole set: the gains that match its local
+    gain and the LQR's tuned remedies (observer force, friction compensation, cart
+    integral). Those were tuned for that local gain; the base file's are not (on the
+    training draw, FDTSMC12's seed cost 1.24 with the LQR's remedies, 1.99 with rig.yaml's).
+    """
     out: dict[str, dict] = {}
     k_ref = lqr_k({**base, 'law': 'LQR'}) if base.get('law') == 'LQR' else None
     if 'LQR' in laws:
         out['LQR'] = tune_law('LQR', base, None, cases, executor, args)
         k_ref = lqr_k(out['LQR']['params'])
+        tuned = out['LQR']['overrides']
+        base = {**base, **{n: v for n, v in tuned.items() if n in REMEDIES}}
     rest = [law for law in laws if law != 'LQR']
     if k_ref is None:
         lqr_base = {**base, 'law': 'LQR'}
