@@ -118,3 +118,32 @@ def test_cost_ranks_falls_by_when():
     }
     c = tune_family.cost(res, 60.0)
     assert c[1] < c[0]
+
+
+def test_contain_start_never_opens_a_zero_floor() -> None:
+    """A start near a linear box's floor of 0 keeps the floor (cart_integral >= 0).
+
+    A start of 0.1 must not widen the box to values the parameter's rule refuses.
+    """
+    from fdtsmc_ros.control.config import controller_config
+    from fdtsmc_ros.params.resources import config_file
+    from fdtsmc_ros.studies.tune_family import Space, read_params
+
+    base = {**read_params(config_file('rig_fdtsmc12')), 'cart_integral': 0.1}
+    space = Space(base, 'FDTSMC12').contain_start(keep_floor=('gamma1', 'gamma2', 'gamma3'))
+    i = space.names.index('cart_integral')
+    assert space.lo[i] == 0.0
+    lows = space.params(space.lo)  # the box's every lower corner is a valid set
+    assert controller_config(lows).cart_integral == 0.0
+
+
+def test_a_parameter_error_survives_a_worker_process() -> None:
+    """Raised in a pool's worker, it reaches the caller as itself (it used to break the pool)."""
+    import pickle
+
+    from fdtsmc_ros.params.rules import ParameterError
+
+    e = pickle.loads(pickle.dumps(ParameterError('cart_integral', '>= 0', -0.04)))
+    assert isinstance(e, ParameterError)
+    assert (e.name, e.rule, e.value) == ('cart_integral', '>= 0', -0.04)
+    assert str(e) == 'cart_integral must be >= 0 (got -0.04)'

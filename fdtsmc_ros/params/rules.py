@@ -16,6 +16,11 @@ class ParameterError(ValueError):
         self.rule = rule
         self.value = value
 
+    def __reduce__(self) -> tuple[type[ParameterError], tuple[str, str, object]]:
+        # rebuilt from its three parts: raised in a worker process, it reaches the parent
+        # as itself (the default pickling passes only the message, and the pool breaks)
+        return (type(self), (self.name, self.rule, self.value))
+
 
 @dataclass(frozen=True)
 class Rule:

@@ -147,12 +147,15 @@ class Space:
 
         A search seeded from a set outside the boxes would start from a clipped set, not the
         seed: the LQR-matched seeds put k1 at 55 where the paper's box ends at 30. Names in
-        ``keep_floor`` keep their lower bound (the exponents' 1.01: the paper's open bound).
+        ``keep_floor`` keep their lower bound (the exponents' 1.01: the paper's open bound),
+        and so does a linear box that starts at 0 or above (cart_integral >= 0: a start near
+        0 must not open the box to values its rule refuses).
         """
         raw = self._raw_start()
         for i, (n, lg) in enumerate(zip(self.names, self.logs)):
             margin = math.log(2.0) if lg else 0.1 * (self.hi[i] - self.lo[i])
-            if n not in keep_floor:
+            floored = n in keep_floor or (not lg and self.lo[i] >= 0.0)
+            if not floored:
                 self.lo[i] = min(self.lo[i], raw[i] - margin)
             self.hi[i] = max(self.hi[i], raw[i] + margin)
         return self
