@@ -5,7 +5,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.fdtsmc-installed
 
-.PHONY: demo test test-fast test-low-simd test-old-numpy old-numpy coverage lint docs paper study bench setup clean
+.PHONY: demo test test-fast test-low-simd test-old-numpy old-numpy coverage mutation lint docs paper study bench setup clean
 
 setup: $(STAMP)
 
@@ -81,6 +81,57 @@ coverage: $(STAMP)
 	COVERAGE_FILE=$(VENV)/.coverage-safety scripts/netns $(PY) -m pytest -q -p no:cacheprovider \
 	  -m "pure or slow" $(foreach m,$(SAFETY_CORE),--cov=$(m)) --cov-branch \
 	  --cov-report=term-missing --cov-fail-under=$(SAFETY_COVERAGE_MIN) $(SAFETY_TESTS)
+
+# Mutation testing of the safety core (docs/design/testing.md, "Mutation testing"): mutmut
+# changes each module of MUTATION_CORE one small edit at a time (a flipped comparison, a
+# constant off by one, a dropped call) and runs MUTATION_TESTS, the pure tests, against each
+# mutant; a mutant no test fails survives. The checkout is copied to MUTATION_DIR first and
+# mutmut's [mutmut] section written into the copy's setup.cfg from these variables, so the
+# checkout is never mutated, mutants/ never lands in it, and the module and test lists have
+# one home each (about 25 min here on 2 cores beside a study). Prints killed / survived /
+# timeout per module and each survivor, and fails when a module or the total kills under
+# MUTATION_MIN percent (a timeout counts as killed: the tests stopped the mutant). After it,
+# `cd $(MUTATION_DIR) && $(abspath $(VENV))/bin/mutmut show NAME` shows one mutant's diff.
+MUTATION_CORE ?= $(SAFETY_CORE)
+MUTATION_TESTS ?= $(SAFETY_TESTS) $(sort $(wildcard test/test_safety_mutants*.py))
+MUTATION_MIN := 90
+MUTATION_DIR ?= /tmp/fdtsmc_ros-mutation
+MUTATION_JOBS ?= 2
+# A mutant that makes a test wait out one of its real-time bounds (a find_drive timeout, a
+# stop's join) fails that test here (pytest-timeout) instead of waiting out mutmut's own limit
+# (15 x the tests' time, 90 s on the hot paths); the slowest test takes 0.4 s unmutated.
+MUTATION_TEST_TIMEOUT ?= 10
+MUTMUT := $(abspath $(VENV))/bin/mutmut
+
+mutation: $(STAMP)
+	rm -rf $(MUTATION_DIR) && mkdir -p $(MUTATION_DIR)
+	tar -c --exclude=./.git --exclude=./.venv --exclude=./out --exclude=./mutants \
+	  --exclude='./.*_cache' --exclude=./.hypothesis --exclude=__pycache__ . \
+	  | tar -x -C $(MUTATION_DIR)
+	printf '%s\n' '' '[mutmut]' 'source_paths = fdtsmc_ros' \
+	  'also_copy =' '  config' '  bags' '  resource' '  package.xml' \
+	  'only_mutate =' $(foreach m,$(MUTATION_CORE),'  $(subst .,/,$(m)).py') \
+	  'pytest_add_cli_args_test_selection =' $(foreach t,$(MUTATION_TESTS),'  $(t)') \
+	  'pytest_add_cli_args =' '  -p' '  no:cacheprovider' '  -m' '  pure or slow' \
+	  '  --timeout=$(MUTATION_TEST_TIMEOUT)' \
+	  >> $(MUTATION_DIR)/setup.cfg
+	cd $(MUTATION_DIR) && scripts/netns $(MUTMUT) run --max-children $(MUTATION_JOBS) > mutmut-run.log 2>&1 \
+	  || { tail -40 mutmut-run.log; exit 1; }
+	cd $(MUTATION_DIR) && $(MUTMUT) results --all true | awk -F': ' -v min=$(MUTATION_MIN) ' \
+	  { n = split($$1, a, "."); m = a[1]; for (i = 2; i < n; i++) m = m "." a[i]; \
+	    sub(/^ +/, "", m); if (!(m in t)) order[++k] = m; t[m]++; c[m, $$2]++; \
+	    if ($$2 != "killed" && $$2 != "timeout") bad[++nb] = $$1 ": " $$2 } \
+	  function row(name, tot, kil, sur, tim) { r = tot ? 100 * (kil + tim) / tot : 0; \
+	    printf "%-32s %7d %7d %8d %7d %6d %6.1f%%\n", name, tot, kil, sur, tim, \
+	      tot - kil - sur - tim, r; if (r < min) low = low " " name } \
+	  END { printf "%-32s %7s %7s %8s %7s %6s %7s\n", "module", "mutants", "killed", \
+	      "survived", "timeout", "other", "killed"; \
+	    for (j = 1; j <= k; j++) { m = order[j]; T += t[m]; K += c[m, "killed"]; \
+	      S += c[m, "survived"]; O += c[m, "timeout"]; \
+	      row(m, t[m], c[m, "killed"], c[m, "survived"], c[m, "timeout"]) } \
+	    row("total", T, K, S, O); for (j = 1; j <= nb; j++) print bad[j]; \
+	    if (!T) { print "no mutants"; exit 1 } \
+	    if (low != "") { print "under MUTATION_MIN = " min " %:" low; exit 1 } }'
 
 paper: $(STAMP)
 	$(VENV)/bin/fdtsmc paper --out out/paper
