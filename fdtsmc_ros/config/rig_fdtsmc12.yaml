@@ -1,5 +1,5 @@
-# FDTSMC12 for the rig: the base file (rig.yaml) with the set `fdtsmc compare` tuned (seed 19, pop 12, 8 generations).
-# Held-out draw (seed 190419): 48/48 survive 60 s, 42 tight (tuned LQR 43); package's draw 41 tight. Goals not met: docs/results/laws.md.
+# FDTSMC12 for the rig: the base file (rig.yaml) with the set `fdtsmc compare` tuned (seed 19, pop 16, 24 generations).
+# Held-out draw (seed 190419): 48/48 survive 60 s, 42 tight (tuned LQR 39); package's draw 41 tight. Goals not met; with `fdtsmc identify --apply`: 33 tight (tuned LQR 35), goals not met: docs/results/laws.md.
 fdtsmc_controller:
   ros__parameters:
     system: cartpole
@@ -13,12 +13,12 @@ fdtsmc_controller:
     u_max: 10.0
     rate_hz: 200.0
     estimator: observer
-    observer_force: 0.8407
+    observer_force: 0.3035
     observer_input: applied
     velocity_tau: 0.0832
-    friction_coulomb: 0.8094
+    friction_coulomb: 0.4768
     friction_velocity: 0.02
-    cart_integral: 0.3073
+    cart_integral: 0.09971
     pole_cpr: 500
     cart_cpr: 500
     pulley_radius: 0.0125
@@ -28,20 +28,20 @@ fdtsmc_controller:
     stale_periods: 5
     timer: sample
     rt_priority: 10
-    k1: 67.74
+    k1: 86.01
     k2: 1.0e-09
-    K: 4.192
-    phi1: 16.24
-    phi_z: 2.343
+    K: 5.0
+    phi1: 5.761
+    phi_z: 1.917
     z_max: 1.0
-    lambda1: 2.824
-    lambda2: 3.929
-    gamma1: 1.054
+    lambda1: 3.26
+    lambda2: 3.26
+    gamma1: 1.01
     gamma2: 1.01
-    lambda3: 5.0e-10
-    gamma3: 1.011
-    lambda4: 1.87
-    rho: 0.7215
+    lambda3: 1.0e-09
+    gamma3: 1.01
+    lambda4: 2.555
+    rho: 0.7143
 mcap_recorder:
   ros__parameters:
     topics: [/joint_states, /effort_controller/commands, /fdtsmc_controller/status, /diagnostics]

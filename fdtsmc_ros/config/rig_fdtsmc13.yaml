@@ -1,5 +1,5 @@
-# FDTSMC13 for the rig: the base file (rig.yaml) with the set `fdtsmc compare` tuned (seed 19, pop 12, 8 generations).
-# Held-out draw (seed 190419): 48/48 survive 60 s, 32 tight (tuned LQR 43); package's draw 28 tight. Goals not met: docs/results/laws.md.
+# FDTSMC13 for the rig: the base file (rig.yaml) with the set `fdtsmc compare` tuned (seed 19, pop 16, 24 generations).
+# Held-out draw (seed 190419): 48/48 survive 60 s, 41 tight (tuned LQR 39); package's draw 41 tight. Goals not met; with `fdtsmc identify --apply`: 47 tight (tuned LQR 35), goals met: docs/results/laws.md.
 fdtsmc_controller:
   ros__parameters:
     system: cartpole
@@ -13,12 +13,12 @@ fdtsmc_controller:
     u_max: 10.0
     rate_hz: 200.0
     estimator: observer
-    observer_force: 0.5532
+    observer_force: 0.3979
     observer_input: applied
     velocity_tau: 0.0832
-    friction_coulomb: 0.6272
+    friction_coulomb: 0.6148
     friction_velocity: 0.02
-    cart_integral: 0.3052
+    cart_integral: 0.0
     pole_cpr: 500
     cart_cpr: 500
     pulley_radius: 0.0125
@@ -28,19 +28,19 @@ fdtsmc_controller:
     stale_periods: 5
     timer: sample
     rt_priority: 10
-    k1: 60.31
-    k2: 3.205e-09
-    K: 7.284
-    phi1: 12.79
-    phi_z: 2.437
+    k1: 40.32
+    k2: 4.602e-09
+    K: 7.73
+    phi1: 10.0
+    phi_z: 2.505
     z_max: 1.0
-    lambda1: 6.832
-    lambda2: 1.357
-    gamma1: 1.061
-    gamma2: 1.026
-    lambda3: 1.569
-    gamma3: 1.018
-    rho: 0.5651
+    lambda1: 3.046
+    lambda2: 7.065
+    gamma1: 1.083
+    gamma2: 1.095
+    lambda3: 3.058
+    gamma3: 1.01
+    rho: 0.6958
 mcap_recorder:
   ros__parameters:
     topics: [/joint_states, /effort_controller/commands, /fdtsmc_controller/status, /diagnostics]
