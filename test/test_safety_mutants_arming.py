@@ -11,7 +11,7 @@ from __future__ import annotations
 import pytest
 
 from fdtsmc_ros.can import protocol as p
-from fdtsmc_ros.can.arming import ArmingConfig, ArmingSequence, ArmPhase, Refusal
+from fdtsmc_ros.can.arming import ArmingConfig, ArmingSequence, ArmPhase, Refusal, disarm_frames
 from fdtsmc_ros.can.axis_monitor import AxisMonitor
 from fdtsmc_ros.can.bridge import BridgeCore
 from fdtsmc_ros.can.bridge_config import bridge_config
@@ -113,3 +113,21 @@ def test_the_bridge_clears_a_latched_fault_at_a_confirmed_arm_only():
     core.arming.phase = ArmPhase.ARMED  # an update while armed is no new arm
     core._update_arming(2.0)
     assert core.fault == 'a later fault' and core.armed_at == 1.5
+
+
+def test_a_fresh_sequence_and_an_axis_error_while_armed():
+    seq = ArmingSequence(CFG)
+    assert (seq.phase, seq.requested_at, seq.last_refusal) == (ArmPhase.DISARMED, None, None)
+    assert seq.update(1.0, _monitors(1.0)).phase is ArmPhase.DISARMED  # nothing to advance
+    seq.request(1.0, _monitors(1.0))
+    seq.update(1.125, _monitors(1.125, CLOSED))
+    mons = _monitors(1.25, CLOSED)
+    mons[1].error = 1
+    step = seq.update(1.25, mons)
+    assert (step.phase, step.refusal, seq.phase) == (
+        ArmPhase.DISARMED,
+        Refusal.AXIS_ERROR,
+        ArmPhase.DISARMED,
+    )
+    sent = [(f.arbitration_id, bytes(f.data)) for f in step.frames]
+    assert sent == [(f.arbitration_id, bytes(f.data)) for f in disarm_frames(0)]  # zero, IDLE

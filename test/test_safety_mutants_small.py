@@ -125,3 +125,12 @@ def test_the_monitor_keeps_each_reading_it_was_given():
     m.on_count(40, 2.0)
     assert (m.raw_count, m.count, m.count_at) == (40, 40, 2.0)
     assert m.count_in_cpr == 1993  # only Get_Encoder_Count carries it
+
+
+def test_heartbeats_are_counted_and_06_fields_and_estimates_kept():
+    m = AxisMonitor(1)
+    for t in (1.0, 1.1, 1.2):
+        m.on_record(p.Heartbeat06(1, 0, p.AxisState.IDLE, trajectory_done=True), t)
+    assert (m.heartbeats, m.heartbeat_at, m.trajectory_done) == (3, 1.2, True)
+    assert m.on_record(p.EncoderEstimates(1, 0.25, -1.5), 1.3)
+    assert (m.estimates_at, m.pos_rev, m.vel_rev_s) == (1.3, 0.25, -1.5)
