@@ -88,7 +88,7 @@ coverage: $(STAMP)
 # mutant; a mutant no test fails survives. The checkout is copied to MUTATION_DIR first and
 # mutmut's [mutmut] section written into the copy's setup.cfg from these variables, so the
 # checkout is never mutated, mutants/ never lands in it, and the module and test lists have
-# one home each (19 min here: 1796 mutants, 2 workers at nice 10 beside a study). Prints
+# one home each (13-19 min here: 1796 mutants, 2 workers at nice 10 beside a study). Prints
 # killed / survived / timeout per module and each survivor, and fails when a module or the
 # total kills under MUTATION_MIN percent (a timeout counts as killed: the tests stopped the
 # mutant; 83: can/bridge.py's figure, the others are at 96-100 %). After it,
