@@ -15,6 +15,7 @@ from fdtsmc_ros.model.disturbance import Disturbance
 from fdtsmc_ros.model.encoder import Encoder
 from fdtsmc_ros.model.integrate import rk4_scalar, saturate
 from fdtsmc_ros.model.plants import Plant
+from fdtsmc_ros.sim.applied import AppliedForce
 
 if TYPE_CHECKING:
     from fdtsmc_ros.control.config import ControllerConfig
@@ -168,8 +169,8 @@ def simulate_rig(
     rig at its start pose at rest (the emulator's ``hold_until_armed``), the law runs all
     the same. Each sample reports the force applied over its interval as the bridge's
     JointState effort does: 0 until armed (and before the first command), the command sent
-    last after that (what ``observer_input: applied`` feeds the observer; the batch engine
-    reports the same).
+    last after that (what ``observer_input: applied`` feeds the observer; ``sim.applied``,
+    which the batch engine and the swing-up study use too).
     """
     from fdtsmc_ros.control.control_core import ControlCore
 
@@ -190,16 +191,16 @@ def simulate_rig(
     x = tuple(float(v) for v in case.x0)
     engaged = True
     ts, xs, ms, us = [], [], [], []
-    u = 0.0
+    applied = AppliedForce(0.0)
     for k in range(n):
         t = k * period
         armed = t >= armed_at
         if engaged and (abs(x[0]) > fell or abs(x[2]) > track_limit):
             engaged = False
-        # the force applied over the interval this sample closes: last tick's, once armed
-        applied = u if t - period >= armed_at else 0.0
-        meas = core.measure(t + period, enc_pole.measure(x[0]), enc_cart.measure(x[2]), applied)
+        p1, p3 = enc_pole.measure(x[0]), enc_cart.measure(x[2])
+        meas = core.measure(t + period, p1, p3, applied.value)
         u, _ = core.act(meas, engaged)
+        applied.sent(u, armed)
         ts.append(t)
         xs.append(x)
         ms.append(meas)

@@ -20,6 +20,7 @@ from fdtsmc_ros.control.laws import NUMPY_OPS, make_core, stack_gains
 from fdtsmc_ros.model.disturbance import Disturbance
 from fdtsmc_ros.model.integrate import rk4_scalar
 from fdtsmc_ros.model.plants import Plant
+from fdtsmc_ros.sim.applied import AppliedForce
 from fdtsmc_ros.sim.metrics import SETTLE_BAND
 
 
@@ -192,7 +193,7 @@ def rig_rollout(
     cart = np.zeros(n)
     tv = np.zeros(n)
     u_tail_prev = None
-    u_sent = np.zeros(n)
+    applied = AppliedForce(np.zeros(n))
     kn = knock_schedule(knocks, n, rate, steps)
     kj = -1  # the knock interval the run is in (-1: before the first)
     last_loose = np.full((n, len(kn)), -1, dtype=np.int64)
@@ -220,11 +221,9 @@ def rig_rollout(
             # The encoders' counts (model.encoder.Encoder.measure on arrays), then the core.
             p1 = np.floor(x[0] / qp + fp) * qp
             p3 = np.floor(x[2] / qc + fc) * qc
-            # The force the bridge reports applied over this sample's interval: the command
-            # sent last (0 before the first); ``observer_input: applied`` feeds it.
-            m = core.measure(t + period, p1, p3, u_sent)
+            m = core.measure(t + period, p1, p3, applied.value)
             u, _ = core.act(m, engaged)
-            u_sent = u
+            applied.sent(u)
             if record:
                 xs.append(np.stack(x, axis=-1))
                 us.append(u)

@@ -37,6 +37,7 @@ from fdtsmc_ros.model.encoder import wrap_angle
 from fdtsmc_ros.model.family import RigCase, load_family, realistic_rig
 from fdtsmc_ros.model.integrate import rk4_scalar
 from fdtsmc_ros.params.rules import ParameterError
+from fdtsmc_ros.sim.applied import AppliedForce
 
 DURATION = 60.0
 WINDOW = 30.0
@@ -108,15 +109,16 @@ def run_case(
     rates = plant.rates
     ts, us, modes, boost, brake = (np.zeros(n) for _ in range(5))
     xs, ms = np.empty((n, 4)), np.empty((n, 4))
+    applied = AppliedForce(0.0)  # as the bridge reports it (sim.applied)
     for k in range(n):
         t = k * period
         stamp = t + period  # stamps must be > 0
         p1 = wrap_angle(enc_pole.measure(x[0]))  # as the bridge publishes it
         p3 = enc_cart.measure(x[2])
-        # the force the bridge reports applied: the command sent last (0 before the first)
-        meas = core.measure(stamp, p1, p3, us[k - 1] if k else 0.0)
+        meas = core.measure(stamp, p1, p3, applied.value)
         engaged = sup.update(stamp, stamp, meas[0], meas[2]) == ENGAGED
         u, diag = core.act(meas, engaged, stamp, armed=True)
+        applied.sent(u)
         boost[k], brake[k] = diag.get('boost', 0.0), diag.get('brake', 0.0)
         ts[k], xs[k], ms[k], us[k], modes[k] = t, x, meas, u, MODE_CODE[core.mode]
         for j in range(sub):
