@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import replace
 import math
 
+from bridge_rig import BridgeRig
 import can
 import pytest
 
@@ -20,7 +21,6 @@ from fdtsmc_ros.can.arming import ArmPhase
 from fdtsmc_ros.can.axis_monitor import wrap_int32
 from fdtsmc_ros.can.bridge import BridgeCore, BridgeRunner
 from fdtsmc_ros.can.bridge_config import BUS_LOAD_WARNING, bridge_config
-from fdtsmc_ros.emulator.emulator import EmulatorConfig, OdriveEmulator
 from fdtsmc_ros.model.encoder import wrap_angle
 from fdtsmc_ros.params.rules import ParameterError
 
@@ -32,80 +32,10 @@ MOTOR_FAILED = {'0.5': 'MOTOR_FAILED', '0.6': 'DRV_FAULT'}
 
 
 @pytest.fixture(autouse=True, params=FIRMWARES)
-def firmware(request) -> str:
-    """Every test of this module once per firmware generation (SimRig's default)."""
-    SimRig.firmware = request.param
+def firmware(request, monkeypatch) -> str:
+    """Every test of this module once per firmware generation (BridgeRig's default)."""
+    monkeypatch.setattr(BridgeRig, 'firmware', request.param)
     return request.param
-
-
-class SimRig:
-    """BridgeCore <-> OdriveEmulator frame exchange at the bridge rate, in simulated time."""
-
-    firmware = '0.5'
-
-    def __init__(self, angle: float = 0.05, emu: dict | None = None, **params) -> None:
-        # The generation is fixed as configure would settle it (`configure` below and
-        # test_bridge_lifecycle cover detection): these tests are about what follows.
-        params = {'interface': 'virtual', 'protocol': self.firmware, **params}
-        self.core = BridgeCore(bridge_config(params))
-        emu = {'firmware': self.firmware, **(emu or {})}
-        self.emu = OdriveEmulator(
-            None,
-            replace(EmulatorConfig(), initial_state=(angle, 0.0, 0.0, 0.0), **emu),
-            log_sent=True,
-        )
-        self.t = 0.0
-        self.samples = []
-        self.idle_at: float | None = None
-        self.to_drive: list[can.Message] = []
-
-    def send(self, frames) -> None:
-        for f in frames:
-            self.emu.handle(f)
-
-    def step(self, effort: float | None = None) -> None:
-        dt = self.core.config.period
-        self.t += dt
-        frames = []
-        if effort is not None:
-            frames += self.core.on_effort(effort, self.t)[1]
-        frames += self.core.tick(self.t)
-        self.to_drive += frames
-        self.send(frames)
-        self.emu.run_to(self.t)
-        sent, self.emu.sent[:] = list(self.emu.sent), []
-        for _, msg in sent:
-            out, sample = self.core.on_frame(msg, self.t)
-            self.send(out)
-            if sample is not None:
-                self.samples.append(sample)
-        if self.idle_at is None and self.emu.cart.state == p.AxisState.IDLE and self._was_closed:
-            self.idle_at = self.t
-        self._was_closed = self.emu.cart.state == p.AxisState.CLOSED_LOOP_CONTROL
-
-    _was_closed = False
-
-    def run(self, seconds: float, effort: float | None = None) -> None:
-        for _ in range(round(seconds / self.core.config.period)):
-            self.step(effort)
-
-    def configure(self) -> str | None:
-        """What configure does: probe, wait for heartbeats, detect, then the 0.6 reads."""
-        self.send(self.core.version_polls())
-        self.run(0.3)
-        proto = self.core.detect()
-        self.send(self.core.configure_frames())
-        self.run(0.02)
-        self.core.check_drive()
-        return proto
-
-    def arm(self, effort: float = 0.0) -> None:
-        self.run(0.2, effort)
-        frames, refusal = self.core.request_arm(self.t)
-        assert refusal is None, refusal
-        self.send(frames)
-        self.run(0.15, effort)
-        assert self.core.arming.armed, self.core.refusal
 
 
 def test_config_defaults_and_refusals() -> None:
@@ -145,7 +75,7 @@ def test_bus_load_logged_and_warned_above_70_percent() -> None:
 
 
 def test_joint_sample_units_and_hanging_zero() -> None:
-    rig = SimRig(angle=0.05)
+    rig = BridgeRig(angle=0.05)
     rig.run(0.1)
     s = rig.samples[0]
     # pole hung at count 0: upright is pi away, one count is 2 pi / 500 rad
@@ -158,7 +88,7 @@ def test_joint_sample_units_and_hanging_zero() -> None:
 
 
 def test_nothing_energises_until_armed_and_torque_then_follows_force() -> None:
-    rig = SimRig()
+    rig = BridgeRig()
     rig.run(0.3, effort=4.0)
     assert not any(f.arbitration_id & 0x1F == p.Cmd.SET_INPUT_TORQUE for f in rig.to_drive)
     assert rig.emu.cart.state == p.AxisState.IDLE
@@ -175,14 +105,14 @@ def test_nothing_energises_until_armed_and_torque_then_follows_force() -> None:
 
 
 def test_torque_sign_parameter() -> None:
-    rig = SimRig(torque_sign=-1)
+    rig = BridgeRig(torque_sign=-1)
     rig.arm(effort=2.0)
     rig.run(0.02, effort=2.0)
     assert rig.emu.cart.input_torque == pytest.approx(-0.025, rel=1e-6)
 
 
 def test_refusals_before_any_frame_is_sent() -> None:
-    rig = SimRig()
+    rig = BridgeRig()
     frames, refusal = rig.core.request_arm(0.0)
     assert frames == [] and 'no fresh encoder counts' in refusal
     rig.run(0.2)
@@ -191,7 +121,7 @@ def test_refusals_before_any_frame_is_sent() -> None:
 
 
 def test_refusal_on_a_persistent_axis_error() -> None:
-    rig = SimRig()
+    rig = BridgeRig()
     rig.emu.undervoltage()
     rig.run(0.2, effort=0.0)
     frames, refusal = rig.core.request_arm(rig.t)
@@ -205,7 +135,7 @@ def test_refusal_on_a_persistent_axis_error() -> None:
 
 
 def test_refusal_without_heartbeat() -> None:
-    rig = SimRig()
+    rig = BridgeRig()
     rig.emu.config = replace(rig.emu.config, heartbeat_period_s=0.0)
     rig.emu._hb_every = 0
     rig.run(0.2, effort=0.0)
@@ -224,7 +154,7 @@ def test_refusal_without_heartbeat() -> None:
 )
 def test_watchdogs_fault_to_idle_in_simulated_time(fault: str, reason: str, firmware) -> None:
     # the drive's watchdog is set at power-on (an endpoint written before closed loop)
-    rig = SimRig(emu={'watchdog_enabled': True, 'watchdog_timeout_s': 0.06})
+    rig = BridgeRig(emu={'watchdog_enabled': True, 'watchdog_timeout_s': 0.06})
     rig.arm(effort=0.1)
     rig.run(0.1, effort=0.1)
     t_fault = rig.t
@@ -248,7 +178,7 @@ def test_watchdogs_fault_to_idle_in_simulated_time(fault: str, reason: str, firm
 
 
 def test_track_limit_fault() -> None:
-    rig = SimRig()
+    rig = BridgeRig()
     rig.arm(effort=2.0)
     t_cross = None
     for _ in range(1000):
@@ -283,7 +213,7 @@ def test_malformed_frames_counted_never_raised() -> None:
 def test_count_wrap_keeps_the_cart_continuous(firmware) -> None:
     if firmware != '0.5':
         pytest.skip('0.5 only: an int32 shadow_count (0.6 counts are pos_estimate x cpr)')
-    rig = SimRig()
+    rig = BridgeRig()
     rig.run(0.05)
     rig.emu.handle(p.set_linear_count(0, (1 << 31) - 3))  # 3 counts below the int32 edge
     rig.run(0.02)
@@ -316,7 +246,7 @@ def _is_disarm(frames) -> bool:
 
 
 def test_torque_goes_out_with_the_effort_not_on_the_tick() -> None:
-    rig = SimRig()
+    rig = BridgeRig()
     rig.arm(effort=0.5)
     ok, frames = rig.core.on_effort(2.0, rig.t + 0.0001)
     assert ok and _torques(frames) == pytest.approx([2.0 * 0.0125])
@@ -326,7 +256,7 @@ def test_torque_goes_out_with_the_effort_not_on_the_tick() -> None:
 
 
 def test_nan_effort_rejected_and_the_watchdog_then_trips() -> None:
-    rig = SimRig()
+    rig = BridgeRig()
     rig.arm(effort=0.1)
     for bad in (math.nan, math.inf, -math.inf):
         ok, frames = rig.core.on_effort(bad, rig.t)
@@ -344,7 +274,7 @@ def test_nan_effort_rejected_and_the_watchdog_then_trips() -> None:
 
 
 def test_bus_off_error_frame_faults_other_error_frames_only_count() -> None:
-    rig = SimRig()
+    rig = BridgeRig()
     rig.arm(effort=0.1)
     other = can.Message(arbitration_id=0x004, is_error_frame=True, dlc=8, data=bytes(8))
     assert rig.core.on_frame(other, rig.t) == ([], None)
@@ -357,7 +287,7 @@ def test_bus_off_error_frame_faults_other_error_frames_only_count() -> None:
 
 
 def test_heartbeat_lost_faults_after_its_timeout() -> None:
-    rig = SimRig()
+    rig = BridgeRig()
     rig.arm(effort=0.1)
     last_hb = max(m.heartbeat_at for m in rig.core.monitors.values())
     rig.emu._hb_every = 0  # the drive keeps answering polls, no heartbeat
@@ -368,7 +298,7 @@ def test_heartbeat_lost_faults_after_its_timeout() -> None:
 
 
 def test_closed_loop_while_disarmed_gets_zero_torque_and_idle() -> None:
-    rig = SimRig()
+    rig = BridgeRig()
     rig.run(0.2, effort=0.0)
     # another host (or a lost IDLE frame) leaves the motor in closed loop, pushing
     rig.emu.handle(p.set_controller_mode(0, p.ControlMode.TORQUE_CONTROL, p.InputMode.PASSTHROUGH))
@@ -382,7 +312,7 @@ def test_closed_loop_while_disarmed_gets_zero_torque_and_idle() -> None:
 
 
 def test_drive_leaving_closed_loop_while_armed_faults() -> None:
-    rig = SimRig()
+    rig = BridgeRig()
     rig.arm(effort=0.1)
     rig.emu.handle(p.set_axis_state(0, p.AxisState.IDLE))  # e.g. someone else's IDLE
     rig.run(0.15, effort=0.1)
@@ -391,7 +321,7 @@ def test_drive_leaving_closed_loop_while_armed_faults() -> None:
 
 
 def test_effort_is_not_forwarded_while_the_bus_thread_is_not_ticking() -> None:
-    rig = SimRig()
+    rig = BridgeRig()
     rig.arm(effort=0.1)
     t = rig.core.loop_at + 0.051  # no tick for 51 ms: the bus thread is stuck
     ok, frames = rig.core.on_effort(3.0, t)
@@ -401,7 +331,7 @@ def test_effort_is_not_forwarded_while_the_bus_thread_is_not_ticking() -> None:
 
 
 def test_bus_down_and_track_limit_refuse_arming() -> None:
-    rig = SimRig()
+    rig = BridgeRig()
     rig.run(0.2, effort=0.0)
     rig.emu.cart.count_offset += round(0.4 / (2 * math.pi * 0.0125 / 500))
     rig.run(0.02, effort=0.0)
@@ -414,7 +344,7 @@ def test_bus_down_and_track_limit_refuse_arming() -> None:
 
 
 def test_estop_disarm_and_external_fault_frames() -> None:
-    rig = SimRig()
+    rig = BridgeRig()
     rig.arm(effort=0.1)
     frames = rig.core.external_fault(rig.t, 'second publisher on /effort_controller/commands')
     assert _is_disarm(frames) and 'second publisher' in rig.core.fault
@@ -437,7 +367,7 @@ def test_estop_disarm_and_external_fault_frames() -> None:
 # ---------------------------------------------------------------- stall policy
 
 
-def _stall(rig: SimRig, seconds: float, excuse: bool) -> None:
+def _stall(rig: BridgeRig, seconds: float, excuse: bool) -> None:
     """The bridge does not run for `seconds`; the drive does, and its frames queue up."""
     t0 = rig.t
     rig.emu.run_to(t0 + seconds)
@@ -464,7 +394,7 @@ def test_a_stall_of_the_bridge_itself(
         # 0.6 sends Encoder_Estimates every 10 ms unasked: the backlog read after the stall
         # holds counts at most 10 ms old, so nothing is stale (0.5 answers polls only).
         trips = None
-    rig = SimRig()
+    rig = BridgeRig()
     rig.arm(effort=0.1)
     rig.run(0.05, effort=0.1)
     _stall(rig, stall, excuse)
@@ -480,7 +410,7 @@ def test_a_stall_of_the_bridge_itself(
 
 
 def test_a_stall_never_hides_a_fault_seen_in_a_frame(firmware) -> None:
-    rig = SimRig()
+    rig = BridgeRig()
     rig.arm(effort=0.1)
     rig.emu.inject('drive-error')
     _stall(rig, 0.078, excuse=True)
@@ -543,7 +473,7 @@ def _only_06(firmware: str) -> None:
 
 
 def test_auto_detects_each_firmware_and_polls_nothing_before(firmware: str) -> None:
-    rig = SimRig(protocol='auto', emu={'watchdog_enabled': True, 'watchdog_timeout_s': 0.2})
+    rig = BridgeRig(protocol='auto', emu={'watchdog_enabled': True, 'watchdog_timeout_s': 0.2})
     assert rig.core.protocol is None and rig.core.tick(0.0) == []  # nothing to poll yet
     frames, refusal = rig.core.request_arm(0.0)
     assert frames == [] and 'protocol unknown' in refusal
@@ -562,7 +492,7 @@ def test_auto_detects_each_firmware_and_polls_nothing_before(firmware: str) -> N
 
 def test_a_fixed_protocol_the_drive_contradicts_is_refused(firmware: str) -> None:
     other = '0.6' if firmware == '0.5' else '0.5'
-    rig = SimRig(protocol=other)
+    rig = BridgeRig(protocol=other)
     assert rig.configure() is None
     assert f'protocol {other} was asked for' in rig.core.protocol_problem
     rig.run(0.2, effort=0.0)
@@ -575,7 +505,7 @@ def test_a_fixed_protocol_the_drive_contradicts_is_refused(firmware: str) -> Non
 )
 def test_an_unknown_06_version_never_arms(firmware: str, fw, words: str) -> None:
     _only_06(firmware)
-    rig = SimRig(protocol='auto', emu={'fw_version': fw})
+    rig = BridgeRig(protocol='auto', emu={'fw_version': fw})
     assert rig.configure() is None
     version = '.'.join(map(str, fw))
     assert words in rig.core.protocol_problem and version in rig.core.protocol_problem
@@ -587,7 +517,7 @@ def test_an_unknown_06_version_never_arms(firmware: str, fw, words: str) -> None
 
 def test_06_cpr_read_by_sdo_must_match(firmware: str) -> None:
     _only_06(firmware)
-    rig = SimRig(protocol='auto', cart_cpr=2000)
+    rig = BridgeRig(protocol='auto', cart_cpr=2000)
     assert rig.configure() == '0.6'
     assert 'node 0 counts 500 per rev' in rig.core.drive_problem
     rig.run(0.2, effort=0.0)
@@ -597,7 +527,7 @@ def test_06_cpr_read_by_sdo_must_match(firmware: str) -> None:
 
 def test_06_drive_watchdog_written_by_sdo_at_configure(firmware: str) -> None:
     _only_06(firmware)
-    rig = SimRig(protocol='auto', drive_watchdog_timeout=0.15)
+    rig = BridgeRig(protocol='auto', drive_watchdog_timeout=0.15)
     assert not rig.emu.cart.watchdog_enabled
     assert rig.configure() == '0.6'
     assert rig.emu.cart.watchdog_enabled
@@ -608,7 +538,7 @@ def test_06_drive_watchdog_written_by_sdo_at_configure(firmware: str) -> None:
 
 def test_06_get_error_logged_at_configure_and_after_a_fault(firmware: str) -> None:
     _only_06(firmware)
-    rig = SimRig(protocol='auto')
+    rig = BridgeRig(protocol='auto')
     rig.emu.raise_axis_error(1)  # the pole drive: an old error, before configure
     rig.configure()
     texts = [t for _, t in rig.core.notices]
@@ -625,7 +555,7 @@ def test_06_get_error_logged_at_configure_and_after_a_fault(firmware: str) -> No
 
 def test_06_heartbeat_fields_reach_the_monitor_and_a_refusal(firmware: str) -> None:
     _only_06(firmware)
-    rig = SimRig()
+    rig = BridgeRig()
     rig.run(0.2, effort=0.0)
     assert rig.core.monitors[0].procedure_result == p.ProcedureResult.SUCCESS
     rig.emu.cart.has_motor = False  # closed loop refused: procedure result INVALID_STATE

@@ -9,11 +9,11 @@ these with the other pure tests of the safety core (docs/design/testing.md).
 
 from __future__ import annotations
 
-from dataclasses import replace
 import json
 import math
 from pathlib import Path
 
+from bridge_rig import BridgeRig
 import can
 import pytest
 
@@ -23,7 +23,6 @@ from fdtsmc_ros.can.axis_monitor import AxisMonitor, CountUnwrapper
 from fdtsmc_ros.can.bridge import BridgeCore, Request
 from fdtsmc_ros.can.bridge_config import bridge_config
 from fdtsmc_ros.can.command_gate import CommandGate
-from fdtsmc_ros.emulator.emulator import EmulatorConfig, OdriveEmulator
 
 pytestmark = pytest.mark.pure
 
@@ -37,49 +36,6 @@ def _ids(frames) -> list[tuple[int, bytes]]:
     return [(f.arbitration_id, bytes(f.data)) for f in frames]
 
 
-class Rig:
-    """BridgeCore <-> OdriveEmulator in simulated time (a lean test_can_bridge_core.SimRig).
-
-    ``drop`` filters the drive's replies the core sees (a lost SDO answer, a silent node).
-    """
-
-    def __init__(self, firmware: str = '0.6', emu: dict | None = None, **params) -> None:
-        self.core = BridgeCore(bridge_config({'interface': 'virtual', **params}))
-        cfg = replace(EmulatorConfig(), firmware=firmware, **(emu or {}))
-        self.emu = OdriveEmulator(None, cfg, log_sent=True)
-        self.t = 0.0
-        self.drop = lambda msg: False
-        self.to_drive: list[can.Message] = []
-
-    def send(self, frames) -> None:
-        self.to_drive += frames
-        for f in frames:
-            self.emu.handle(f)
-
-    def step(self, effort: float | None = None) -> None:
-        self.t += self.core.config.period
-        frames = [] if effort is None else self.core.on_effort(effort, self.t)[1]
-        self.send(frames + self.core.tick(self.t))
-        self.emu.run_to(self.t)
-        sent, self.emu.sent[:] = list(self.emu.sent), []
-        for _, msg in sent:
-            if not self.drop(msg):
-                self.send(self.core.on_frame(msg, self.t)[0])
-
-    def run(self, seconds: float, effort: float | None = None) -> None:
-        for _ in range(round(seconds / self.core.config.period)):
-            self.step(effort)
-
-    def configure(self) -> str | None:
-        self.send(self.core.version_polls())
-        self.run(0.3)
-        proto = self.core.detect()
-        self.send(self.core.configure_frames())
-        self.run(0.02)
-        self.core.check_drive()
-        return proto
-
-
 def _is_sdo_reply(msg: can.Message) -> bool:
     return msg.arbitration_id & 0x1F == p.Cmd06.TX_SDO
 
@@ -88,7 +44,7 @@ def _is_sdo_reply(msg: can.Message) -> bool:
 
 
 def test_detect_refuses_while_a_node_is_silent_and_arming_is_refused() -> None:
-    rig = Rig(protocol='auto')
+    rig = BridgeRig('0.6', protocol='auto')
     rig.drop = lambda msg: msg.arbitration_id >> 5 == 1  # the pole drive says nothing
     assert rig.configure() is None
     assert rig.core.protocol_problem == 'no heartbeat from node(s) [1]'
@@ -103,7 +59,7 @@ def test_detect_refuses_while_a_node_is_silent_and_arming_is_refused() -> None:
 
 
 def test_05_cannot_write_the_drive_watchdog_and_says_so() -> None:
-    rig = Rig(firmware='0.5', protocol='0.5', drive_watchdog_timeout=0.15)
+    rig = BridgeRig(firmware='0.5', protocol='0.5', drive_watchdog_timeout=0.15)
     assert rig.core.configure_frames() == []
     level, text = rig.core.notices[-1]
     assert level == 'warn' and 'CANSimple 0.5 cannot write it' in text
@@ -123,7 +79,7 @@ def test_an_endpoints_file_detects_an_unshipped_06_but_unanswered_reads_refuse_a
     data['fw_version'] = '0.6.11'
     own = tmp_path / 'flat_endpoints.json'
     own.write_text(json.dumps(data))
-    rig = Rig(protocol='auto', endpoints_file=str(own), emu={'fw_version': (0, 6, 11)})
+    rig = BridgeRig('0.6', protocol='auto', endpoints_file=str(own), emu={'fw_version': (0, 6, 11)})
     tables = rig.core.endpoint_tables()
     assert len(tables) == len(p.shipped_endpoints()) + 1 and tables[-1].source == str(own)
     assert rig.configure() == '0.6'
@@ -142,7 +98,7 @@ def test_an_endpoints_file_detects_an_unshipped_06_but_unanswered_reads_refuse_a
 
 
 def test_configure_reads_done_only_once_every_sdo_read_is_answered() -> None:
-    rig = Rig(protocol='auto')
+    rig = BridgeRig('0.6', protocol='auto')
     rig.drop = _is_sdo_reply
     assert rig.configure() == '0.6'
     assert rig.core.configure_reads_done() is False
@@ -155,7 +111,7 @@ def test_configure_reads_done_only_once_every_sdo_read_is_answered() -> None:
 
 
 def test_a_drive_current_limit_below_the_bridge_clamp_is_warned() -> None:
-    rig = Rig(protocol='auto', emu={'current_limit_a': 4.0}, current_limit=8.0)
+    rig = BridgeRig('0.6', protocol='auto', emu={'current_limit_a': 4.0}, current_limit=8.0)
     assert rig.configure() == '0.6'
     assert 'node 0: current_soft_max 4 A' in rig.core.drive_notes
     warn = [t for lv, t in rig.core.notices if lv == 'warn' and 'limits the current' in t]
@@ -172,7 +128,7 @@ def test_sdo_replies_the_core_cannot_read_are_counted_never_stored() -> None:
     reply = table.reply(MOTOR, p.ENDPOINT_ROLES['cpr'], 500)
     assert fixed.on_frame(reply, 0.0) == ([], None)
     assert fixed.malformed[p.FrameReason.UNEXPECTED.value] == 1 and fixed.drive_values == {}
-    rig = Rig(protocol='auto')
+    rig = BridgeRig('0.6', protocol='auto')
     assert rig.configure() == '0.6'
     core = rig.core
     core.drive_values.clear()
@@ -199,7 +155,7 @@ def test_describe_error_names_the_bits_of_the_generation_in_use() -> None:
 
 
 def test_arm_result_through_every_phase_and_a_disarm_while_arming() -> None:
-    rig = Rig(firmware='0.5', protocol='0.5')
+    rig = BridgeRig(firmware='0.5', protocol='0.5')
     core = rig.core
     assert core.arm_result() == (False, 'not armed (disarmed)')
     rig.run(0.2, effort=0.0)
