@@ -425,22 +425,10 @@ def test_the_drive_moves_the_core_plant_through_the_core_actuator(rig_factory) -
     from fdtsmc_ros.model.rig_physics import RigPhysics
 
     cfg = named_case('realistic')
-    rig = rig_factory(
-        **{
-            k: getattr(cfg, k)
-            for k in (
-                'm_c',
-                'm_p',
-                'L',
-                'cart_coulomb',
-                'cart_viscous',
-                'pole_damping',
-                'actuation_delay',
-                'actuation_lag',
-            )
-        },
-        initial_state=(0.05, 0.0, 0.0, 0.0),
-    )
+    # the rig's physics: not its name, nor the encoder zeros (they move counts, not the rig)
+    skip = ('case', 'pole_zero_offset', 'cart_zero_offset')
+    physics = {k: v for k, v in cfg.rig().items() if k not in skip}
+    rig = rig_factory(**physics, initial_state=(0.05, 0.0, 0.0, 0.0))
     rig.arm()
     ref = RigPhysics(
         cfg.plant(), 0.001, tuple(rig.emu.x), Actuator(cfg.actuation_delay, cfg.actuation_lag)

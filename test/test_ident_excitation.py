@@ -101,7 +101,7 @@ def test_after_a_pause_the_excitation_fades_back_in():
 def test_a_family_draw_behind_the_emulator_is_that_draw():
     """ident.emulated's flags, read by the emulator's own parser, give the draw's rig."""
     from fdtsmc_ros.emulator.emulator import build_parser, config_from_args
-    from fdtsmc_ros.emulator.emulator_config import for_case
+    from fdtsmc_ros.emulator.emulator_config import RIG_FIELDS, for_case
     from fdtsmc_ros.ident.emulated import case_flags
 
     case = load_family().sample(1, seed=3)[0]
@@ -109,16 +109,6 @@ def test_a_family_draw_behind_the_emulator_is_that_draw():
         build_parser().parse_args(['--interface', 'virtual', '--channel', 'x', *case_flags(case)])
     )
     want = for_case(case, 'draw')
-    for name in (
-        'm_c',
-        'm_p',
-        'L',
-        'cart_coulomb',
-        'cart_viscous',
-        'pole_damping',
-        'actuation_delay',
-        'actuation_lag',
-        'pole_zero_offset',
-        'cart_zero_offset',
-    ):
-        assert getattr(cfg, name) == getattr(want, name), name
+    for name in RIG_FIELDS:  # every field of the rig but its name
+        if name != 'case':
+            assert getattr(cfg, name) == getattr(want, name), name
