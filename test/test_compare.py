@@ -61,7 +61,15 @@ def test_compare_is_seeded_and_never_tunes_on_a_scoring_draw(tmp_path, monkeypat
     row = a['table']['FDTSMC13']
     assert set(row) >= {'heldout', 'package', 'catch'}
     assert row['heldout']['plants'] == 3 and 'knocks' in row['heldout']
-    assert set(a['paired_vs_lqr']['FDTSMC13']['heldout']) == {'tight', 'ratio', 'largest_knock'}
+    assert set(a['paired_vs_lqr']['FDTSMC13']['heldout']) == {
+        'tight',
+        'ratio',
+        'largest_knock',
+        'recovery',
+    }
+    # the per-rig recovery score is the search's: in [0, KNOCK_FELL_COST]
+    rec = a['per_rig']['FDTSMC13']['heldout']['recovery']
+    assert len(rec) == 3 and all(0.0 <= v <= compare.KNOCK_FELL_COST for v in rec)
     history = a['tuned']['FDTSMC13']['history']
     assert [h[0] for h in history] == [4, 8]  # evaluations after the start and one generation
     assert history[1][1] <= history[0][1]  # DE keeps the best
@@ -84,6 +92,8 @@ def test_recovery_cost_on_a_hand_case() -> None:
     assert got == pytest.approx([(2.0 / gap + 4.0 / gap + 1.0) / 3, (1.0 / gap + 2 * fell) / 3])
     # recovering faster costs less; surviving costs less than any fall
     assert got[0] < got[1]
+    # per rig (what the paired comparison reads): the same means, one per set and rig
+    assert compare.recovery_cost(raw, per_rig=True) == pytest.approx(got[:, None])
 
 
 def test_a_scoring_seed_cannot_be_a_training_seed() -> None:

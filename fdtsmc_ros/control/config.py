@@ -98,6 +98,21 @@ CONTROLLER_PARAMS: tuple[Param, ...] = (
         1.0,
     ),
     Param(
+        'friction_adapt',
+        0.0,
+        'adapt the Coulomb compensation on line from the observer (rate, 1/s while the cart '
+        'moves; friction_coulomb is the start; needs estimator observer; 0: fixed)',
+        0.0,
+        100.0,
+    ),
+    Param(
+        'friction_adapt_max',
+        3.0,
+        'upper bound of the adapted Coulomb compensation, N (its lower bound is 0)',
+        0.0,
+        20.0,
+    ),
+    Param(
         'observer_input',
         'commanded',
         'force the observer is fed: commanded (what act() returned) or applied (the joint '
@@ -166,6 +181,8 @@ EXTRA_NAMES = (
     'friction_viscous',
     'friction_velocity',
     'cart_integral',
+    'friction_adapt',
+    'friction_adapt_max',
 )
 _BY_NAME = {p.name: p for p in CONTROLLER_PARAMS}
 
@@ -203,6 +220,8 @@ class ControllerConfig:
     rt_priority: int
     swing_up: SwingUpConfig = field(default_factory=SwingUpConfig)
     observer_input: str = 'commanded'
+    friction_adapt: float = 0.0
+    friction_adapt_max: float = 3.0
 
     def make_law(self) -> Law:
         return make_law(self.plant, self.law_name, self.gains)
@@ -273,6 +292,19 @@ def controller_config(values: dict[str, Any]) -> ControllerConfig:
         raise ParameterError('estimator', 'not observer for tora (cart-pole only)', estimator)
     VelocityEstimator('lowpass', v['velocity_tau'])
     extra = {name: _ranged(name, v[name]) for name in EXTRA_NAMES}
+    if extra['friction_adapt'] > 0.0:
+        # the estimate is driven by the observer's correction of the cart rate
+        if estimator != 'observer':
+            raise ParameterError(
+                'friction_adapt', '0 unless estimator is observer', v['friction_adapt']
+            )
+        if extra['friction_coulomb'] > extra['friction_adapt_max']:
+            raise ParameterError(
+                'friction_coulomb',
+                f'at most friction_adapt_max ({extra["friction_adapt_max"]:g} N): the '
+                'adaptive estimate starts there',
+                v['friction_coulomb'],
+            )
     pole = Encoder(cpr=v['pole_cpr'])
     cart = Encoder(cpr=v['cart_cpr'], scale=POSITIVE.check('pulley_radius', v['pulley_radius']))
     stale_periods = v['stale_periods']
@@ -324,6 +356,8 @@ def controller_config(values: dict[str, Any]) -> ControllerConfig:
         int(v['rt_priority']),
         swing,
         _choice('observer_input', v['observer_input'], OBSERVER_INPUTS),
+        extra['friction_adapt'],
+        extra['friction_adapt_max'],
     )
 
 

@@ -113,6 +113,7 @@ class ControlCore:
         self._stamp: float | None = None
         self.state = (0.0, 0.0, 0.0, 0.0)
         self._engaged = False
+        self._engaged_mask: Any = False  # a stack's rollouts the law acted on last tick
         # One freshness rule for the core and the supervisor: a sample is fresh only if
         # measure() took it (finite positions, a stamp after the last one taken).
         self.fresh = False
@@ -178,6 +179,7 @@ class ControlCore:
         core._u = np.zeros(n)
         core._integral = np.zeros(n)
         core.faulted = np.zeros(n, dtype=bool)
+        core._engaged_mask = np.zeros(n, dtype=bool)
         return core
 
     def _tick_params(self, configs: Sequence[ControllerConfig]) -> None:
@@ -195,9 +197,16 @@ class ControlCore:
             self._lim = np.where(ki > 0.0, INTEGRAL_LIMIT / np.where(ki > 0.0, ki, 1.0), np.inf)
         else:
             self._lim = INTEGRAL_LIMIT / ki if ki else math.inf
-        self._f_coul, self._f_visc = val('friction_coulomb'), val('friction_viscous')
+        self._f_coul0, self._f_visc = val('friction_coulomb'), val('friction_viscous')
         self._f_vel = val('friction_velocity')
-        self._friction_on = bool(np.any(self._f_coul) or np.any(self._f_visc))
+        self._adapt, self._f_max = val('friction_adapt'), val('friction_adapt_max')
+        self._adapt_on = bool(np.any(self._adapt))
+        # the Coulomb compensation in use: friction_coulomb, or its adapted estimate
+        self._f_coul = self._f_coul0
+        self._friction_on = bool(np.any(self._f_coul0) or np.any(self._f_visc) or self._adapt_on)
+        p = configs[0].plant
+        # the cart's effective mass near upright (1 / b2 at x1 = 0): force over cart rate
+        self._m_eff = float(getattr(p, 'm_c', 0.0)) + 0.25 * float(getattr(p, 'm_p', 0.0))
         self._u_max: Any = (
             np.array([c.gains.u_max for c in configs]) if self.batch else configs[0].gains.u_max
         )
@@ -224,7 +233,14 @@ class ControlCore:
         return None if self.modes is None else self.modes.mode
 
     def reconfigure(self, config: ControllerConfig) -> None:
-        """Swap in a new law; z history and velocity estimates carry over, so no glitch."""
+        """Swap in a new law; z history and velocity estimates carry over, so no glitch.
+
+        The adapted friction estimate carries over while adaptation stays on with the same
+        start (friction_coulomb) and tanh width, clipped to the new bound; any other change
+        of the friction parameters restarts it from friction_coulomb. The cart integral and
+        the disturbance estimate carry over; a new observer key rebuilds the observer (its
+        state estimate carries over).
+        """
         self._reconfigure_swing_up(config)
         law = config.make_law()
         if hasattr(self.law, '_z') and hasattr(law, '_z'):
@@ -247,8 +263,16 @@ class ControlCore:
                     observer.d = self.observer.d
             self.observer = observer
         self.law = law
+        old = self.config
+        estimate = self._f_coul
         self.config = config
         self._tick_params([config])
+        keep = (old.friction_coulomb, old.friction_velocity) == (
+            config.friction_coulomb,
+            config.friction_velocity,
+        )
+        if self._adapt_on and old.friction_adapt > 0.0 and keep:
+            self._f_coul = min(max(estimate, 0.0), config.friction_adapt_max)
 
     def _reconfigure_swing_up(self, config: ControllerConfig) -> None:
         """Swing-up on, off or retuned; the mode and the swing-up's rates carry over."""
@@ -346,7 +370,12 @@ class ControlCore:
                     obs.d = 0.0
                 x = obs.x
             elif self.batch:
-                x = obs.update(p1, p3, self._u if fed is None else fed, dt, np.sin, np.cos)
+                u_in = self._u if fed is None else fed
+                if self._adapt_on:
+                    u_in = u_in - self._friction_shift(obs.x[3])
+                x = obs.update(p1, p3, u_in, dt, np.sin, np.cos)
+                if self._adapt_on:
+                    self._adapt_friction(obs.cart_rate_correction, x[3])
             else:
                 # Its gain is designed for the control period: a spacing of several periods
                 # (a loaded host, a bus hiccup) in one prediction and one correction is
@@ -355,8 +384,13 @@ class ControlCore:
                 period = 1.0 / c.rate_hz
                 n = 1 if dt <= OBSERVER_SUBSTEP * period else round(dt / period)
                 u_in = self._u if fed is None else fed
+                correction = 0.0
                 for _ in range(n):
-                    x = obs.update(p1, p3, u_in, dt / n)
+                    u_obs = u_in - self._friction_shift(obs.x[3]) if self._adapt_on else u_in
+                    x = obs.update(p1, p3, u_obs, dt / n)
+                    correction += obs.cart_rate_correction
+                if self._adapt_on:
+                    self._adapt_friction(correction, x[3])
             self.state = (p1, x[1], p3, x[3])
         if swinging:
             r1, r3 = self._swing_rates
@@ -380,6 +414,43 @@ class ControlCore:
         self._stamp = stamp
         self.fresh = True
         return self.state
+
+    @property
+    def friction_estimate(self) -> Any:
+        """The Coulomb compensation in use, N: friction_coulomb, or its adapted estimate."""
+        return self._f_coul
+
+    def _friction_shift(self, x4: Any) -> Any:
+        """The adapted compensation's excess over the observer model's friction, N."""
+        tanh = tanh_array if self.batch else tanh_scalar
+        return (self._f_coul - self._f_coul0) * tanh(x4 / self._f_vel)
+
+    def _adapt_friction(self, correction: Any, x4: Any) -> None:
+        """One gradient step of the Coulomb estimate from the observer's cart-rate correction.
+
+        Why it converges: a friction the model misses by dF (true minus estimate) makes the
+        cart fall behind the prediction, and the observer corrects its rate by about
+        -dF sign(x4) dt / m per sample. Stepping the estimate by -rate m correction
+        tanh(x4 / v_f) gives dF' = -rate |tanh| dF: it closes at ``friction_adapt`` (1/s)
+        while the cart moves and holds at rest, where the correction carries no friction.
+        It runs only while the law acts and force is applied (not while disarmed: a hand
+        moving the cart is not friction), bounded to [0, friction_adapt_max].
+        """
+        if self.batch:
+            tanh = tanh_array
+            gate = self._engaged_mask & ~np.asarray(self._hold_integral, dtype=bool)
+        else:
+            tanh = tanh_scalar
+            if not self._engaged or self._hold_integral:
+                return
+        step = self._adapt * self._m_eff * correction * tanh(x4 / self._f_vel)
+        if self.batch:
+            c = np.clip(self._f_coul - step, 0.0, self._f_max)
+            self._f_coul = np.where(gate & np.isfinite(c), c, self._f_coul)
+            return
+        c = self._f_coul - step
+        if math.isfinite(c):
+            self._f_coul = 0.0 if c < 0.0 else (self._f_max if c > self._f_max else c)
 
     def act(
         self,
@@ -463,6 +534,7 @@ class ControlCore:
         """The params file's law (with its remedies) when engaged, else 0 and a reset."""
         if self.batch:
             engaged = engaged & ~self.faulted
+            self._engaged_mask = engaged
             u, diag = self._effort(x)
             u = np.where(engaged, u, 0.0)
             self._u = u

@@ -101,6 +101,7 @@ class StateObserver:
         self._k: tuple[Real, ...] = tuple(float(v) for v in k.reshape(-1))  # row-major (n, 2)
         self.x: Real4 | None = None
         self.d: Real = 0.0
+        self.cart_rate_correction: Real = 0.0  # the last update's, m/s
 
     @classmethod
     def stacked(cls, observers: list[StateObserver]) -> StateObserver:
@@ -169,11 +170,13 @@ class StateObserver:
             x1 = (x1 + math.pi) % (2.0 * math.pi) - math.pi
         else:
             x1 = (x1 + np.pi) % (2.0 * np.pi) - np.pi
+        # the correction of the cart rate: what ControlCore's friction adaptation reads
+        self.cart_rate_correction = k[6] * e1 + k[7] * e3
         self.x = (
             x1,
             x[1] + k[2] * e1 + k[3] * e3,
             x[2] + k[4] * e1 + k[5] * e3,
-            x[3] + k[6] * e1 + k[7] * e3,
+            x[3] + self.cart_rate_correction,
         )
         if self.with_disturbance:
             self.d = self.d + k[8] * e1 + k[9] * e3

@@ -87,7 +87,7 @@ GAMMAS = ('gamma1', 'gamma2', 'gamma3', 'gamma4')
 # What every law's search also moves (the sensing and the remedies): a decoupled law's search
 # starts from the tuned LQR's values of these.
 REMEDIES = ('observer_force', 'observer_disturbance', 'velocity_tau', 'friction_coulomb',
-            'cart_integral')  # fmt: skip
+            'friction_adapt', 'cart_integral')  # fmt: skip
 GAMMA_BOUND = 1.01  # the search's floor on every gamma: the paper's open bound gamma > 1
 GAMMA_INSIDE = 1.2  # a point well inside the paper's range, for the bound check
 IDENTIFIED = ' + identify'  # a set scored with each rig's identified friction (--identified)
@@ -342,17 +342,18 @@ def knock_task(
     }
 
 
-def recovery_cost(raw: dict[str, np.ndarray]) -> np.ndarray:
+def recovery_cost(raw: dict[str, np.ndarray], per_rig: bool = False) -> np.ndarray:
     """Per set (arrays (sets, cases, knocks) in): mean over rigs and knocks of each knock's cost.
 
     Recovered: the time back to tight over the gap to the next knock (below 1); survived
     but not back to tight before the next knock: 1; not survived: KNOCK_FELL_COST, and so
-    is every later knock of that staircase (the run has ended).
+    is every later knock of that staircase (the run has ended). ``per_rig``: the mean over
+    knocks only (the paired comparison's recovery score: lower is better).
     """
     alive = np.cumprod(np.asarray(raw['survived'], dtype=bool), axis=-1).astype(bool)
     rec = np.asarray(raw['recover_s'], dtype=float)
     c = np.where(alive, np.minimum(rec / KNOCK_GAP, 1.0), KNOCK_FELL_COST)
-    return c.mean(axis=(-2, -1))
+    return c.mean(axis=-1 if per_rig else (-2, -1))
 
 
 def knock_scores(raw: dict, sizes: Sequence[float]) -> dict[str, Any]:
@@ -367,6 +368,7 @@ def knock_scores(raw: dict, sizes: Sequence[float]) -> dict[str, Any]:
         'largest': largest,
         'recover_s': rec,
         'recovered': np.isfinite(rec),
+        'cost': recovery_cost(raw, per_rig=True),
     }
 
 
@@ -522,16 +524,22 @@ def paired(a: np.ndarray, b: np.ndarray, higher_better: bool) -> dict[str, Any]:
 
 
 def precision_summary(r: dict[str, np.ndarray]) -> dict[str, Any]:
+    """Counts over every rig; medians over the rigs that survived (NaN if none did)."""
     g = goal_ratio(r)
+    alive = np.asarray(r['survived'], dtype=bool)
+
+    def median(v: np.ndarray) -> float:
+        return float(np.median(np.asarray(v)[alive])) if alive.any() else math.nan
+
     return {
         'plants': int(g.size),
         'survived': int(np.sum(r['survived'])),
         'tight': int(np.sum(r['tight'])),
         'ratio_median': float(np.median(g)),
         'ratio_worst': float(np.max(g)),
-        'pole_median': float(np.median(r['pole_counts'])),
-        'cart_cm_median': float(100 * np.median(r['cart_m'])),
-        'tv_median': float(np.median(r['tv_per_s'])),
+        'pole_median': median(r['pole_counts']),
+        'cart_cm_median': 100 * median(r['cart_m']),
+        'tv_median': median(r['tv_per_s']),
         'pole_worst': float(np.max(np.where(r['survived'], r['pole_counts'], np.inf))),
         'cart_cm_worst': float(100 * np.max(np.where(r['survived'], r['cart_m'], np.inf))),
         'tv_worst': float(np.max(np.where(r['survived'], r['tv_per_s'], np.inf))),
@@ -609,7 +617,7 @@ def paper_sensing_sets(law: str, tuned: dict, base: dict) -> dict[str, dict]:
     """
     from fdtsmc_ros.control.presets import as_printed
 
-    fd = {'estimator': 'first_difference', 'observer_disturbance': 0.0}
+    fd = {'estimator': 'first_difference', 'observer_disturbance': 0.0, 'friction_adapt': 0.0}
     out = {f'{law} tuned, {FIRST_DIFFERENCE}': {**tuned, **fd}}
     printed = as_printed('cartpole', law)
     if printed is not None:
@@ -684,7 +692,8 @@ def chattering_claim(table: dict[str, dict]) -> dict[str, Any]:
         'claim': 'A little chattering near upright, small (with first-difference rates)',
         'holds': all(h[n]['tv_median'] <= goal for n in sensed),
         'figures': '; '.join(
-            f'{n}: sum abs(du) at rest median {h[n]["tv_median"]:.0f} N/s'
+            f'{n}: sum abs(du) at rest median {h[n]["tv_median"]:.0f} N/s over the '
+            f'{h[n]["survived"]} rigs that survived'
             for n in [*fd, *(law for law in PAPER_LAWS if law in h)]
         )
         + f' (goal {goal:g})',
@@ -792,6 +801,8 @@ def analyse(
                 if 'knocks' in scores[name]:
                     ka, kb = scores[name]['knocks'][d], scores[own]['knocks'][d]
                     pr[d]['largest_knock'] = paired(ka['largest'], kb['largest'], True)
+                    # the search's recovery score per rig: time back to tight, falls
+                    pr[d]['recovery'] = paired(ka['cost'], kb['cost'], False)
             pairs[name] = pr
     goals = {law: goal_check(table, law, ref) for law in PAPER_LAWS if law in table}
     if ref and ref + IDENTIFIED in table:
@@ -837,6 +848,9 @@ def analyse(
                     'ratio': [_f(v) for v in goal_ratio(s['precision'][d])],
                     'tight': [bool(v) for v in s['precision'][d]['tight']],
                     'largest_knock': [float(v) for v in s['knocks'][d]['largest']]
+                    if 'knocks' in s
+                    else None,
+                    'recovery': [float(v) for v in s['knocks'][d]['cost']]
                     if 'knocks' in s
                     else None,
                 }
@@ -1104,10 +1118,13 @@ def markdown(res: dict, command: str, figs: Sequence[str]) -> str:
             '',
             'wins / losses / ties per rig, exact two-sided sign test p, 95 % Clopper-Pearson '
             'interval of the win share among untied rigs (above 0.5: better than LQR); a set '
-            f'scored with identified friction ({IDENTIFIED.strip()}) against LQR{IDENTIFIED}.',
+            f'scored with identified friction ({IDENTIFIED.strip()}) against LQR{IDENTIFIED}. '
+            "Recovery: the search's recovery score per rig (the mean over the staircase of "
+            f'the time back to tight over the {KNOCK_GAP:g} s gap; 1 not back, '
+            f'{KNOCK_FELL_COST:g} fell), lower is better.',
             '',
-            '| set | draw | tight | goal ratio | largest knock |',
-            '|---|---|---|---|---|',
+            '| set | draw | tight | goal ratio | largest knock | recovery |',
+            '|---|---|---|---|---|---|',
         ]
 
         def cell(s: dict | None) -> str:
@@ -1121,7 +1138,7 @@ def markdown(res: dict, command: str, figs: Sequence[str]) -> str:
                 q = pr[d]
                 L.append(
                     f'| {name} | {d} | {cell(q["tight"])} | {cell(q["ratio"])} '
-                    f'| {cell(q.get("largest_knock"))} |'
+                    f'| {cell(q.get("largest_knock"))} | {cell(q.get("recovery"))} |'
                 )
     ident = res.get('identification') or {}
     if ident:

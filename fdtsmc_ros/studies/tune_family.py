@@ -48,6 +48,7 @@ SETTING_BOXES = {
     'observer_disturbance': (0.5, 500.0, True),
     'friction_coulomb': (0.0, 1.5, False),
     'cart_integral': (0.0, 2.0, False),
+    'friction_adapt': (0.0, 2.0, False),  # linear from 0: the search may turn it off
 }
 LQR_BOXES = {f'lqr_q{i}': (0.1, 3000.0, True) for i in range(4)}
 FAIL_COST = 30.0
@@ -91,7 +92,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         '--no-remedies',
         action='store_true',
-        help='keep friction_coulomb and cart_integral as in --params',
+        help='keep friction_coulomb, friction_adapt and cart_integral as in --params',
     )
 
 
@@ -133,6 +134,8 @@ class Space:
         if remedies:
             boxes['friction_coulomb'] = SETTING_BOXES['friction_coulomb']
             boxes['cart_integral'] = SETTING_BOXES['cart_integral']
+            if est == 'observer':  # the adaptation reads the observer's correction
+                boxes['friction_adapt'] = SETTING_BOXES['friction_adapt']
         self.names = list(boxes)
         self.logs = [boxes[n][2] for n in self.names]
         self.lo = np.array(
