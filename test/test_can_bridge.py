@@ -10,8 +10,11 @@ motor axis entering IDLE. The loop processes run SCHED_FIFO where permitted (as 
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 import json
 import os
+from pathlib import Path
 import signal
 import subprocess
 import sys
@@ -319,17 +322,21 @@ class Rig:
 MOTOR_FAILED = {'0.5': 'MOTOR_FAILED', '0.6': 'DRV_FAULT'}
 
 
-@pytest.fixture(scope='module', params=('0.5', '0.6'))
-def rig(tmp_path_factory, request):
-    """One rig per firmware generation; every test of the module runs against each."""
+@contextmanager
+def running_rig(logdir: Path, firmware: str, **kw) -> Iterator[Rig]:
+    """A Rig (``kw`` as Rig takes them) once its joint states stream steadily; then closed.
+
+    This thread and those it starts (effort publisher, executor) run real-time meanwhile,
+    where permitted, in an rclpy context of their own.
+    """
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
-    try:  # this thread and those it starts (effort publisher, executor) real-time
+    try:
         old = os.sched_getscheduler(0), os.sched_getparam(0)
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
     except OSError:
         old = None
     rclpy.init()
-    r = Rig(env, tmp_path_factory.mktemp('can_bridge'), firmware=request.param)
+    r = Rig(env, logdir, firmware=firmware, **kw)
     try:
         r.wait(lambda: len(r.joint_states) > 20, 30.0, 'joint states')
         r.wait(r.settled, 20.0, 'a steady 500 Hz joint state stream')
@@ -339,6 +346,13 @@ def rig(tmp_path_factory, request):
         rclpy.shutdown()
         if old is not None:
             os.sched_setscheduler(0, old[0], old[1])
+
+
+@pytest.fixture(scope='module', params=('0.5', '0.6'))
+def rig(tmp_path_factory, request):
+    """One rig per firmware generation; every test of the module runs against each."""
+    with running_rig(tmp_path_factory.mktemp('can_bridge'), request.param) as r:
+        yield r
 
 
 def test_starts_disarmed_and_publishes_joint_states(rig: Rig) -> None:

@@ -20,7 +20,7 @@ import time
 
 import pytest
 from rosproc import ROOT
-from test_can_bridge import LIMIT, Rig, level
+from test_can_bridge import LIMIT, Rig, level, running_rig
 
 rclpy = pytest.importorskip('rclpy')
 from std_msgs.msg import Float64MultiArray  # noqa: E402
@@ -75,31 +75,12 @@ class EffortProcess:
 @pytest.fixture(scope='module', params=('0.5', '0.6'))
 def rig(tmp_path_factory, request):
     """One rig per firmware generation (the bridge detects it): the suite runs for each."""
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
-    try:
-        old = os.sched_getscheduler(0), os.sched_getparam(0)
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
-    except OSError:
-        old = None
-    rclpy.init()
     logdir = tmp_path_factory.mktemp('can_bridge_safety')
-    r = Rig(
-        env,
-        logdir,
-        drive_watchdog=0.2,
-        bridge_params=(f'can_log:={logdir / "can.log"}',),
-        firmware=request.param,
-    )
-    r.can_log = logdir / 'can.log'
-    try:
-        r.wait(lambda: len(r.joint_states) > 20, 30.0, 'joint states')
-        r.wait(r.settled, 20.0, 'a steady 500 Hz joint state stream')
+    log = logdir / 'can.log'
+    params = (f'can_log:={log}',)
+    with running_rig(logdir, request.param, drive_watchdog=0.2, bridge_params=params) as r:
+        r.can_log = log
         yield r
-    finally:
-        r.close()
-        rclpy.shutdown()
-        if old is not None:
-            os.sched_setscheduler(0, old[0], old[1])
 
 
 def _torques_since(rig: Rig, t0: float) -> list[float]:
