@@ -6,6 +6,8 @@ rerun policy (test/conftest.py) applies, nothing here retries.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import replace
 import math
 import threading
@@ -17,7 +19,7 @@ import pytest
 from fdtsmc_ros.can import protocol as p
 from fdtsmc_ros.can.arming import ArmPhase
 from fdtsmc_ros.can.bridge import BridgeRunner
-from fdtsmc_ros.can.bridge_config import bridge_config
+from fdtsmc_ros.can.bridge_config import BridgeConfig, bridge_config
 from fdtsmc_ros.emulator.emulator import EmulatorConfig, OdriveEmulator
 from fdtsmc_ros.emulator.emulator_runner import run_realtime
 
@@ -27,19 +29,48 @@ pytestmark = pytest.mark.ros
 # ---------------------------------------------------------------- the runner's threads
 
 
-def _virtual_rig(channel: str, **params):
-    """Runner and emulator threads in this process, the drive's watchdog off.
+@contextmanager
+def _virtual_rig(
+    channel: str, emu: dict | None = None, **params
+) -> Iterator[tuple[BridgeConfig, OdriveEmulator]]:
+    """The bridge's config and the emulated drive's thread in this process, then shut down.
 
-    A loaded machine's GIL would trip it; these tests are about the bridge's own paths.
+    The drive's watchdog is off unless ``emu`` says otherwise: a loaded machine's GIL would
+    trip it, and these tests are about the bridge's own paths.
     """
     # the generation fixed as configure would settle it (find_drive is not called here)
     cfg = bridge_config({'interface': 'virtual', 'channel': channel, 'protocol': '0.5', **params})
     drive_bus = can.Bus(interface='virtual', channel=channel)
-    emu = OdriveEmulator(drive_bus, replace(EmulatorConfig(), watchdog_enabled=False))
+    drive = OdriveEmulator(
+        drive_bus, replace(EmulatorConfig(), **{'watchdog_enabled': False, **(emu or {})})
+    )
     stop = threading.Event()
-    th = threading.Thread(target=run_realtime, args=(emu, stop), daemon=True)
+    th = threading.Thread(target=run_realtime, args=(drive, stop), daemon=True)
     th.start()
-    return cfg, emu, stop, th, drive_bus
+    try:
+        yield cfg, drive
+    finally:
+        stop.set()
+        th.join(2.0)
+        drive_bus.shutdown()
+
+
+@contextmanager
+def _fed(runner: BridgeRunner, effort: float = 0.2) -> Iterator[BridgeRunner]:
+    """The started runner, fed ``effort`` every 2 ms from a thread (a controller), then stopped."""
+    feeding = threading.Event()
+
+    def feed() -> None:
+        while not feeding.is_set():
+            runner.set_effort(effort)
+            time.sleep(0.002)
+
+    threading.Thread(target=feed, daemon=True).start()
+    try:
+        yield runner
+    finally:
+        feeding.set()
+        runner.stop()
 
 
 def _arm(runner) -> None:
@@ -48,20 +79,13 @@ def _arm(runner) -> None:
     assert req.done.wait(2.0) and req.ok, f'could not arm: {req.message}'
 
 
-def _feed(runner, stop: threading.Event) -> None:
-    while not stop.is_set():
-        runner.set_effort(0.2)
-        time.sleep(0.002)
-
-
 def test_runner_thread_dying_leaves_the_drive_idle() -> None:
     channel = f'die-{time.monotonic_ns()}'
-    cfg, emu, stop, th, drive_bus = _virtual_rig(channel)
     faults = []
-    runner = BridgeRunner(cfg, on_fault=faults.append).start()
-    feeding = threading.Event()
-    threading.Thread(target=_feed, args=(runner, feeding), daemon=True).start()
-    try:
+    with (
+        _virtual_rig(channel) as (cfg, emu),
+        _fed(BridgeRunner(cfg, on_fault=faults.append).start()) as runner,
+    ):
         time.sleep(0.3)
         _arm(runner)
         time.sleep(0.05)
@@ -82,21 +106,11 @@ def test_runner_thread_dying_leaves_the_drive_idle() -> None:
         assert faults and 'bridge thread died' in faults[-1]
         assert runner.submit('arm').message == 'bridge not running'
         assert not runner.set_effort(math.nan)
-    finally:
-        feeding.set()
-        runner.stop()
-        stop.set()
-        th.join(2.0)
-        drive_bus.shutdown()
 
 
 def test_disarm_acts_in_the_callers_thread_even_while_arming() -> None:
     channel = f'act-{time.monotonic_ns()}'
-    cfg, emu, stop, th, drive_bus = _virtual_rig(channel)
-    runner = BridgeRunner(cfg).start()
-    feeding = threading.Event()
-    threading.Thread(target=_feed, args=(runner, feeding), daemon=True).start()
-    try:
+    with _virtual_rig(channel) as (cfg, emu), _fed(BridgeRunner(cfg).start()) as runner:
         time.sleep(0.3)
         for kind in ('disarm', 'estop'):
             for _ in range(5):  # until caught between closed loop and confirm
@@ -126,12 +140,6 @@ def test_disarm_acts_in_the_callers_thread_even_while_arming() -> None:
             assert emu.cart.state == p.AxisState.IDLE
             emu.recover()
             time.sleep(0.3)
-    finally:
-        feeding.set()
-        runner.stop()
-        stop.set()
-        th.join(2.0)
-        drive_bus.shutdown()
 
 
 def test_runner_excuses_its_own_stall() -> None:
@@ -139,11 +147,10 @@ def test_runner_excuses_its_own_stall() -> None:
     offset = [0.0]
     channel = f'stall-{time.monotonic_ns()}'
     # ride-through 0.3 s: room for the machine's own stalls on top of the 78 ms jump
-    cfg, emu, stop, th, drive_bus = _virtual_rig(channel, stall_ride_through=0.3)
-    runner = BridgeRunner(cfg, clock=lambda: time.monotonic() + offset[0]).start()
-    feeding = threading.Event()
-    threading.Thread(target=_feed, args=(runner, feeding), daemon=True).start()
-    try:
+    with (
+        _virtual_rig(channel, stall_ride_through=0.3) as (cfg, emu),
+        _fed(BridgeRunner(cfg, clock=lambda: time.monotonic() + offset[0]).start()) as runner,
+    ):
         time.sleep(0.3)
         _arm(runner)
         time.sleep(0.05)
@@ -152,12 +159,6 @@ def test_runner_excuses_its_own_stall() -> None:
         time.sleep(0.1)
         assert runner.core.fault is None and runner.core.arming.armed
         assert runner.stalls >= 1 and 0.07 < runner.stall_max < 0.3
-    finally:
-        feeding.set()
-        runner.stop()
-        stop.set()
-        th.join(2.0)
-        drive_bus.shutdown()
 
 
 class FlakyBus(can.BusABC):
@@ -193,33 +194,12 @@ def test_runner_send_failure_faults_and_reconnects(tmp_path) -> None:
         return FlakyBus(channel, broken)
 
     log = tmp_path / 'frames.log'
-    cfg = bridge_config(
-        {
-            'interface': 'virtual',
-            'channel': channel,
-            'protocol': '0.5',
-            'reconnect_period': 0.1,
-            'can_log': str(log),
-        }
-    )
-    drive_bus = can.Bus(interface='virtual', channel=channel)
-    emu = OdriveEmulator(
-        drive_bus, replace(EmulatorConfig(), watchdog_enabled=True, watchdog_timeout_s=0.06)
-    )
-    stop = threading.Event()
-    th = threading.Thread(target=run_realtime, args=(emu, stop), daemon=True)
-    th.start()
     faults = []
-    runner = BridgeRunner(cfg, on_fault=faults.append, bus_factory=factory).start()
-    try:
-        feeding = threading.Event()
-
-        def feed():
-            while not feeding.is_set():
-                runner.set_effort(0.0)
-                time.sleep(0.002)
-
-        threading.Thread(target=feed, daemon=True).start()
+    watchdog = {'watchdog_enabled': True, 'watchdog_timeout_s': 0.06}
+    with (
+        _virtual_rig(channel, watchdog, reconnect_period=0.1, can_log=str(log)) as (cfg, emu),
+        _fed(BridgeRunner(cfg, on_fault=faults.append, bus_factory=factory).start(), 0.0) as runner,
+    ):
         time.sleep(0.3)
         _arm(runner)
         broken.set()
@@ -242,12 +222,6 @@ def test_runner_send_failure_faults_and_reconnects(tmp_path) -> None:
         assert time.monotonic() - t_break < 2.0
         time.sleep(0.2)
         assert not runner.core.arming.armed  # reconnecting never re-arms
-        feeding.set()
-    finally:
-        runner.stop()
-        stop.set()
-        th.join(2.0)
-        drive_bus.shutdown()
     frames = list(can.CanutilsLogReader(log))
     assert len(frames) > 100
     assert any(f.is_remote_frame and f.arbitration_id == 0x00A for f in frames)
