@@ -7,6 +7,7 @@ from contextlib import contextmanager
 from pathlib import Path
 import tempfile
 import time
+from typing import Any
 
 from fdtsmc_ros.runs.procs import Child, start_node
 
@@ -54,6 +55,28 @@ def spin_until(node, predicate, timeout: float) -> bool:
 
 def spin_for(node, seconds: float) -> None:
     spin_until(node, lambda: False, seconds)
+
+
+def collect(
+    node, msg_type, topic: str, depth: int = 100, take: Callable[[Any], Any] | None = None
+) -> list:
+    """Every message on ``topic`` from now on, as ``take`` reads it (``list(m.data)``).
+
+    A sensor-QoS subscription of ``depth`` on the probe ``node``; the list fills as it spins.
+    """
+    from fdtsmc_ros.nodes.common import sensor_qos
+
+    got: list = []
+    read = take or (lambda m: list(m.data))
+    node.create_subscription(msg_type, topic, lambda m: got.append(read(m)), sensor_qos(depth))
+    return got
+
+
+def collect_status(node, depth: int = 100) -> list[list[float]]:
+    """The controller's status rows (``model.joints.STATUS_FIELDS``) from now on."""
+    from std_msgs.msg import Float64MultiArray
+
+    return collect(node, Float64MultiArray, '/fdtsmc_controller/status', depth)
 
 
 def ask(node, send, timeout: float = 20.0, resend_after: float = 4.0, wait=None):

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
-from rosproc import CONFIG, CONTROLLER, ask, nodes, spin_for, spin_until
+from rosproc import CONFIG, CONTROLLER, ask, collect_status, nodes, spin_for, spin_until
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
@@ -38,18 +38,12 @@ class Probe:
         self.node = node
         self.pub = node.create_publisher(JointState, '/joint_states', sensor_qos())
         self.efforts: list[tuple[float, float]] = []
-        self.status: list[list[float]] = []
+        self.status = collect_status(node, 1000)
         node.create_subscription(
             Float64MultiArray,
             '/effort_controller/commands',
             lambda m: self.efforts.append((time.monotonic(), m.data[0])),
             reliable_qos(1000),
-        )
-        node.create_subscription(
-            Float64MultiArray,
-            '/fdtsmc_controller/status',
-            lambda m: self.status.append(list(m.data)),
-            sensor_qos(1000),
         )
         self.args = [
             '--params-file',

@@ -17,11 +17,10 @@ import sys
 from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 import pytest
-from rosproc import CONTROLLER, SIM, nodes, spin_for, spin_until
-from std_msgs.msg import Float64MultiArray
+from rosproc import CONTROLLER, SIM, collect_status, nodes, spin_for, spin_until
 
 from fdtsmc_ros.model.joints import STATUS_FIELDS
-from fdtsmc_ros.nodes.common import reliable_qos, sensor_qos
+from fdtsmc_ros.nodes.common import reliable_qos
 from fdtsmc_ros.runs.demo_cases import rig_case
 from fdtsmc_ros.runs.procs import raise_priority, start
 
@@ -36,14 +35,8 @@ class Watch:
     """The controller's status rows and its last diagnostics, as received here."""
 
     def __init__(self, node) -> None:
-        self.rows: list[list[float]] = []
+        self.rows = collect_status(node, 1000)
         self.diag: dict[str, str] = {}
-        node.create_subscription(
-            Float64MultiArray,
-            '/fdtsmc_controller/status',
-            lambda m: self.rows.append(list(m.data)),
-            sensor_qos(1000),
-        )
         node.create_subscription(DiagnosticArray, '/diagnostics', self._diag, reliable_qos())
 
     def _diag(self, msg: DiagnosticArray) -> None:

@@ -6,12 +6,11 @@ import math
 
 import numpy as np
 import pytest
-from rosproc import CONFIG, CONTROLLER, SIM, nodes, spin_until
+from rosproc import CONFIG, CONTROLLER, SIM, collect, collect_status, nodes, spin_until
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from fdtsmc_ros.model.joints import STATUS_FIELDS
-from fdtsmc_ros.nodes.common import sensor_qos
 
 pytestmark = pytest.mark.ros
 
@@ -19,25 +18,14 @@ PARAMS = ['--params-file', str(CONFIG / 'cartpole_sim.yaml')]
 F = {name: i for i, name in enumerate(STATUS_FIELDS)}
 
 
+def _position(m: JointState) -> list[float]:
+    return list(m.position)
+
+
 def test_closed_loop_balances_from_paper_x0(ros_node):
-    truth: list[list[float]] = []
-    status: list[list[float]] = []
-    sensed: list[list[float]] = []
-    ros_node.create_subscription(
-        JointState,
-        '/cartpole_sim/ground_truth',
-        lambda m: truth.append(list(m.position)),
-        sensor_qos(100),
-    )
-    ros_node.create_subscription(
-        JointState, '/joint_states', lambda m: sensed.append(list(m.position)), sensor_qos(100)
-    )
-    ros_node.create_subscription(
-        Float64MultiArray,
-        '/fdtsmc_controller/status',
-        lambda m: status.append(list(m.data)),
-        sensor_qos(100),
-    )
+    truth = collect(ros_node, JointState, '/cartpole_sim/ground_truth', take=_position)
+    sensed = collect(ros_node, JointState, '/joint_states', take=_position)
+    status = collect_status(ros_node)
     with nodes((SIM, PARAMS), (CONTROLLER, PARAMS)) as procs:
         engaged = spin_until(ros_node, lambda: any(s[F['engaged']] == 1.0 for s in status), 20)
         assert engaged, procs[1].output()
@@ -66,13 +54,7 @@ def test_sim_reset_service_restarts_from_x0(ros_node):
     """~/reset (std_srvs/Trigger) puts the plant back at x0, held until commands resume."""
     from std_srvs.srv import Trigger
 
-    truth: list[list[float]] = []
-    ros_node.create_subscription(
-        JointState,
-        '/cartpole_sim/ground_truth',
-        lambda m: truth.append(list(m.position)),
-        sensor_qos(100),
-    )
+    truth = collect(ros_node, JointState, '/cartpole_sim/ground_truth', take=_position)
     pub = ros_node.create_publisher(Float64MultiArray, '/effort_controller/commands', 10)
     with nodes((SIM, PARAMS)) as procs:
         client = ros_node.create_client(Trigger, '/cartpole_sim/reset')

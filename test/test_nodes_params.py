@@ -7,13 +7,21 @@ import pytest
 from rcl_interfaces.msg import ParameterType
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
-from rosproc import CONFIG, CONTROLLER, SIM, NodeProcess, ask, nodes, spin_for, spin_until
-from std_msgs.msg import Float64MultiArray
+from rosproc import (
+    CONFIG,
+    CONTROLLER,
+    SIM,
+    NodeProcess,
+    ask,
+    collect_status,
+    nodes,
+    spin_for,
+    spin_until,
+)
 
 from fdtsmc_ros.control.config import CONTROLLER_PARAMS
 from fdtsmc_ros.control.gains import LAWS
 from fdtsmc_ros.model.joints import STATUS_FIELDS
-from fdtsmc_ros.nodes.common import sensor_qos
 
 pytestmark = pytest.mark.ros
 
@@ -110,13 +118,7 @@ def test_atomic_set_with_one_bad_value_changes_nothing(controller):
 
 def test_gain_change_mid_run_changes_the_loop(ros_node):
     """Lowering u_max mid-run bounds the effort from the next steps on, while balancing."""
-    status: list[list[float]] = []
-    ros_node.create_subscription(
-        Float64MultiArray,
-        '/fdtsmc_controller/status',
-        lambda m: status.append(list(m.data)),
-        sensor_qos(100),
-    )
+    status = collect_status(ros_node)
     with nodes((SIM, PARAMS), (CONTROLLER, PARAMS)) as procs:
         client = AsyncParameterClient(ros_node, 'fdtsmc_controller')
         assert spin_until(ros_node, lambda: client.services_are_ready(), 20), procs[1].output()

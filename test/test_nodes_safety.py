@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 
 import pytest
-from rosproc import CONFIG, CONTROLLER, nodes, spin_for, spin_until
+from rosproc import CONFIG, CONTROLLER, collect_status, nodes, spin_for, spin_until
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
@@ -27,18 +27,12 @@ class FakeRig:
         self.node = node
         self.pub = node.create_publisher(JointState, '/joint_states', sensor_qos())
         self.efforts: list[float] = []
-        self.status: list[list[float]] = []
+        self.status = collect_status(node)
         node.create_subscription(
             Float64MultiArray,
             '/effort_controller/commands',
             lambda m: self.efforts.append(m.data[0]),
             reliable_qos(100),
-        )
-        node.create_subscription(
-            Float64MultiArray,
-            '/fdtsmc_controller/status',
-            lambda m: self.status.append(list(m.data)),
-            sensor_qos(100),
         )
 
     def hold(self, pole: float, cart: float, seconds: float, rate: float = 500.0) -> None:
@@ -124,13 +118,7 @@ def test_reliable_sensor_publisher_is_accepted_too(ros_node):
 
     A ros2_control joint_state_broadcaster publishes that way.
     """
-    status: list[list[float]] = []
-    ros_node.create_subscription(
-        Float64MultiArray,
-        '/fdtsmc_controller/status',
-        lambda m: status.append(list(m.data)),
-        sensor_qos(100),
-    )
+    status = collect_status(ros_node)
     pub = ros_node.create_publisher(JointState, '/joint_states', reliable_qos())
     msg = JointState()
     msg.name = ['slider_to_cart', 'cart_to_pole']

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
-from rosproc import CONFIG, CONTROLLER, ask, nodes, spin_for, spin_until
+from rosproc import CONFIG, CONTROLLER, ask, collect_status, nodes, spin_for, spin_until
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
@@ -35,14 +35,8 @@ ARGS = [
 
 
 def test_sample_mode_ticks_on_samples_keeps_the_rate_and_goes_stale_without_them(ros_node):
-    status: list[list[float]] = []
+    status = collect_status(ros_node, 1000)
     efforts: list[tuple[float, float]] = []
-    ros_node.create_subscription(
-        Float64MultiArray,
-        '/fdtsmc_controller/status',
-        lambda m: status.append(list(m.data)),
-        sensor_qos(1000),
-    )
     ros_node.create_subscription(
         Float64MultiArray,
         '/effort_controller/commands',

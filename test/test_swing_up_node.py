@@ -16,14 +16,13 @@ from diagnostic_msgs.msg import DiagnosticArray
 import pytest
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
-from rosproc import CONTROLLER, SIM, ask, nodes, spin_for, spin_until
-from std_msgs.msg import Float64MultiArray
+from rosproc import CONTROLLER, SIM, ask, collect_status, nodes, spin_for, spin_until
 from std_srvs.srv import Trigger
 
 from fdtsmc_ros.cli.demo import swing_up_case
 from fdtsmc_ros.control.swing_up_params import SWING_UP_NAMES
 from fdtsmc_ros.model.joints import STATUS_FIELDS
-from fdtsmc_ros.nodes.common import reliable_qos, sensor_qos
+from fdtsmc_ros.nodes.common import reliable_qos
 
 pytestmark = pytest.mark.ros
 
@@ -36,14 +35,8 @@ def trigger(node, client) -> Trigger.Response:
 
 def test_armed_by_the_operator_modes_in_status_and_diagnostics(ros_node, tmp_path: Path):
     params = ['--params-file', str(swing_up_case('realistic', tmp_path).params)]
-    status: list[list[float]] = []
+    status = collect_status(ros_node)
     diags: list[dict[str, str]] = []
-    ros_node.create_subscription(
-        Float64MultiArray,
-        '/fdtsmc_controller/status',
-        lambda m: status.append(list(m.data)),
-        sensor_qos(100),
-    )
 
     def on_diag(msg: DiagnosticArray) -> None:
         for st in msg.status:
