@@ -14,6 +14,9 @@ from fdtsmc_ros.runs.procs import Child, start_node
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / 'config'
 SIM, CONTROLLER, RECORDER = 'sim_node', 'controller_node', 'recorder_node'
+#: The controller on config/rig.yaml, its stale watchdog at 25 periods (125 ms at 200 Hz):
+#: for tests that publish the joint states themselves, from a loaded machine.
+RIG_CONTROLLER = ['--params-file', str(CONFIG / 'rig.yaml'), '-p', 'stale_periods:=25']
 
 
 def NodeProcess(  # noqa: N802 - reads as a class

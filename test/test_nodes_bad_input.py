@@ -16,7 +16,15 @@ import numpy as np
 import pytest
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
-from rosproc import CONFIG, CONTROLLER, ask, collect_status, nodes, spin_for, spin_until
+from rosproc import (
+    CONTROLLER,
+    RIG_CONTROLLER,
+    ask,
+    collect_status,
+    nodes,
+    spin_for,
+    spin_until,
+)
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
@@ -45,16 +53,7 @@ class Probe:
             lambda m: self.efforts.append((time.monotonic(), m.data[0])),
             reliable_qos(1000),
         )
-        self.args = [
-            '--params-file',
-            str(CONFIG / 'rig.yaml'),
-            '-p',
-            'stale_periods:=25',
-            '-p',
-            'rt_priority:=0',
-            '-p',
-            f'timer:={timer}',
-        ]
+        self.args = [*RIG_CONTROLLER, '-p', 'rt_priority:=0', '-p', f'timer:={timer}']
         self.k = 0
 
     def send(

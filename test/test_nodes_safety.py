@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 
 import pytest
-from rosproc import CONFIG, CONTROLLER, collect_status, nodes, spin_for, spin_until
+from rosproc import CONTROLLER, RIG_CONTROLLER, collect_status, nodes, spin_for, spin_until
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
@@ -17,7 +17,6 @@ pytestmark = pytest.mark.ros
 F = {name: i for i, name in enumerate(STATUS_FIELDS)}
 # engage 0.1 rad, disengage 0.5, track 0.35 m, 200 Hz; stale after 25 periods (125 ms),
 # so that a busy test machine's publishing gaps are not mistaken for a dead sensor.
-RIG = ['--params-file', str(CONFIG / 'rig.yaml'), '-p', 'stale_periods:=25']
 
 
 class FakeRig:
@@ -71,7 +70,7 @@ class FakeRig:
 
 def test_engage_disengage_track_and_stale(ros_node):
     rig = FakeRig(ros_node)
-    with nodes((CONTROLLER, RIG)) as procs:
+    with nodes((CONTROLLER, RIG_CONTROLLER)) as procs:
         out = procs[0].output
         assert spin_until(ros_node, lambda: len(rig.status) > 10, 20), out()
         assert all(s[F['u']] == 0.0 for s in rig.status)  # waiting: no joint state yet
@@ -122,7 +121,7 @@ def test_reliable_sensor_publisher_is_accepted_too(ros_node):
     pub = ros_node.create_publisher(JointState, '/joint_states', reliable_qos())
     msg = JointState()
     msg.name = ['slider_to_cart', 'cart_to_pole']
-    with nodes((CONTROLLER, RIG)) as procs:
+    with nodes((CONTROLLER, RIG_CONTROLLER)) as procs:
         assert spin_until(ros_node, lambda: pub.get_subscription_count() > 0, 20), procs[0].output()
         end = time.monotonic() + 1.0
         while time.monotonic() < end:

@@ -12,7 +12,15 @@ import numpy as np
 import pytest
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
-from rosproc import CONFIG, CONTROLLER, ask, collect_status, nodes, spin_for, spin_until
+from rosproc import (
+    CONTROLLER,
+    RIG_CONTROLLER,
+    ask,
+    collect_status,
+    nodes,
+    spin_for,
+    spin_until,
+)
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
@@ -22,16 +30,7 @@ from fdtsmc_ros.nodes.common import reliable_qos, sensor_qos
 pytestmark = pytest.mark.ros
 
 F = {name: i for i, name in enumerate(STATUS_FIELDS)}
-ARGS = [
-    '--params-file',
-    str(CONFIG / 'rig.yaml'),
-    '-p',
-    'stale_periods:=25',
-    '-p',
-    'rt_priority:=0',
-    '-p',
-    'timer:=sample',
-]
+ARGS = [*RIG_CONTROLLER, '-p', 'rt_priority:=0', '-p', 'timer:=sample']
 
 
 def test_sample_mode_ticks_on_samples_keeps_the_rate_and_goes_stale_without_them(ros_node):

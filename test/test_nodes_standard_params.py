@@ -14,7 +14,17 @@ import pytest
 from rcl_interfaces.msg import ParameterValue
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
-from rosproc import CONFIG, CONTROLLER, ROOT, SIM, NodeProcess, ask, spin_for, spin_until
+from rosproc import (
+    CONFIG,
+    CONTROLLER,
+    RIG_CONTROLLER,
+    ROOT,
+    SIM,
+    NodeProcess,
+    ask,
+    spin_for,
+    spin_until,
+)
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 import yaml
@@ -24,7 +34,6 @@ from fdtsmc_ros.nodes.common import reliable_qos, sensor_qos
 pytestmark = pytest.mark.ros
 
 SAMPLE = ROOT / 'bags' / 'cartpole_sim'
-RIG = ['--params-file', str(CONFIG / 'rig.yaml'), '-p', 'stale_periods:=25']
 READ_ONLY = 'Trying to set a read-only parameter'
 
 
@@ -117,7 +126,7 @@ def test_dump_then_load_round_trip(ros_node, tmp_path, kind):
 
 
 def test_controller_refuses_sim_time_with_the_reason(ros_node):
-    proc = NodeProcess(CONTROLLER, ['-r', '__node:=fdtsmc_controller', *RIG])
+    proc = NodeProcess(CONTROLLER, ['-r', '__node:=fdtsmc_controller', *RIG_CONTROLLER])
     try:
         client = AsyncParameterClient(ros_node, 'fdtsmc_controller')
         assert spin_until(ros_node, client.services_are_ready, 20), proc.output()
@@ -155,7 +164,7 @@ def test_remapped_controller_is_one_node_and_live_tuning_reaches_the_loop(ros_no
     pub = ros_node.create_publisher(JointState, joint_states, sensor_qos())
     msg = JointState()
     msg.name = ['slider_to_cart', 'cart_to_pole']
-    args = [*remap, '--params-file', str(CONFIG / 'rig.yaml'), '-p', 'stale_periods:=25']
+    args = [*remap, *RIG_CONTROLLER]
     if name != 'fdtsmc_controller':  # the file's section is keyed by the launch name
         args = [
             *remap,
