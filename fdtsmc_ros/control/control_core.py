@@ -375,7 +375,7 @@ class ControlCore:
                     u_in = u_in - self._friction_shift(obs.x[3])
                 x = obs.update(p1, p3, u_in, dt, np.sin, np.cos)
                 if self._adapt_on:
-                    self._adapt_friction(obs.cart_rate_correction, x[3])
+                    self._adapt_friction(obs.cart_rate_correction, x[3], dt)
             else:
                 # Its gain is designed for the control period: a spacing of several periods
                 # (a loaded host, a bus hiccup) in one prediction and one correction is
@@ -390,7 +390,7 @@ class ControlCore:
                     x = obs.update(p1, p3, u_obs, dt / n)
                     correction += obs.cart_rate_correction
                 if self._adapt_on:
-                    self._adapt_friction(correction, x[3])
+                    self._adapt_friction(correction, x[3], dt)
             self.state = (p1, x[1], p3, x[3])
         if swinging:
             r1, r3 = self._swing_rates
@@ -425,7 +425,7 @@ class ControlCore:
         tanh = tanh_array if self.batch else tanh_scalar
         return (self._f_coul - self._f_coul0) * tanh(x4 / self._f_vel)
 
-    def _adapt_friction(self, correction: Any, x4: Any) -> None:
+    def _adapt_friction(self, correction: Any, x4: Any, dt: float) -> None:
         """One gradient step of the Coulomb estimate from the observer's cart-rate correction.
 
         Why it converges: a friction the model misses by dF (true minus estimate) makes the
@@ -434,7 +434,10 @@ class ControlCore:
         tanh(x4 / v_f) gives dF' = -rate |tanh| dF: it closes at ``friction_adapt`` (1/s)
         while the cart moves and holds at rest, where the correction carries no friction.
         It runs only while the law acts and force is applied (not while disarmed: a hand
-        moving the cart is not friction), bounded to [0, friction_adapt_max].
+        moving the cart is not friction), bounded to [0, friction_adapt_max], and no step is
+        larger than the rate closing the whole bound would take over the sample's spacing
+        (rate max dt): a correction kicked by an engage transient or a host stall that the
+        observer's sub-steps absorb cannot throw the estimate.
         """
         if self.batch:
             tanh = tanh_array
@@ -444,10 +447,13 @@ class ControlCore:
             if not self._engaged or self._hold_integral:
                 return
         step = self._adapt * self._m_eff * correction * tanh(x4 / self._f_vel)
+        cap = self._adapt * self._f_max * dt
         if self.batch:
+            step = np.clip(step, -cap, cap)
             c = np.clip(self._f_coul - step, 0.0, self._f_max)
             self._f_coul = np.where(gate & np.isfinite(c), c, self._f_coul)
             return
+        step = cap if step > cap else (-cap if step < -cap else step)
         c = self._f_coul - step
         if math.isfinite(c):
             self._f_coul = 0.0 if c < 0.0 else (self._f_max if c > self._f_max else c)

@@ -619,6 +619,8 @@ class ControllerNode(Node):
             'tick_faults': str(self.faults),
             **{f'ignored_{k}': str(v) for k, v in self.ignored.items()},
             'observer_restarts': str(self.observer_restarts),
+            # the Coulomb compensation in use: friction_coulomb, or its adapted estimate
+            'friction_coulomb_n': f'{self.core.friction_estimate:.4f}',
             'realtime': self.realtime_line,
             **_parameter_counts(getattr(self, 'parameter_server', None)),
             **{f'rejected_{k}': str(v) for k, v in self.core.rejected.items()},
