@@ -26,6 +26,7 @@ import pytest
 from rosproc import CONFIG, ROOT
 
 from fdtsmc_ros.can.buses import open_bus
+from fdtsmc_ros.emulator.emulator import process_command
 from fdtsmc_ros.runs.procs import raise_priority, start_pty_hub
 
 rclpy = pytest.importorskip('rclpy')
@@ -65,13 +66,7 @@ class Rig:
         self.bridge_params = bridge_params
         self.hub, self.paths = start_pty_hub(logdir, 3, env=env, cwd=ROOT)
         self.emu = subprocess.Popen(
-            [
-                sys.executable,
-                '-m',
-                'fdtsmc_ros.emulator.emulator',
-                '--interface',
-                'slcan-fast',
-                '--channel',
+            process_command(
                 self.paths[1],
                 '--watchdog-timeout',
                 str(drive_watchdog),
@@ -83,7 +78,8 @@ class Rig:
                 '--plant-events',
                 '0.01',
                 '--control',
-            ],
+                interface='slcan-fast',
+            ),
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             text=True,

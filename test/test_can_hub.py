@@ -13,6 +13,7 @@ from fdtsmc_ros.can import protocol as p
 from fdtsmc_ros.can.arming import ArmingConfig, ArmingSequence, ArmPhase
 from fdtsmc_ros.can.axis_monitor import AxisMonitor
 from fdtsmc_ros.can.buses import FastSlcanBus
+from fdtsmc_ros.emulator.emulator import process_command
 from fdtsmc_ros.emulator.pty_hub import PtyHub, bench, open_bus, valid_frame_line
 
 pytestmark = pytest.mark.ros
@@ -108,17 +109,7 @@ def test_two_processes_exchange_frames() -> None:
 def test_emulator_process_arms_and_moves_over_slcan() -> None:
     with PtyHub(2) as hub:
         emu = subprocess.Popen(
-            [
-                sys.executable,
-                '-m',
-                'fdtsmc_ros.emulator.emulator',
-                '--channel',
-                hub.paths[1],
-                '--watchdog-timeout',
-                '0.3',
-                '--duration',
-                '8',
-            ],
+            process_command(hub.paths[1], '--watchdog-timeout', '0.3', '--duration', '8'),
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,

@@ -20,7 +20,7 @@ import pytest
 
 from fdtsmc_ros.can import protocol as p
 from fdtsmc_ros.can import rig_check as rc
-from fdtsmc_ros.emulator.emulator import miswired
+from fdtsmc_ros.emulator.emulator import miswired, process_command
 from fdtsmc_ros.emulator.emulator_config import EmulatorConfig
 from fdtsmc_ros.emulator.emulator_runner import run_realtime
 from fdtsmc_ros.emulator.odrive_firmware import OdriveEmulator
@@ -127,7 +127,6 @@ def test_rig_check_across_processes_over_slcan(tmp_path, firmware, miswire, word
     """The emulator in its own process on a pty hub port, the check on another (slcan)."""
     import os
     import subprocess
-    import sys
 
     from rosproc import ROOT
 
@@ -136,13 +135,7 @@ def test_rig_check_across_processes_over_slcan(tmp_path, firmware, miswire, word
 
     env = dict(os.environ, PYTHONUNBUFFERED='1')
     hub, paths = start_pty_hub(tmp_path, 2, env=env, cwd=ROOT)
-    cmd = [
-        sys.executable,
-        '-m',
-        'fdtsmc_ros.emulator.emulator',
-        '--interface',
-        'slcan-fast',
-        '--channel',
+    cmd = process_command(
         paths[1],
         '--rig',
         'ideal',
@@ -152,7 +145,8 @@ def test_rig_check_across_processes_over_slcan(tmp_path, firmware, miswire, word
         '0.15',
         '--control',
         *(('--miswire', miswire) if miswire else ()),
-    ]
+        interface='slcan-fast',
+    )
     emu = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=ROOT)
     bus = None
     try:

@@ -24,22 +24,13 @@ from fdtsmc_ros.can.buses import open_bus
 
 def loop_bench(rate_hz: float, interface: str = 'slcan', duration_s: float = 3.0) -> dict:
     """Run the load; returns replies received/expected, latency stats and lateness."""
+    from fdtsmc_ros.emulator.emulator import process_command
     from fdtsmc_ros.runs.procs import start_pty_hub
 
     logs = Path(tempfile.mkdtemp(prefix='fdtsmc-loop-bench-'))
     hub, paths = start_pty_hub(logs, 2, preexec=None)
     emu = subprocess.Popen(
-        [
-            sys.executable,
-            '-m',
-            'fdtsmc_ros.emulator.emulator',
-            '--channel',
-            paths[1],
-            '--interface',
-            interface,
-            '--duration',
-            str(duration_s + 5),
-        ],
+        process_command(paths[1], '--duration', str(duration_s + 5), interface=interface),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,

@@ -106,6 +106,25 @@ DESCRIPTION = (
 )
 
 
+def process_command(channel: str, *flags: str, interface: str | None = None) -> list[str]:
+    """The command line that runs the emulator as a process of its own on ``channel``.
+
+    ``interface`` None keeps the parser's default (slcan); ``flags`` are further options of
+    ``build_parser``. The one spelling of how to start it, for the hil run, the loop bench
+    and the tests.
+    """
+    via = () if interface is None else ('--interface', interface)
+    return [
+        sys.executable,
+        '-m',
+        'fdtsmc_ros.emulator.emulator',
+        *via,
+        '--channel',
+        channel,
+        *flags,
+    ]
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog='python -m fdtsmc_ros.emulator.emulator', description=DESCRIPTION
