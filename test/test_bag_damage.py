@@ -7,15 +7,12 @@ from __future__ import annotations
 
 from pathlib import Path
 import shutil
-import subprocess
-import sys
-import textwrap
 
 from mcap.reader import make_reader
 from mcap_ros2.reader import read_ros2_messages
 import pytest
 from rosbags.highlevel import AnyReader
-from test_bag_writer import BEST_EFFORT, JS, joint_state
+from test_bag_writer import BEST_EFFORT, JS, joint_state, killed_writer
 
 from fdtsmc_ros.bag.reader import BagReader
 from fdtsmc_ros.bag.recover import recover
@@ -109,23 +106,7 @@ def test_a_killed_writer_loses_less_than_one_chunk_duration(tmp_path) -> None:
     """
     bag = tmp_path / 'crash'
     n = 2345
-    script = textwrap.dedent(f"""
-        import os, sys
-        sys.path.insert(0, {str(Path(__file__).parent)!r})
-        from test_bag_writer import joint_state, JS, BEST_EFFORT, T0
-        from fdtsmc_ros.bag.writer import BagWriter
-        bag = BagWriter({str(bag)!r})      # default chunks: 256 KiB or 0.1 s
-        bag.add_topic(JS, 'sensor_msgs/msg/JointState', BEST_EFFORT)
-        for i in range({n}):
-            bag.write(JS, joint_state(i), T0 + i * 1_000_000)
-        print(bag.pending_messages, flush=True)
-        os._exit(1)   # no close(): as if killed
-        """)
-    out = subprocess.run(
-        [sys.executable, '-c', script], capture_output=True, text=True, check=False, timeout=60
-    )
-    assert out.returncode == 1, out.stderr
-    pending = int(out.stdout.strip())
+    pending = killed_writer(bag, n)  # default chunks: 256 KiB or 0.1 s
     assert 0 < pending <= CHUNK_DURATION_NS // 1_000_000
     with BagReader(bag) as reader:
         assert reader.message_count == n - pending
@@ -163,22 +144,7 @@ def test_recovery_of_an_unfinished_file_whose_first_chunk_is_damaged(tmp_path) -
     messages cannot be given a topic.
     """
     bag = tmp_path / 'crash'
-    script = textwrap.dedent(f"""
-        import os, sys
-        sys.path.insert(0, {str(Path(__file__).parent)!r})
-        from test_bag_writer import joint_state, JS, BEST_EFFORT, T0
-        from fdtsmc_ros.bag.writer import BagWriter
-        bag = BagWriter({str(bag)!r}, chunk_size=8 * 1024)
-        bag.add_topic(JS, 'sensor_msgs/msg/JointState', BEST_EFFORT)
-        for i in range(600):
-            bag.write(JS, joint_state(i), T0 + i * 100_000)
-        bag.flush()
-        os._exit(1)
-        """)
-    out = subprocess.run(
-        [sys.executable, '-c', script], capture_output=True, text=True, check=False, timeout=60
-    )
-    assert out.returncode == 1, out.stderr
+    assert killed_writer(bag, 600, chunk_size=8 * 1024, step_ns=100_000, flush=True) == 0
     file = bag / 'crash_0.mcap'
     with BagReader(bag) as reader:
         first = reader.scans[0].chunks[0]

@@ -53,6 +53,36 @@ def joint_state(i: int) -> bytes:
     return serialize_message(msg)
 
 
+def killed_writer(
+    bag: Path, n: int, chunk_size: int | None = None, step_ns: int = 1_000_000, flush: bool = False
+) -> int:
+    """A child writes ``n`` joint states (``step_ns`` apart) to ``bag`` and dies unclosed.
+
+    ``os._exit(1)`` with no close(), as if killed; ``flush`` first forces the open chunk out.
+    ``chunk_size`` None: the writer's default chunks. Returns the messages it still held.
+    """
+    chunks = '' if chunk_size is None else f', chunk_size={chunk_size}'
+    script = textwrap.dedent(f"""
+        import os, sys
+        sys.path.insert(0, {str(Path(__file__).parent)!r})
+        from test_bag_writer import joint_state, JS, BEST_EFFORT, T0
+        from fdtsmc_ros.bag.writer import BagWriter
+        bag = BagWriter({str(bag)!r}{chunks})
+        bag.add_topic(JS, 'sensor_msgs/msg/JointState', BEST_EFFORT)
+        for i in range({n}):
+            bag.write(JS, joint_state(i), T0 + i * {step_ns})
+        if {flush}:
+            bag.flush()
+        print(bag.pending_messages, flush=True)
+        os._exit(1)
+        """)
+    out = subprocess.run(
+        [sys.executable, '-c', script], capture_output=True, text=True, check=False, timeout=60
+    )
+    assert out.returncode == 1, out.stderr
+    return int(out.stdout.strip())
+
+
 def effort(i: int) -> bytes:
     return serialize_message(Float64MultiArray(data=[0.1 * i]))
 
@@ -314,24 +344,7 @@ def test_truncated_file_recovers_every_complete_chunk(tmp_path: Path) -> None:
 
 def test_killed_writer_leaves_closed_chunks_readable(tmp_path: Path) -> None:
     bag = tmp_path / 'crash'
-    script = textwrap.dedent(f"""
-        import os, sys
-        sys.path.insert(0, {str(Path(__file__).parent)!r})
-        from test_bag_writer import joint_state, JS, BEST_EFFORT, T0
-        from fdtsmc_ros.bag.writer import BagWriter
-        bag = BagWriter({str(bag)!r}, chunk_size=16 * 1024)
-        bag.add_topic(JS, 'sensor_msgs/msg/JointState', BEST_EFFORT)
-        for i in range(2500):
-            bag.write(JS, joint_state(i), T0 + i * 1_000_000)
-        pending = bag.pending_messages
-        print(2500 - pending, flush=True)
-        os._exit(1)   # no close(): as if killed
-        """)
-    out = subprocess.run(
-        [sys.executable, '-c', script], capture_output=True, text=True, check=False, timeout=60
-    )
-    assert out.returncode == 1, out.stderr
-    closed = int(out.stdout.strip())
+    closed = 2500 - killed_writer(bag, 2500, chunk_size=16 * 1024)
     assert 0 < closed < 2500
     report = recover(bag)
     assert report.messages_kept == closed
