@@ -26,6 +26,7 @@ from fdtsmc_ros.model.names import (
     STATUS_TOPIC,
     absolute,
 )
+from fdtsmc_ros.runs.entry import standalone
 
 LAYOUT_FILE = Path(__file__).resolve().parents[1] / 'config' / 'foxglove_layout.json'
 
@@ -152,11 +153,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog='python -m fdtsmc_ros.bag.foxglove', description=__doc__.splitlines()[0]
-    )
-    add_arguments(parser)
-    return run(parser.parse_args(argv))
+    return standalone('fdtsmc_ros.bag.foxglove', __doc__, add_arguments, run, argv)
 
 
 if __name__ == '__main__':

@@ -19,6 +19,7 @@ import tempfile
 import time
 
 from fdtsmc_ros.params.resources import config_file
+from fdtsmc_ros.runs.entry import standalone
 from fdtsmc_ros.runs.procs import Child, start_node
 
 SAMPLES = {
@@ -103,11 +104,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog='python -m fdtsmc_ros.bag.samples', description=__doc__.splitlines()[0]
-    )
-    add_arguments(parser)
-    return run(parser.parse_args(argv))
+    return standalone('fdtsmc_ros.bag.samples', __doc__, add_arguments, run, argv)
 
 
 if __name__ == '__main__':

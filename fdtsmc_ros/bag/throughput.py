@@ -22,6 +22,7 @@ from mcap.writer import CompressionType, Writer
 
 from fdtsmc_ros.bag.reader import BagReader
 from fdtsmc_ros.bag.writer import BagWriter
+from fdtsmc_ros.runs.entry import standalone
 
 TOPIC = '/joint_states'
 TYPE = 'sensor_msgs/msg/JointState'
@@ -158,11 +159,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog='python -m fdtsmc_ros.bag.throughput', description=__doc__.splitlines()[0]
-    )
-    add_arguments(parser)
-    return run(parser.parse_args(argv))
+    return standalone('fdtsmc_ros.bag.throughput', __doc__, add_arguments, run, argv)
 
 
 if __name__ == '__main__':

@@ -20,6 +20,7 @@ import time
 
 from fdtsmc_ros.can import protocol as p
 from fdtsmc_ros.can.buses import open_bus
+from fdtsmc_ros.runs.entry import standalone
 
 
 def loop_bench(rate_hz: float, interface: str = 'slcan', duration_s: float = 3.0) -> dict:
@@ -90,11 +91,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(
-        prog='python -m fdtsmc_ros.bench.loop_bench', description=__doc__.splitlines()[0]
-    )
-    add_arguments(ap)
-    return run(ap.parse_args(argv))
+    return standalone('fdtsmc_ros.bench.loop_bench', __doc__, add_arguments, run, argv)
 
 
 if __name__ == '__main__':

@@ -38,6 +38,7 @@ import can
 import numpy as np
 
 from fdtsmc_ros.can.protocol import AxisState, Cmd, split_id
+from fdtsmc_ros.runs.entry import standalone
 
 FLOOR_US = 150.0
 
@@ -164,11 +165,7 @@ def run(a: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(
-        prog='python -m fdtsmc_ros.bench.rig_latency', description=__doc__.splitlines()[0]
-    )
-    add_arguments(ap)
-    return run(ap.parse_args(argv))
+    return standalone('fdtsmc_ros.bench.rig_latency', __doc__, add_arguments, run, argv)
 
 
 if __name__ == '__main__':

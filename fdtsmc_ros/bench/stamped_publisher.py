@@ -10,6 +10,7 @@ import rclpy
 from sensor_msgs.msg import JointState
 
 from fdtsmc_ros.nodes.common import sensor_qos
+from fdtsmc_ros.runs.entry import standalone
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -18,11 +19,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog='python -m fdtsmc_ros.bench.stamped_publisher', description=__doc__.splitlines()[0]
-    )
-    add_arguments(parser)
-    return run(parser.parse_args(argv))
+    return standalone('fdtsmc_ros.bench.stamped_publisher', __doc__, add_arguments, run, argv)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -37,6 +37,7 @@ from fdtsmc_ros.model.encoder import wrap_angle
 from fdtsmc_ros.model.family import RigCase, load_family, realistic_rig
 from fdtsmc_ros.model.integrate import rk4_scalar
 from fdtsmc_ros.params.rules import ParameterError
+from fdtsmc_ros.runs.entry import standalone
 from fdtsmc_ros.sim.applied import AppliedForce
 
 DURATION = 60.0
@@ -549,11 +550,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(
-        prog='python -m fdtsmc_ros.studies.swing_up_study', description=__doc__.splitlines()[0]
-    )
-    add_arguments(ap)
-    return run(ap.parse_args(argv))
+    return standalone('fdtsmc_ros.studies.swing_up_study', __doc__, add_arguments, run, argv)
 
 
 if __name__ == '__main__':
