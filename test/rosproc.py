@@ -27,6 +27,13 @@ def NodeProcess(  # noqa: N802 - reads as a class
     return start_node(executable, ros_args, log_dir, preexec=preexec)
 
 
+def refusal(executable: str, ros_args: list[str]) -> str:
+    """The output of a node that refuses ``ros_args`` at start: it must exit 2 within 20 s."""
+    p = NodeProcess(executable, ros_args)
+    assert p.proc.wait(20) == 2, p.output()
+    return p.output()
+
+
 @contextmanager
 def nodes(*specs: tuple[str, list[str]], preexec: Callable[[], None] | None = None):
     """Run several nodes; stop them all (SIGINT) on exit, in reverse order.

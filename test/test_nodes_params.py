@@ -15,6 +15,7 @@ from rosproc import (
     ask,
     collect_status,
     nodes,
+    refusal,
     spin_for,
     spin_until,
 )
@@ -138,19 +139,16 @@ def test_gain_change_mid_run_changes_the_loop(ros_node):
 def test_bad_params_file_is_a_clear_error_at_start(tmp_path):
     bad = tmp_path / 'bad.yaml'
     bad.write_text('fdtsmc_controller:\n  ros__parameters:\n    lambda1: -2.0\n')
-    p = NodeProcess(CONTROLLER, ['--params-file', str(bad)])
-    assert p.proc.wait(20) == 2
-    assert 'bad parameter: lambda1 must be > 0 (got -2.0)' in p.output()
+    out = refusal(CONTROLLER, ['--params-file', str(bad)])
+    assert 'bad parameter: lambda1 must be > 0 (got -2.0)' in out
     malformed = tmp_path / 'malformed.yaml'
     malformed.write_text('fdtsmc_controller:\n  ros__parameters:\n    lambda1: [1.0\n')
-    p = NodeProcess(CONTROLLER, ['--params-file', str(malformed)])
-    assert p.proc.wait(20) == 2
-    assert 'error: could not start ROS 2' in p.output()
+    out = refusal(CONTROLLER, ['--params-file', str(malformed)])
+    assert 'error: could not start ROS 2' in out
     wrong = tmp_path / 'wrong.yaml'
     wrong.write_text('fdtsmc_controller:\n  ros__parameters:\n    disengage_angle: 0.1\n')
-    p = NodeProcess(CONTROLLER, ['--params-file', str(wrong)])
-    assert p.proc.wait(20) == 2
-    assert 'disengage_angle must be >= engage_angle' in p.output()
+    out = refusal(CONTROLLER, ['--params-file', str(wrong)])
+    assert 'disengage_angle must be >= engage_angle' in out
 
 
 @pytest.mark.parametrize('name', ['cartpole_sim.yaml', 'tora_sim.yaml', 'rig.yaml'])

@@ -22,6 +22,7 @@ from rosproc import (
     SIM,
     NodeProcess,
     ask,
+    refusal,
     spin_for,
     spin_until,
 )
@@ -139,9 +140,8 @@ def test_controller_refuses_sim_time_with_the_reason(ros_node):
         assert res.results[0].successful
     finally:
         proc.stop()
-    start = NodeProcess(CONTROLLER, ['-p', 'use_sim_time:=true'])
-    assert start.proc.wait(20) == 2
-    assert 'use_sim_time true is refused' in start.output()
+    out = refusal(CONTROLLER, ['-p', 'use_sim_time:=true'])
+    assert 'use_sim_time true is refused' in out
 
 
 @pytest.mark.parametrize(
@@ -247,30 +247,26 @@ CASES = {
 @pytest.mark.parametrize('kind', sorted(CASES))
 def test_unknown_type_and_range_errors_exit_2_with_one_line(kind):
     exe, base, good, typo, wrong_type, out_of_range, rule = CASES[kind]
-    p = NodeProcess(exe, [*base, '-p', f'{typo}:=1.0'])
-    assert p.proc.wait(20) == 2, p.output()
-    err = [ln for ln in p.output().splitlines() if ln.startswith('error:')]
-    assert len(err) == 1 and f"unknown parameter '{typo}'" in err[0], p.output()
+    out = refusal(exe, [*base, '-p', f'{typo}:=1.0'])
+    err = [ln for ln in out.splitlines() if ln.startswith('error:')]
+    assert len(err) == 1 and f"unknown parameter '{typo}'" in err[0], out
     close = 'lambda1' if typo == 'lamda1' else good
     assert f"did you mean '{close}'?" in err[0], err
     if kind == 'bridge':  # refused before the node is built: the bus was never opened
-        assert 'Hz, nodes motor' not in p.output() and 'IDLE sent' not in p.output()
-    p = NodeProcess(exe, [*base, '-p', f'{good}:={wrong_type}'])
-    assert p.proc.wait(20) == 2, p.output()
-    assert f'bad parameter: {good} must be ' in p.output(), p.output()
-    assert 'Trying to set' not in p.output() and 'Traceback' not in p.output()
+        assert 'Hz, nodes motor' not in out and 'IDLE sent' not in out
+    out = refusal(exe, [*base, '-p', f'{good}:={wrong_type}'])
+    assert f'bad parameter: {good} must be ' in out, out
+    assert 'Trying to set' not in out and 'Traceback' not in out
     if out_of_range is not None:
-        p = NodeProcess(exe, [*base, '-p', f'{good}:={out_of_range}'])
-        assert p.proc.wait(20) == 2, p.output()
-        assert f'bad parameter: {good} must be {rule}' in p.output(), p.output()
+        out = refusal(exe, [*base, '-p', f'{good}:={out_of_range}'])
+        assert f'bad parameter: {good} must be {rule}' in out, out
 
 
 def test_unknown_name_in_a_params_file_is_refused(tmp_path):
     f = tmp_path / 'p.yaml'
     f.write_text('fdtsmc_controller:\n  ros__parameters:\n    lamda1: 4.0\n')
-    p = NodeProcess(CONTROLLER, ['--params-file', str(f)])
-    assert p.proc.wait(20) == 2
-    assert "unknown parameter 'lamda1' (did you mean 'lambda1'?)" in p.output()
+    out = refusal(CONTROLLER, ['--params-file', str(f)])
+    assert "unknown parameter 'lamda1' (did you mean 'lambda1'?)" in out
 
 
 def test_wildcard_sections_are_shared_named_sections_are_the_nodes_own(ros_node, tmp_path):
@@ -295,17 +291,15 @@ def test_wildcard_sections_are_shared_named_sections_are_the_nodes_own(ros_node,
         '/**:\n  ros__parameters:\n    physics_rate_hz: 2000.0\n'
         '/fdtsmc_controller:\n  ros__parameters:\n    lamda1: 2.5\n'
     )
-    p = NodeProcess(CONTROLLER, ['--params-file', str(f)])
-    assert p.proc.wait(20) == 2, p.output()
-    assert "unknown parameter 'lamda1' (did you mean 'lambda1'?)" in p.output()
+    out = refusal(CONTROLLER, ['--params-file', str(f)])
+    assert "unknown parameter 'lamda1' (did you mean 'lambda1'?)" in out
     # Under a namespace and a remapped name, '/**/ctl' names the node: its own section.
     f.write_text(
         '/**/ctl:\n  ros__parameters:\n    lamda1: 2.5\n'
         '/other/fdtsmc_controller:\n  ros__parameters:\n    typo: 1.0\n'
     )
-    p = NodeProcess(CONTROLLER, ['--params-file', str(f), '-r', '__ns:=/rig', '-r', '__node:=ctl'])
-    assert p.proc.wait(20) == 2, p.output()
-    assert "ctl: unknown parameter 'lamda1'" in p.output()  # not 'typo': not for it
+    out = refusal(CONTROLLER, ['--params-file', str(f), '-r', '__ns:=/rig', '-r', '__node:=ctl'])
+    assert "ctl: unknown parameter 'lamda1'" in out  # not 'typo': not for it
 
 
 def test_whole_number_for_a_double_is_taken(ros_node):
