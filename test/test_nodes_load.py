@@ -19,14 +19,13 @@ import numpy as np
 import pytest
 from rosproc import CONTROLLER, SIM, collect_status, nodes, spin_for, spin_until
 
-from fdtsmc_ros.model.joints import STATUS_FIELDS
+from fdtsmc_ros.model.joints import STATUS_INDEX as F
 from fdtsmc_ros.nodes.common import reliable_qos
 from fdtsmc_ros.runs.demo_cases import rig_case
 from fdtsmc_ros.runs.procs import raise_priority, start
 
 pytestmark = pytest.mark.ros
 
-F = {name: i for i, name in enumerate(STATUS_FIELDS)}
 PHASE_S = 8.0
 RATE_HZ = 200.0
 

@@ -10,12 +10,11 @@ from rosproc import CONFIG, CONTROLLER, SIM, collect, collect_status, nodes, spi
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from fdtsmc_ros.model.joints import STATUS_FIELDS
+from fdtsmc_ros.model.joints import STATUS_INDEX as F
 
 pytestmark = pytest.mark.ros
 
 PARAMS = ['--params-file', str(CONFIG / 'cartpole_sim.yaml')]
-F = {name: i for i, name in enumerate(STATUS_FIELDS)}
 
 
 def _position(m: JointState) -> list[float]:

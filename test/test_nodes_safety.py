@@ -9,12 +9,11 @@ from rosproc import CONTROLLER, RIG_CONTROLLER, collect_status, nodes, spin_for,
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from fdtsmc_ros.model.joints import STATUS_FIELDS
+from fdtsmc_ros.model.joints import STATUS_INDEX as F
 from fdtsmc_ros.nodes.common import reliable_qos, sensor_qos
 
 pytestmark = pytest.mark.ros
 
-F = {name: i for i, name in enumerate(STATUS_FIELDS)}
 # engage 0.1 rad, disengage 0.5, track 0.35 m, 200 Hz; stale after 25 periods (125 ms),
 # so that a busy test machine's publishing gaps are not mistaken for a dead sensor.
 

@@ -24,12 +24,11 @@ from rosproc import (
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from fdtsmc_ros.model.joints import STATUS_FIELDS
+from fdtsmc_ros.model.joints import STATUS_INDEX as F
 from fdtsmc_ros.nodes.common import reliable_qos, sensor_qos
 
 pytestmark = pytest.mark.ros
 
-F = {name: i for i, name in enumerate(STATUS_FIELDS)}
 ARGS = [*RIG_CONTROLLER, '-p', 'rt_priority:=0', '-p', 'timer:=sample']
 
 

@@ -22,11 +22,10 @@ from std_srvs.srv import Trigger
 from fdtsmc_ros.cli.demo import swing_up_case
 from fdtsmc_ros.control.swing_up_params import SWING_UP_NAMES
 from fdtsmc_ros.model.joints import STATUS_FIELDS
+from fdtsmc_ros.model.joints import STATUS_INDEX as F
 from fdtsmc_ros.nodes.common import reliable_qos
 
 pytestmark = pytest.mark.ros
-
-F = {name: i for i, name in enumerate(STATUS_FIELDS)}
 
 
 def trigger(node, client) -> Trigger.Response:

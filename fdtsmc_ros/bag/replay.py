@@ -29,7 +29,12 @@ from fdtsmc_ros.bag.errors import BagError, MissingTopicError, UnsupportedEncodi
 from fdtsmc_ros.bag.reader import BagReader, Problem
 from fdtsmc_ros.control.config import DEFAULTS, PARAM_NAMES, ControllerConfig, controller_config
 from fdtsmc_ros.control.control_core import ControlCore
-from fdtsmc_ros.model.joints import STATE_JOINTS, STATUS_FIELDS, STATUS_FIELDS_BEFORE_SWING_UP
+from fdtsmc_ros.model.joints import (
+    STATE_JOINTS,
+    STATUS_FIELDS,
+    STATUS_FIELDS_BEFORE_SWING_UP,
+)
+from fdtsmc_ros.model.joints import STATUS_INDEX as F
 from fdtsmc_ros.params.rules import ParameterError
 
 JOINT_STATES = '/joint_states'
@@ -37,7 +42,6 @@ STATUS = '/fdtsmc_controller/status'
 EFFORT = '/effort_controller/commands'
 JOINT_STATE_TYPE = 'sensor_msgs/msg/JointState'
 ARRAY_TYPE = 'std_msgs/msg/Float64MultiArray'
-F = {name: i for i, name in enumerate(STATUS_FIELDS)}
 ROW_SIZES = (len(STATUS_FIELDS), len(STATUS_FIELDS_BEFORE_SWING_UP))
 DISARMED_CODE = 0.0  # core.swing_up_modes.MODE_CODE['disarmed']
 

@@ -23,12 +23,12 @@ from fdtsmc_ros.control.laws import NUMPY_OPS, make_core, make_law
 from fdtsmc_ros.control.presets import CARTPOLE_X0, recommended
 from fdtsmc_ros.model.disturbance import Disturbance
 from fdtsmc_ros.model.joints import STATUS_FIELDS
+from fdtsmc_ros.model.joints import STATUS_INDEX as F
 from fdtsmc_ros.model.plants import CartPole
 from fdtsmc_ros.params.resources import config_file
 from fdtsmc_ros.runs.procs import start_node
 from fdtsmc_ros.sim.simulate import rig_sensing, simulate
 
-F = {name: i for i, name in enumerate(STATUS_FIELDS)}
 STATE = (0.05, -0.2, 0.1, 0.05)
 GOALS = {
     'controller_step_us.FDTSMC12': ('<=', 5.0),

@@ -30,7 +30,7 @@ import time
 import numpy as np
 
 from fdtsmc_ros.control.swing_up_modes import BALANCE, CATCH, MODE_CODE, MODES, SWING_UP
-from fdtsmc_ros.model.joints import STATUS_FIELDS
+from fdtsmc_ros.model.joints import STATUS_INDEX as F
 from fdtsmc_ros.model.names import CONTROLLER_NODE, service
 from fdtsmc_ros.nodes.realtime import normal_scheduling_here
 from fdtsmc_ros.runs.demo_cases import (
@@ -46,7 +46,6 @@ from fdtsmc_ros.runs.demo_cases import (
 from fdtsmc_ros.runs.procs import raise_priority, start_node
 from fdtsmc_ros.sim.metrics import RIG_GOAL, settle_time
 
-F = {name: i for i, name in enumerate(STATUS_FIELDS)}
 #: The swing-up goal (docs/guides/swing_up.md): caught within this of the first push, s ...
 SWING_UP_CATCH_BY_S = 10.0
 #: ... and the cart never beyond this, m.

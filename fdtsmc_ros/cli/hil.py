@@ -410,9 +410,8 @@ class Hil:
         if not a.swing_up:
             self.client.spin(max(0.0, t_end - time.monotonic()))
             return
-        from fdtsmc_ros.model.joints import STATUS_FIELDS
+        from fdtsmc_ros.model.joints import STATUS_INDEX as f
 
-        f = {n: i for i, n in enumerate(STATUS_FIELDS)}
         while (left := t_end - time.monotonic()) > 0.0:
             self.client.spin(min(0.5, left))
             s = self.client.last_status

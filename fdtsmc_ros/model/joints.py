@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from types import MappingProxyType
+
 CART_JOINT = 'slider_to_cart'  # prismatic, m
 POLE_JOINT = 'cart_to_pole'  # revolute, rad
 ROTOR_JOINT = 'cart_to_rotor'  # TORA's rotor, rad
@@ -47,3 +50,7 @@ STATUS_FIELDS = (
 # Rows recorded before ``mode`` and ``energy`` existed (bags/cartpole_sim, bags/hil_rig) hold
 # only these; readers take them as the leading part of a row.
 STATUS_FIELDS_BEFORE_SWING_UP = STATUS_FIELDS[:14]
+# A field's column in the status row (read-only): ``row[STATUS_INDEX['u']]``.
+STATUS_INDEX: Mapping[str, int] = MappingProxyType(
+    {name: i for i, name in enumerate(STATUS_FIELDS)}
+)
