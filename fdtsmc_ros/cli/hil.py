@@ -45,7 +45,7 @@ import threading
 import time
 from typing import Any
 
-from fdtsmc_ros.emulator.emulator import RIG_FLAGS
+from fdtsmc_ros.emulator.emulator import RIG_FLAGS, process_command
 from fdtsmc_ros.emulator.emulator_config import CASES
 from fdtsmc_ros.runs import hil_analysis as analysis
 from fdtsmc_ros.runs.procs import Child, raise_priority, start, start_node, start_pty_hub
@@ -202,9 +202,6 @@ class Hil:
 
     # ------------------------------------------------------------ processes
 
-    def _python(self, *module_args: str) -> list[str]:
-        return [sys.executable, *module_args]
-
     def emulator_command(self, channel: str) -> list[str]:
         a = self.args
         angle = (
@@ -212,12 +209,7 @@ class Hil:
             if a.initial_angle is not None
             else start_angle(a.rig, getattr(a, 'swing_up', False))
         )
-        cmd = self._python(
-            '-m',
-            'fdtsmc_ros.emulator.emulator',
-            '--interface',
-            a.interface,
-            '--channel',
+        cmd = process_command(
             channel,
             '--watchdog-timeout',
             str(a.drive_watchdog),
@@ -232,6 +224,7 @@ class Hil:
             '--plant-events',
             '0.01',
             '--control',
+            interface=a.interface,
         )
         for name, value in a.rig_param:
             cmd += [RIG_PARAMS[name], repr(value)]

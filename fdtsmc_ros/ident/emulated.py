@@ -21,7 +21,7 @@ from pathlib import Path
 import sys
 import time
 
-from fdtsmc_ros.emulator.emulator import RIG_FLAGS
+from fdtsmc_ros.emulator.emulator import RIG_FLAGS, process_command
 from fdtsmc_ros.emulator.emulator_config import EmulatorConfig, for_case
 from fdtsmc_ros.model.family import RigCase
 
@@ -65,26 +65,20 @@ class EmulatedDrive:
     ) -> None:
         from fdtsmc_ros.runs.procs import raise_priority, start, start_pty_hub
 
-        py = sys.executable
         self.hub, self.paths = start_pty_hub(workdir, 2, env=env)
         self.emu = None
         try:
             self.emu = start(
                 'emulator',
-                [
-                    py,
-                    '-m',
-                    'fdtsmc_ros.emulator.emulator',
-                    '--interface',
-                    'slcan-fast',
-                    '--channel',
+                process_command(
                     self.paths[1],
                     '--rig',
                     'realistic',
                     '--hold-until-armed',
                     *flags,
-                ]
-                + (['--control'] if control else []),
+                    *(['--control'] if control else []),
+                    interface='slcan-fast',
+                ),
                 workdir,
                 env=env,
                 stdin=control,
