@@ -35,6 +35,15 @@ def test_help_names_the_module_and_the_docstrings_first_line(capsys) -> None:
     assert 'Do a thing.' in out and 'More.' not in out
 
 
+def test_prog_names_the_command_in_usage_and_errors(capsys) -> None:
+    with pytest.raises(SystemExit) as done:
+        standalone('pkg.tool', 'Do.', _add, lambda a: 0, ['--n', 'x'], prog='fdtsmc tool')
+    assert done.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith('usage: fdtsmc tool [-h] [--n N]')
+    assert 'fdtsmc tool: error: argument --n' in err
+
+
 def test_a_bad_option_is_a_usage_error(capsys) -> None:
     with pytest.raises(SystemExit) as done:
         standalone('pkg.tool', None, _add, lambda a: 0, ['--n', 'x'])

@@ -30,6 +30,7 @@ from fdtsmc_ros.ident.excitation import (
 )
 from fdtsmc_ros.ident.report import HANGING, default_sim_params, read_params_file
 from fdtsmc_ros.model.names import DIAGNOSTICS_TOPIC, EFFORT_TOPIC, JOINT_STATES_TOPIC, absolute
+from fdtsmc_ros.runs.entry import standalone
 from fdtsmc_ros.runs.procs import raise_priority, start_node
 
 SIM_TRACK_LIMIT = 0.35  # m: the family's track when the sim params give none
@@ -338,9 +339,9 @@ def summary(node, bag: Path, ended: str) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog='fdtsmc excite', description=__doc__.splitlines()[0])
-    add_arguments(parser)
-    return run(parser.parse_args(argv))
+    return standalone(
+        'fdtsmc_ros.cli.excite', __doc__, add_arguments, run, argv, prog='fdtsmc excite'
+    )
 
 
 if __name__ == '__main__':

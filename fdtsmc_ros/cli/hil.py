@@ -48,6 +48,7 @@ from typing import Any
 from fdtsmc_ros.emulator.emulator import RIG_FLAGS, process_command
 from fdtsmc_ros.emulator.emulator_config import CASES
 from fdtsmc_ros.runs import hil_analysis as analysis
+from fdtsmc_ros.runs.entry import standalone
 from fdtsmc_ros.runs.procs import Child, raise_priority, start, start_node, start_pty_hub
 
 FAULTS = ('controller-crash', 'encoder-stall', 'drive-error', 'bus-off')
@@ -488,9 +489,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog='fdtsmc hil', description=__doc__.splitlines()[0])
-    add_arguments(parser)
-    return run(parser.parse_args(argv))
+    return standalone('fdtsmc_ros.cli.hil', __doc__, add_arguments, run, argv, prog='fdtsmc hil')
 
 
 if __name__ == '__main__':

@@ -21,6 +21,8 @@ from pathlib import Path
 import sys
 import time
 
+from fdtsmc_ros.runs.entry import standalone
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('bag', help='bag directory (rosbag2 MCAP) or .mcap file')
@@ -173,9 +175,9 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog='fdtsmc identify', description=__doc__.splitlines()[0])
-    add_arguments(parser)
-    return run(parser.parse_args(argv))
+    return standalone(
+        'fdtsmc_ros.cli.identify', __doc__, add_arguments, run, argv, prog='fdtsmc identify'
+    )
 
 
 if __name__ == '__main__':

@@ -39,6 +39,7 @@ from fdtsmc_ros.ident.fit import identify
 from fdtsmc_ros.ident.rehearse import rehearse
 from fdtsmc_ros.model.family import FAMILY_FILE, RigCase, load_family
 from fdtsmc_ros.params.resources import config_file
+from fdtsmc_ros.runs.entry import standalone
 
 
 def exact_family(case: RigCase) -> dict:
@@ -105,10 +106,7 @@ def tune(
     return float(json.loads((out / 'result.json').read_text())['cost'])
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(
-        prog='python -m fdtsmc_ros.ident.retune', description=__doc__.splitlines()[0]
-    )
+def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         '--draws',
         type=int,
@@ -136,7 +134,10 @@ def main(argv: list[str] | None = None) -> int:
         help='also tune on the truth with another search seed (search noise)',
     )
     p.add_argument('--workdir', default=None, help='keep everything here (default: a temp dir)')
-    a = p.parse_args(argv)
+
+
+def run(a: argparse.Namespace) -> int:
+    """Identify, tune from the estimate and from the truth, score both; print the ratios."""
     work = Path(a.workdir or tempfile.mkdtemp(prefix='fdtsmc_retune_'))
     base = report.read_params_file(a.params, 'params file')
     n = max(a.draws) + 1
@@ -231,6 +232,10 @@ def main(argv: list[str] | None = None) -> int:
         'cost on the true plant, lower is better)'
     )
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return standalone('fdtsmc_ros.ident.retune', __doc__, add_arguments, run, argv)
 
 
 if __name__ == '__main__':

@@ -833,13 +833,22 @@ def write_results(path: Path, command: str, args, lines: list[str], title: str) 
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(
-        prog='fdtsmc identify-validate', description=__doc__.splitlines()[0]
+    from fdtsmc_ros.runs.entry import standalone
+
+    given = list(sys.argv[1:] if argv is None else argv)
+
+    def run_as_given(args: argparse.Namespace) -> int:
+        args.argv = given  # the results header's command: what was typed, not sys.argv
+        return run(args)
+
+    return standalone(
+        'fdtsmc_ros.ident.validate',
+        __doc__,
+        add_arguments,
+        run_as_given,
+        given,
+        prog='fdtsmc identify-validate',
     )
-    add_arguments(p)
-    args = p.parse_args(argv)
-    args.argv = list(sys.argv[1:] if argv is None else argv)
-    return run(args)
 
 
 if __name__ == '__main__':

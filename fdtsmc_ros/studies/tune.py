@@ -31,6 +31,7 @@ from fdtsmc_ros.control.laws import make_law
 from fdtsmc_ros.control.presets import CARTPOLE_X0, TORA_X0, recommended
 from fdtsmc_ros.model.disturbance import Disturbance
 from fdtsmc_ros.model.plants import PAPER_DISTURBANCE_BOUND, CartPole, Tora
+from fdtsmc_ros.runs.entry import standalone
 from fdtsmc_ros.sim.metrics import metrics
 from fdtsmc_ros.sim.simulate import simulate
 from fdtsmc_ros.studies.batch import rollout
@@ -358,9 +359,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    add_arguments(ap)
-    return run(ap.parse_args(argv))
+    return standalone('fdtsmc_ros.studies.tune', __doc__, add_arguments, run, argv)
 
 
 if __name__ == '__main__':

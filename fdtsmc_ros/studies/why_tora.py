@@ -24,6 +24,7 @@ import numpy as np
 from fdtsmc_ros.control.laws import make_law
 from fdtsmc_ros.control.presets import TORA_X0, TUNED, as_printed
 from fdtsmc_ros.model.plants import Tora
+from fdtsmc_ros.runs.entry import standalone
 from fdtsmc_ros.sim.metrics import metrics
 from fdtsmc_ros.sim.simulate import simulate
 
@@ -106,11 +107,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog='python -m fdtsmc_ros.studies.why_tora', description=__doc__.splitlines()[0]
-    )
-    add_arguments(parser)
-    return run(parser.parse_args(argv))
+    return standalone('fdtsmc_ros.studies.why_tora', __doc__, add_arguments, run, argv)
 
 
 if __name__ == '__main__':
