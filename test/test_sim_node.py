@@ -12,7 +12,7 @@ import sys
 import time
 
 import pytest
-from rosproc import SIM, NodeProcess, spin_for, spin_until
+from rosproc import SIM, NodeProcess, collect, spin_for, spin_until
 
 from fdtsmc_ros.model.actuator import Actuator
 from fdtsmc_ros.model.integrate import rk4_scalar
@@ -280,6 +280,48 @@ def test_cart_friction_holds_the_cart_against_a_small_force(ros_node) -> None:
         assert 'actuator delay 3 ms, lag 1 ms' in proc.output()
     assert travelled[0.0] > 0.1  # 0.4 N / 0.49 kg for 0.5 s, then coasting
     assert travelled[1.0] < 0.002  # creeps at v_c atanh(0.4), < 1 mm
+
+
+def _stamped_effort(m) -> tuple[float, float]:
+    """(stamp s, the cart's effort) of a JointState (cart first: the cart-pole's order)."""
+    return (m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.effort[0])
+
+
+def test_samples_report_the_command_as_the_bridge_does_not_the_delayed_force(ros_node) -> None:
+    """A step through a 0.2 s transport delay: /joint_states reports it at once, clamped.
+
+    The bridge reports the last torque sent (0 before the first, clamped to its limits);
+    the node stands in for rig and bridge, so its samples carry the command and only the
+    plant (~/ground_truth) sees the actuator's delayed force.
+    """
+    from sensor_msgs.msg import JointState
+
+    sensed = collect(ros_node, JointState, '/joint_states', take=_stamped_effort)
+    truth = collect(ros_node, JointState, '/cartpole_sim/ground_truth', take=_stamped_effort)
+    probe = Probe(ros_node)
+    args = ['-p', 'x0:=[3.141592653589793, 0.0, 0.0, 0.0]', '-p', 'disturbance_bound:=0.0']
+    args += ['-p', 'actuation_delay:=0.2', '-p', 'force_limit:=1.0']  # hold_until_command
+    proc = NodeProcess(SIM, args)
+    try:
+        assert spin_until(ros_node, lambda: len(sensed) > 50, 60), proc.output()
+        assert spin_until(ros_node, lambda: probe.pubs[0].get_subscription_count() > 0, 60)
+        assert 'released from x0' not in proc.output()
+        held = len(sensed)
+        probe.stream(0.6, [0.5])
+        probe.stream(0.3, [2.0])  # past force_limit: clamped to 1 N
+        t_last = time.time()
+        spin_for(ros_node, 0.5)  # none for command_timeout (50 ms): zero force
+    finally:
+        proc.stop()
+    assert all(u == 0.0 for _, u in sensed[:held])  # held at x0, no command yet: 0
+    assert {u for _, u in sensed} <= {0.0, 0.5, 1.0}, sorted({u for _, u in sensed})
+    t_rep, u_rep = next((t, u) for t, u in sensed if u != 0.0)
+    assert u_rep == 0.5  # the command itself, from the first sample after it
+    assert any(u == 1.0 for _, u in sensed)  # 2 N reported as the 1 N applied
+    t_act = next(t for t, u in truth if abs(u) > 0.25)  # the actuator's output
+    assert t_act - t_rep >= 0.19, (t_rep, t_act)  # the delay is the plant's, not the report's
+    late = [u for t, u in sensed if t > t_last + 0.2]
+    assert late and all(u == 0.0 for u in late), late
 
 
 @pytest.mark.parametrize(

@@ -68,6 +68,8 @@ class RigPhysics:
     track's stops apply to the cart-pole only (``half_length`` inf: no track). A step whose
     result is not finite (a runaway the actuator limit did not prevent) is not taken: the
     last finite pose is kept at rest, and ``diverged`` counts it for the caller to report.
+    ``applied`` is the force acting on the cart over the last step (the actuator's output
+    after delay and lag): the plant's truth, not what a bridge reports (``sim.applied``).
     """
 
     def __init__(

@@ -10,6 +10,11 @@ whole encoder counts (core.encoder), stamped with the sample time. The latest ef
 ``command_timeout``: zero force. A command of the wrong length or not finite is ignored,
 one past ``force_limit`` is clamped, and several publishers at once are reported
 (``sim_input``), each with a warning. ``~/reset`` (std_srvs/Trigger) restarts from x0.
+
+The node stands in for rig and CAN bridge together, so a sample's effort is what the bridge
+reports (``sim.applied``): the force being commanded, clamped, 0 before the first command,
+after ``command_timeout`` and while x0 is held; not the actuator's delayed and lagged
+output, which acts on the plant and is what ``~/ground_truth`` and the markers carry.
 """
 
 from __future__ import annotations
@@ -45,6 +50,7 @@ from fdtsmc_ros.nodes.common import (
 from fdtsmc_ros.nodes.markers import make_marker_array
 from fdtsmc_ros.nodes.tick_cdr import JointStateWriter
 from fdtsmc_ros.params.rules import ParameterError
+from fdtsmc_ros.sim.applied import AppliedForce
 from fdtsmc_ros.sim.sim_input import InterleaveWatch, KindThrottle, check_effort, publishers_message
 
 NODE_NAME = 'cartpole_sim'
@@ -85,6 +91,7 @@ class SimNode(Node):
         self.physics = RigPhysics(plant, self._h, c.x0, actuator, c.track_limit, disturb)
         self._unit = 'N' if c.system == 'cartpole' else '(normalised torque)'
         self._command = None  # (perf time received, force)
+        self._reported = AppliedForce(0.0)  # the samples' effort, as the bridge reports it
         self._timed_out = False
         self._throttle = KindThrottle(2.0)
         self._interleave = InterleaveWatch()
@@ -154,6 +161,7 @@ class SimNode(Node):
         self._t0: float | None = None  # perf_counter time of plant time 0 (set at release)
         self._ticks = 0
         self._command = None
+        self._reported = AppliedForce(0.0)
         self._holding = True
         self._listening = False  # latched: wait_for_subscribers readers were matched once
 
@@ -209,13 +217,17 @@ class SimNode(Node):
         listening = self._listening = (
             self._listening or self.pub.get_subscription_count() >= c.wait_for_subscribers
         )
-        if listening and (self._ticks % c.publish_every == 1 or c.publish_every == 1):
-            self._publish(self.physics.applied)
-        if self._holding:
-            if (c.hold_until_command and self._command is None) or not listening:
-                return  # x0 held until a controller (and all) listen
+        if self._holding and not (
+            (c.hold_until_command and self._command is None) or not listening
+        ):
             self._holding = False
             self.get_logger().info('released from x0')
+        u = 0.0 if self._holding else self._force(now)
+        self._reported.sent(u, armed=not self._holding)  # held: the drive applies nothing
+        if listening and (self._ticks % c.publish_every == 1 or c.publish_every == 1):
+            self._publish(self._reported.value, self.physics.applied)
+        if self._holding:
+            return  # x0 held until a controller (and all) listen
         if self._t0 is None:
             self._t0 = now - self.t
         # A real plant does not wait for a late tick: step up to the wall clock, a few
@@ -229,7 +241,6 @@ class SimNode(Node):
                 'clock (this process was not scheduled): the plant paused that long',
             )
             due = 1
-        u = self._force(now)
         for _ in range(min(max(due, 0), MAX_CATCH_UP_STEPS)):
             self.physics.step(self.t, u)
             self.k += 1
@@ -242,7 +253,8 @@ class SimNode(Node):
                 'kept the last finite pose at rest (~/reset restarts from x0)',
             )
 
-    def _publish(self, u: float) -> None:
+    def _publish(self, reported: float, acting: float) -> None:
+        """A sample with the ``reported`` effort; the ground truth with the ``acting`` one."""
         c = self.config
         x = self.physics.x
         if not finite(x):  # never: RigPhysics keeps the last finite state; a last guard
@@ -255,9 +267,11 @@ class SimNode(Node):
             e = enc.get(i)
             positions.append(e.measure(x[i]) if e is not None else x[i])
         effort = [0.0, 0.0]
-        effort[self._actuated_index] = u
+        effort[self._actuated_index] = reported
         self.pub.publish(self._write_sample(sec, nanosec, positions, effort))
         if self.truth_pub is not None:
+            effort = [0.0, 0.0]
+            effort[self._actuated_index] = acting
             # effort non-empty: some readers reject a trailing empty array
             self.truth_pub.publish(
                 self._write_truth(

@@ -4,8 +4,9 @@ On the rig each JointState sample carries the cart force the drive is being comm
 effort sent last while armed, 0 before the first and while disarmed (``can.bridge``'s
 ``BridgeCore.sample``). ``observer_input: applied`` feeds that report to the observer and
 holds the cart integral while it is exactly 0. The scalar simulation, the batch engine and
-the swing-up study each hand ``ControlCore.measure`` this report, so the rule lives here once
-and a change to it reaches all three.
+the swing-up study each hand ``ControlCore.measure`` this report, and ``sim_node`` (rig and
+bridge in one) puts it in its samples' effort, so the rule lives here once and a change to
+it reaches all four.
 """
 
 from __future__ import annotations
