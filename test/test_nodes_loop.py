@@ -21,17 +21,26 @@ def _position(m: JointState) -> list[float]:
     return list(m.position)
 
 
+def _stamped(m: JointState) -> list[float]:
+    return [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, *m.position]
+
+
 def test_closed_loop_balances_from_paper_x0(ros_node):
-    truth = collect(ros_node, JointState, '/cartpole_sim/ground_truth', take=_position)
+    truth = collect(ros_node, JointState, '/cartpole_sim/ground_truth', take=_stamped)
     sensed = collect(ros_node, JointState, '/joint_states', take=_position)
     status = collect_status(ros_node)
     with nodes((SIM, PARAMS), (CONTROLLER, PARAMS)) as procs:
         engaged = spin_until(ros_node, lambda: any(s[F['engaged']] == 1.0 for s in status), 20)
         assert engaged, procs[1].output()
-        n0 = len(truth)
-        assert spin_until(ros_node, lambda: len(truth) > n0 + 12000, 30), procs[0].output()
-    x = np.array(truth)  # [cart, pole] as published
-    tail = x[-2000:]  # the last ~2 s of 12 s
+        assert spin_until(ros_node, lambda: bool(truth), 10), procs[0].output()
+        t0 = truth[-1][0]
+        # 12 s of the plant by its stamps: a probe spinning at a loaded host's pace keeps
+        # fewer than the 12000 samples sent (5719 of ~12500 seen at load 5), not fewer seconds.
+        ran = spin_until(ros_node, lambda: truth[-1][0] > t0 + 12.0, 30)
+        assert ran, procs[0].output()
+    x = np.array(truth)[:, 1:]  # [cart, pole] as published
+    tail = x[np.array(truth)[:, 0] > truth[-1][0] - 2.0]  # the last 2 s of 12 s
+    assert len(tail) > 200, len(tail)  # of the ~2000 sent
     # Balanced: within 8 counts of upright with 500 count/rev sensing and the printed gains
     # (README "Realistic sensing" for how close each law and estimator gets).
     assert np.max(np.abs(tail[:, 1])) < 0.1, (tail[:, 1], procs[1].output()[-2000:])
