@@ -14,7 +14,7 @@ pytestmark = pytest.mark.slow
 
 TINY = [
     '--laws', 'LQR', 'FDTSMC13',
-    '--pop', '4', '--gens', '1',
+    '--pop', '4', '--gens', '1', '--refine', '1',
     '--train-plants', '2', '--train-duration', '3', '--train-window', '1.5',
     '--plants', '3', '--duration', '4',
     '--knocks', '0.5',
@@ -71,8 +71,12 @@ def test_compare_is_seeded_and_never_tunes_on_a_scoring_draw(tmp_path, monkeypat
     rec = a['per_rig']['FDTSMC13']['heldout']['recovery']
     assert len(rec) == 3 and all(0.0 <= v <= compare.KNOCK_FELL_COST for v in rec)
     history = a['tuned']['FDTSMC13']['history']
-    assert [h[0] for h in history] == [4, 8]  # evaluations after the start and one generation
-    assert history[1][1] <= history[0][1]  # DE keeps the best
+    # evaluations after the start, one generation, the ES's re-score of the DE's best and
+    # its one round of 4
+    assert [h[0] for h in history] == [4, 8, 9, 13]
+    assert all(b[1] <= a[1] for a, b in zip(history, history[1:]))  # both keep the best
+    assert a['budget']['evaluations_per_law'] == 13
+    assert a['tuned']['FDTSMC13']['cost'] == history[-1][1]
     assert (tmp_path / 'a' / 'laws.md').read_text().startswith('<!-- results')
     assert a['budget']['train_knocks'] == [1.0]
     assert 'knock staircase 1 rad/s' in (tmp_path / 'a' / 'laws.md').read_text()

@@ -3,11 +3,11 @@
 FDTSMC12, FDTSMC13, NDTSMC, DSMC and LQR each get the same search (the package's DE,
 ``studies.tune_family``: same population, generations, training rigs and cost) under the
 same sensing (the base file's: 500 cpr, observer, 200 Hz) and the same remedies (observer
-force, Coulomb friction compensation, cart integral; every other remedy key the base file
-sets is shared as it is). LQR is tuned first; each decoupled law's search starts from the
-set whose local gain about upright matches the tuned LQR's K (``control.linearise``:
-``match_lqr`` + ``seed_gains``), so no law starts from a worse place than LQR's optimum
-allows its structure.
+force, Coulomb friction compensation and its on-line adaptation, cart integral; every other
+remedy key the base file sets is shared as it is). LQR is tuned first; each decoupled
+law's search starts from the set whose local gain about upright matches the tuned LQR's K
+(``control.linearise``: ``match_lqr`` + ``seed_gains``), so no law starts from a worse
+place than LQR's optimum allows its structure.
 
 The tuned sets, rounded as they ship, are then scored on rigs no search saw: the held-out
 draw (``HELDOUT_SEED``, fixed once, asserted never to be a training seed) and the package's
@@ -111,6 +111,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument('--pop', type=int, default=12, help='DE population per law (12)')
     parser.add_argument('--gens', type=int, default=8, help='DE generations per law (8)')
+    parser.add_argument(
+        '--refine',
+        type=int,
+        default=0,
+        help="rounds of an elitist (1+pop) evolution strategy from each law's DE winner "
+        '(studies.tune.es_refine: the polish a seeded search needs; pop sets a round; 0: none)',
+    )
     parser.add_argument('--train-plants', type=int, default=8, help='training rigs (8)')
     parser.add_argument(
         '--train-seed',
@@ -223,7 +230,13 @@ def tune_law(
     executor: Executor | None,
     args: argparse.Namespace,
 ) -> dict[str, Any]:
-    """One law's DE on the training rigs: the rounded winner, its cost and the history."""
+    """One law's search on the training rigs: the rounded winner, its cost and the history.
+
+    DE first (rand/1/bin: it explores, but a seeded start is one member among ``pop`` and
+    its neighbourhood gets no more trials than any other's), then ``--refine`` rounds of
+    the elitist ES around the DE's best, every law alike. The history counts every
+    parameter set scored.
+    """
     start, seed_info = seeded_base(base, law, k_lqr)
     space = Space(start, law, remedies=True)
     if seed_info:  # a decoupled law's boxes hold its LQR-matched seed (not its clipped one)
@@ -256,6 +269,8 @@ def tune_law(
     best, best_cost, history = de_search(
         fun, space, args.pop, args.gens, args.train_seed, state_path, key, state, None, SPREAD
     )
+    if args.refine:
+        best, best_cost, history = refine(fun, space, best, history, args, key, law)
     params = space.params(best, digits=4)
     controller_config(params)
     at_start = history[0][1] if history else float('nan')
@@ -271,6 +286,43 @@ def tune_law(
         'wall_s': time.monotonic() - t0,
         'evaluations': history[-1][0] if history else 0,
     }
+
+
+def refine(
+    fun: Any,
+    space: Space,
+    best: np.ndarray,
+    history: list,
+    args: argparse.Namespace,
+    key: str,
+    law: str,
+) -> tuple[np.ndarray, float, list]:
+    """``--refine`` rounds of ``es_refine`` from the DE's best; cached beside its state."""
+    from fdtsmc_ros.studies.tune import es_refine
+
+    rkey = _key(key, 'refine', args.refine, best.tolist())
+    path = Path(args.out) / f'refine_{law}.json'
+    if path.is_file():
+        saved = json.loads(path.read_text())
+        if saved.get('key') == rkey:
+            return np.array(saved['x']), float(saved['fx']), [*history, *saved['history']]
+    done = history[-1][0] if history else 0
+    so_far = history[-1][1] if history else math.inf
+    added: list[list[float]] = []
+
+    def counted(rows: np.ndarray) -> np.ndarray:
+        nonlocal done, so_far
+        c = fun(rows)
+        done += len(rows)
+        so_far = min(so_far, float(np.min(c)))
+        added.append([done, so_far])
+        return c
+
+    x, fx = es_refine(
+        counted, best, space.lo, space.hi, args.pop, args.refine, seed=args.train_seed
+    )
+    path.write_text(json.dumps({'key': rkey, 'x': x.tolist(), 'fx': fx, 'history': added}))
+    return x, fx, [*history, *added]
 
 
 def tune_all(
@@ -815,12 +867,17 @@ def analyse(
             'laws': list(args.laws),
             'pop': args.pop,
             'gens': args.gens,
-            'evaluations_per_law': args.pop * (args.gens + 1),
+            'evaluations_per_law': args.pop * (args.gens + 1)
+            + (args.pop * args.refine + 1 if args.refine else 0),
+            'refine_rounds': args.refine,
             'train_plants': args.train_plants,
             'train_seed': args.train_seed,
             'train_duration_s': args.train_duration,
             'train_window_s': args.train_window,
-            'rollouts_per_law': args.pop * (args.gens + 1) * args.train_plants,
+            'rollouts_per_law': (
+                args.pop * (args.gens + 1) + (args.pop * args.refine + 1 if args.refine else 0)
+            )
+            * args.train_plants,
             'train_knocks': sorted(args.train_knocks),
             'workers': args.workers,
             'tune_wall_s': t_tune,
@@ -1025,11 +1082,19 @@ def markdown(res: dict, command: str, figs: Sequence[str]) -> str:
         '# The laws on the rig family: `fdtsmc compare`',
         '',
         f'Each law tuned by the same DE (`studies.tune_family`): population {b["pop"]}, '
-        f'{b["gens"]} generations ({b["evaluations_per_law"]} parameter sets, '
+        f'{b["gens"]} generations'
+        + (
+            f', then {b["refine_rounds"]} rounds of the elitist (1+{b["pop"]}) ES from its '
+            'best (`studies.tune.es_refine`)'
+            if b.get('refine_rounds')
+            else ''
+        )
+        + f' ({b["evaluations_per_law"]} parameter sets, '
         f'{b["rollouts_per_law"]} rollouts of {b["train_duration_s"]:g} s, tail '
         f'{b["train_window_s"]:g} s) on {b["train_plants"]} training rigs (seed '
         f"{b['train_seed']}){_train_knocks_text(b)}, with the base file's sensing and the "
-        'same remedies (observer force, Coulomb friction compensation, cart integral). '
+        'same remedies (observer force, Coulomb friction compensation and its adaptation, '
+        'cart integral). '
         'LQR first; each '
         "decoupled law's search starts at the set whose local gain matches the tuned LQR "
         f'(`control.linearise.match_lqr`). Tuning took {b["tune_wall_s"] / 60:.1f} min, '
@@ -1180,7 +1245,10 @@ def markdown(res: dict, command: str, figs: Sequence[str]) -> str:
         for c in res['paper_claims']:
             L.append(f'| {c["claim"]} | {"yes" if c["holds"] else "no"} | {c["figures"]} |')
     L += ['', '## Convergence', '']
-    L += ['| law | start cost | cost after each generation (evaluations: best) |', '|---|---|---|']
+    L += [
+        '| law | start cost | best cost after each generation or ES round (evaluations: best) |',
+        '|---|---|---|',
+    ]
     for law, t in res['tuned'].items():
         hist = ', '.join(f'{e}: {c:.3f}' for e, c in t['history'])
         L.append(f'| {law} | {_n(t["start_cost"], 3)} | {hist} |')
@@ -1282,9 +1350,9 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    add_arguments(ap)
-    return run(ap.parse_args(argv))
+    from fdtsmc_ros.runs.entry import standalone
+
+    return standalone('fdtsmc_ros.studies.compare', __doc__, add_arguments, run, argv)
 
 
 if __name__ == '__main__':

@@ -666,9 +666,9 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    add_arguments(ap)
-    return run(ap.parse_args(argv))
+    from fdtsmc_ros.runs.entry import standalone
+
+    return standalone('fdtsmc_ros.studies.tune_family', __doc__, add_arguments, run, argv)
 
 
 if __name__ == '__main__':
