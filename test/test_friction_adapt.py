@@ -68,7 +68,9 @@ def test_refused_without_the_observer_and_above_its_bound() -> None:
     with pytest.raises(ParameterError, match='friction_adapt'):
         controller_config({**RIG, 'friction_adapt': -0.1})
     # off, the bound is not a constraint on the fixed compensation
-    controller_config({**RIG, 'friction_coulomb': 2.0, 'friction_adapt_max': 1.5})
+    controller_config(
+        {**RIG, 'friction_adapt': 0.0, 'friction_coulomb': 2.0, 'friction_adapt_max': 1.5}
+    )
 
 
 @pytest.mark.parametrize(('truth', 'start'), [(0.15, 0.8), (1.4, 0.4)])

@@ -1288,14 +1288,21 @@ def ship(res: dict, base_path: Path, config_dir: Path) -> list[Path]:
             f'Held-out draw (seed {HELDOUT_SEED}): {f.get("survived")}/{f.get("plants")} '
             f'survive {res["duration_s"]:g} s, {f.get("tight")} tight (tuned LQR '
             f"{f.get('lqr_tight')}); package's draw {f.get('second_draw_tight')} tight. "
-            f'Goals {"met" if g.get("met") else "not met"}'
+            f'Precision goals {"met" if g.get("met") else "not met"}'
         )
+        rec = res.get('paired_vs_lqr', {}).get(law, {}).get('heldout', {}).get('recovery')
+        if rec:  # the recovery goal: the paired time back to tight after the knocks
+            note += (
+                f'; recovery against the tuned LQR (time back to tight after the knocks, '
+                f'wins/losses/ties) {rec["wins"]}/{rec["losses"]}/{rec["ties"]}, '
+                + ('in its favour' if rec['favours'] == 'a' else 'goal not met')
+            )
         gi = res['goals'].get(law + IDENTIFIED)
         if gi:  # the same set with each rig's friction from fdtsmc identify --apply
             fi = gi.get('figures', {})
             note += (
                 f'; with `fdtsmc identify --apply`: {fi.get("tight")} tight (tuned LQR '
-                f'{fi.get("lqr_tight")}), goals {"met" if gi.get("met") else "not met"}'
+                f'{fi.get("lqr_tight")}), precision goals {"met" if gi.get("met") else "not met"}'
             )
         note += ': docs/results/laws.md.'
         path = config_dir / f'{stem}.yaml'
