@@ -91,6 +91,19 @@ def _observer_key(config: ControllerConfig) -> tuple[object, ...]:
     )
 
 
+def _batch_key(config: ControllerConfig) -> tuple[object, ...]:
+    """What the rollouts of a stack share (ControlCore.stacked): one law, one model."""
+    return (
+        config.law_name,
+        config.rate_hz,
+        config.estimator,
+        config.observer_input,
+        config.plant,
+        config.pole_encoder,
+        config.cart_encoder,
+    )
+
+
 def _swing_rates(config: SwingUpConfig) -> tuple[VelocityEstimator, VelocityEstimator]:
     kind = 'lowpass' if config.rate_tau > 0.0 else 'first_difference'
     return (VelocityEstimator(kind, config.rate_tau), VelocityEstimator(kind, config.rate_tau))
@@ -138,16 +151,7 @@ class ControlCore:
         """
         c0 = configs[0]
         for c in configs:
-            shared = (c.law_name, c.rate_hz, c.estimator, c.observer_input, c.plant)
-            if shared + (c.pole_encoder, c.cart_encoder) != (
-                c0.law_name,
-                c0.rate_hz,
-                c0.estimator,
-                c0.observer_input,
-                c0.plant,
-                c0.pole_encoder,
-                c0.cart_encoder,
-            ):
+            if _batch_key(c) != _batch_key(c0):
                 raise ValueError(
                     'a batch shares law, rate, estimator, observer input, nominal plant and '
                     'encoders'
