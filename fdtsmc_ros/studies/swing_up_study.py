@@ -333,7 +333,7 @@ def study(
         'duration_s': duration,
         'params': str(params or 'rig.yaml'),
         'identified': identified,
-        'rig_yaml_commit': _commit(),
+        'params_commit': _commit(params),
         'swing_up': {k: section.get(k) for k in SWING_UP_NAMES if k in section},
         'swing_up_config': su.__dict__,
         'summary': summary(fam),
@@ -412,17 +412,21 @@ def summary(rows: list[dict]) -> dict[str, Any]:
     }
 
 
-def _commit() -> str:
+def _commit(params: str | Path | None) -> str:
+    """The last commit of the params file the study ran (and whether it is modified)."""
+    from fdtsmc_ros.params.resources import config_file
+
+    path = str(Path(params if params is not None else config_file('rig')).resolve())
     try:
         out = subprocess.run(
-            ['git', 'log', '-1', '--format=%h', '--', 'config/rig.yaml'],
+            ['git', 'log', '-1', '--format=%h', '--', path],
             capture_output=True,
             text=True,
             timeout=10,
             cwd=Path(__file__).resolve().parents[2],
         )
         dirty = subprocess.run(
-            ['git', 'status', '--porcelain', '--', 'config/rig.yaml'],
+            ['git', 'status', '--porcelain', '--', path],
             capture_output=True,
             text=True,
             timeout=10,
@@ -442,7 +446,8 @@ def markdown(res: dict) -> str:
     how = ', each on the params `fdtsmc identify` wrote for it' if res.get('identified') else ''
     lines = [
         f'Swing-up on {s["rigs"]} rigs of the family (seed {res["seed"]}), '
-        f'{res["duration_s"]:g} s each, rig.yaml at {res["rig_yaml_commit"]}{how}:',
+        f'{res["duration_s"]:g} s each, {Path(res["params"]).name} at '
+        f'{res.get("params_commit", res.get("rig_yaml_commit"))}{how}:',
         '',
         f'- meets every goal: {s["ok"]} of {s["rigs"]} ({s["ok_pct"]:.0f} %); caught within '
         f'{CATCH_BY:g} s: {s["caught_in_time"]}; tight: {s["tight"]}; fall-backs: '
