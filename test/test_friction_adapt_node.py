@@ -28,7 +28,8 @@ def test_the_node_adapts_its_friction_compensation_on_the_sim_rig(ros_node, tmp_
     params = rig_params('realistic', config_file('rig_fdtsmc13'))
     params['cartpole_sim']['ros__parameters']['cart_coulomb'] = 1.4
     ctl = params['fdtsmc_controller']['ros__parameters']
-    ctl.update({'friction_coulomb': 0.4, 'friction_adapt': 1.0})
+    # stale_periods 25 as rosproc.RIG_CONTROLLER: a loaded host's 25 ms stall is not a fault here
+    ctl.update({'friction_coulomb': 0.4, 'friction_adapt': 1.0, 'stale_periods': 25})
     path = tmp_path / 'adapt.yaml'
     path.write_text(yaml.safe_dump(params, sort_keys=False), encoding='utf-8')
     args = ['--params-file', str(path)]
