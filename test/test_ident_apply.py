@@ -130,3 +130,21 @@ def test_apply_writes_the_plant_and_friction_and_keeps_what_was_held():
     assert 'WIDER THAN GOAL' in values[('fdtsmc_controller', 'friction_viscous')][1]
     assert sum('held at nominal' in k for k in kept) == 5
     assert any('friction_viscous written as estimated' in k for k in kept)
+
+
+@pytest.mark.parametrize(('was', 'written'), [(1.0, 0.6), (0.146, 0.146), (None, 0.6)])
+def test_the_identified_file_never_trusts_the_model_less_than_the_base_did(was, written):
+    """``--out``: observer_force 0.6 for an identified model, unless the base trusted it more.
+
+    A set tuned with a smaller force (config/rig_fdtsmc12.yaml) keeps its own: its gains were
+    tuned on that observer, and the identified model misses no more force than the nominal.
+    """
+    from fdtsmc_ros.ident.report import params_yaml
+
+    ctl = {'system': 'cartpole', 'law': 'LQR', 'estimator': 'observer'}
+    if was is not None:
+        ctl['observer_force'] = was
+    text, notes = params_yaml(_Res(), {'fdtsmc_controller': {'ros__parameters': ctl}})
+    got = yaml.safe_load(text)['fdtsmc_controller']['ros__parameters']['observer_force']
+    assert got == written
+    assert any('observer_force' in n for n in notes) == (written != was)

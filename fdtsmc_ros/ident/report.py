@@ -170,11 +170,15 @@ def params_yaml(
             'friction_coulomb / friction_viscous to the identified values)'
         )
     if ctl.get('estimator') == 'observer' and 'observer_force' in PARAM_NAMES:
-        ctl['observer_force'] = IDENTIFIED_OBSERVER_FORCE
-        notes.append(
-            f'observer_force {IDENTIFIED_OBSERVER_FORCE:g}: the identified model '
-            'misses less force than the nominal one'
-        )
+        # Trust the identified model at least as much as the file did: a set tuned with a
+        # smaller force (config/rig_fdtsmc12.yaml: 0.146 N) keeps it, its gains were tuned on it.
+        was = ctl.get('observer_force')
+        if was is None or float(was) > IDENTIFIED_OBSERVER_FORCE:
+            ctl['observer_force'] = IDENTIFIED_OBSERVER_FORCE
+            notes.append(
+                f'observer_force {IDENTIFIED_OBSERVER_FORCE:g}: the identified model '
+                'misses less force than the nominal one'
+            )
     if 'swing_up_friction_coulomb' in PARAM_NAMES:
         # The swing-up always compensates friction (its default is the family's middle), and
         # its catch prediction runs the friction it compensates: both want this rig's own.
