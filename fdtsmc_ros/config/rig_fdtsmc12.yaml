@@ -1,5 +1,5 @@
-# FDTSMC12 for the rig: the base file (rig.yaml) with the set `fdtsmc compare` tuned (seed 19, pop 16, 24 generations).
-# Held-out draw (seed 190419): 48/48 survive 60 s, 45 tight (tuned LQR 44); package's draw 47 tight. Precision goals met; recovery against the tuned LQR (time back to tight after the knocks, wins/losses/ties) 5/43/0, goal not met; with `fdtsmc identify --apply`: 46 tight (tuned LQR 43), precision goals met: docs/results/laws.md.
+# FDTSMC12 for the rig: the base file (rig.yaml) with the set `fdtsmc compare` tuned (seed 19, pop 16, 24 generations, then 8 ES rounds).
+# Held-out draw (seed 190419): 48/48 survive 60 s, 46 tight (tuned LQR 44); package's draw 48 tight. Precision goals met; recovery against the tuned LQR (time back to tight after the knocks, wins/losses/ties) 4/44/0, goal not met; with `fdtsmc identify --apply`: 47 tight (tuned LQR 44), precision goals met: docs/results/laws.md.
 fdtsmc_controller:
   ros__parameters:
     system: cartpole
@@ -13,12 +13,12 @@ fdtsmc_controller:
     u_max: 10.0
     rate_hz: 200.0
     estimator: observer
-    observer_force: 0.1461
+    observer_force: 0.1693
     observer_input: applied
     velocity_tau: 0.0832
-    friction_coulomb: 1.324
+    friction_coulomb: 1.413
     friction_velocity: 0.02
-    cart_integral: 0.04319
+    cart_integral: 0.01825
     pole_cpr: 500
     cart_cpr: 500
     pulley_radius: 0.0125
@@ -28,21 +28,21 @@ fdtsmc_controller:
     stale_periods: 5
     timer: sample
     rt_priority: 10
-    friction_adapt: 0.2698
-    k1: 68.18
-    k2: 7.918e-10
-    K: 2.554
-    phi1: 4.338
-    phi_z: 2.349
+    friction_adapt: 0.253
+    k1: 58.84
+    k2: 5.893e-10
+    K: 4.451
+    phi1: 5.512
+    phi_z: 2.1
     z_max: 1.0
-    lambda1: 5.659
-    lambda2: 3.795
-    gamma1: 1.044
-    gamma2: 1.048
-    lambda3: 1.049e-09
-    gamma3: 1.068
-    lambda4: 2.75
-    rho: 0.6636
+    lambda1: 5.836
+    lambda2: 1.915
+    gamma1: 1.01
+    gamma2: 1.066
+    lambda3: 5.691e-09
+    gamma3: 1.041
+    lambda4: 1.994
+    rho: 0.7561
 mcap_recorder:
   ros__parameters:
     topics: [/joint_states, /effort_controller/commands, /fdtsmc_controller/status, /diagnostics]

@@ -1,5 +1,5 @@
-# FDTSMC13 for the rig: the base file (rig.yaml) with the set `fdtsmc compare` tuned (seed 19, pop 16, 24 generations).
-# Held-out draw (seed 190419): 48/48 survive 60 s, 45 tight (tuned LQR 44); package's draw 47 tight. Precision goals met; recovery against the tuned LQR (time back to tight after the knocks, wins/losses/ties) 2/46/0, goal not met; with `fdtsmc identify --apply`: 45 tight (tuned LQR 43), precision goals met: docs/results/laws.md.
+# FDTSMC13 for the rig: the base file (rig.yaml) with the set `fdtsmc compare` tuned (seed 19, pop 16, 24 generations, then 8 ES rounds).
+# Held-out draw (seed 190419): 48/48 survive 60 s, 48 tight (tuned LQR 44); package's draw 48 tight. Precision goals met; recovery against the tuned LQR (time back to tight after the knocks, wins/losses/ties) 3/45/0, goal not met; with `fdtsmc identify --apply`: 48 tight (tuned LQR 44), precision goals met: docs/results/laws.md.
 fdtsmc_controller:
   ros__parameters:
     system: cartpole
@@ -13,12 +13,12 @@ fdtsmc_controller:
     u_max: 10.0
     rate_hz: 200.0
     estimator: observer
-    observer_force: 0.1389
+    observer_force: 0.06778
     observer_input: applied
     velocity_tau: 0.0832
-    friction_coulomb: 1.356
+    friction_coulomb: 1.159
     friction_velocity: 0.02
-    cart_integral: 0.009182
+    cart_integral: 0.06293
     pole_cpr: 500
     cart_cpr: 500
     pulley_radius: 0.0125
@@ -28,20 +28,20 @@ fdtsmc_controller:
     stale_periods: 5
     timer: sample
     rt_priority: 10
-    friction_adapt: 0.2548
-    k1: 57.64
-    k2: 1.93e-09
-    K: 3.415
-    phi1: 4.86
-    phi_z: 2.387
+    friction_adapt: 0.2491
+    k1: 26.46
+    k2: 9.811e-10
+    K: 9.891
+    phi1: 20.0
+    phi_z: 3.11
     z_max: 1.0
-    lambda1: 5.507
-    lambda2: 4.273
-    gamma1: 1.058
-    gamma2: 1.043
-    lambda3: 2.701
-    gamma3: 1.072
-    rho: 0.7353
+    lambda1: 8.359
+    lambda2: 4.359
+    gamma1: 1.012
+    gamma2: 1.074
+    lambda3: 3.633
+    gamma3: 1.08
+    rho: 0.7567
 mcap_recorder:
   ros__parameters:
     topics: [/joint_states, /effort_controller/commands, /fdtsmc_controller/status, /diagnostics]

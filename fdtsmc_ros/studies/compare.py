@@ -1284,7 +1284,13 @@ def ship(res: dict, base_path: Path, config_dir: Path) -> list[Path]:
         note = (
             f'{law} for the rig: the base file ({base_path.name}) with the set `fdtsmc compare`'
             f' tuned (seed {res["budget"]["train_seed"]}, pop {res["budget"]["pop"]}, '
-            f'{res["budget"]["gens"]} generations).\n'
+            f'{res["budget"]["gens"]} generations'
+            + (
+                f', then {res["budget"]["refine_rounds"]} ES rounds'
+                if res['budget'].get('refine_rounds')
+                else ''
+            )
+            + ').\n'
             f'Held-out draw (seed {HELDOUT_SEED}): {f.get("survived")}/{f.get("plants")} '
             f'survive {res["duration_s"]:g} s, {f.get("tight")} tight (tuned LQR '
             f"{f.get('lqr_tight')}); package's draw {f.get('second_draw_tight')} tight. "
