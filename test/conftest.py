@@ -17,6 +17,7 @@ Domains: each test module runs in a ROS_DOMAIN_ID of its own (``_module_domain``
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+import gc
 import itertools
 import os
 from pathlib import Path
@@ -84,6 +85,50 @@ class _StallPolicy:
 _POLICY = _StallPolicy()
 
 
+class _GcPauses:
+    """The cyclic collector's pauses in this process (they hold the GIL: no thread runs).
+
+    A full collection of a session's objects took 65 ms here, longer than the bridge's
+    50 ms effort-stale limit, and a pause inside the pytest process is invisible to the
+    stall probe beside it: a test's in-process 500 Hz stand-in publisher went silent and
+    the bridge rightly faulted. So before each module that is not pure, while none of its
+    processes runs yet, what is alive is collected once and frozen out of every later
+    collection (`settle`); the longest pause the tests saw is in the terminal summary.
+    """
+
+    def __init__(self) -> None:
+        self.started = 0.0
+        self.longest = 0.0
+        self.over_20ms = 0
+        self._settling = False
+
+    def __call__(self, phase: str, info: dict) -> None:
+        if self._settling:
+            return
+        if phase == 'start':
+            self.started = time.perf_counter()
+            return
+        took = time.perf_counter() - self.started
+        self.longest = max(self.longest, took)
+        self.over_20ms += took >= 0.020
+
+    def settle(self) -> None:
+        self._settling = True
+        try:
+            gc.collect()
+            gc.freeze()
+        finally:
+            self._settling = False
+
+
+_GC = _GcPauses()
+gc.callbacks.append(_GC)
+
+
+def pytest_collection_finish(session: pytest.Session) -> None:
+    _GC.longest, _GC.over_20ms = 0.0, 0  # the pauses of collecting (imports) do not count
+
+
 DOMAINS = 100  # ROS_DOMAIN_ID 1-100: below the ports of Linux's ephemeral range (>= 32768)
 _module_count = itertools.count()
 _BASE_DOMAIN = pytest.StashKey[int]()
@@ -105,8 +150,11 @@ def _module_domain(request: pytest.FixtureRequest):
     found 5 ``can_bridge`` nodes where its own launch had started one, and a publisher of
     ``/r1/joint_states`` with no node name beside the one its test started. Set before any
     of the module's fixtures (autouse, module scope), so its processes and rclpy contexts
-    all read it; the session's base domain is restored after.
+    all read it; the session's base domain is restored after. A module that is not pure
+    starts with the garbage collector settled (`_GcPauses`).
     """
+    if not any(m.name in ('pure', 'slow') for m in request.node.iter_markers()):
+        _GC.settle()
     base = request.config.stash[_BASE_DOMAIN]
     os.environ['ROS_DOMAIN_ID'] = str(1 + (base - 1 + next(_module_count)) % DOMAINS)
     yield
@@ -195,6 +243,10 @@ def pytest_terminal_summary(terminalreporter, exitstatus: int, config: pytest.Co
         f'host stalls >= {THRESHOLD_S * 1e3:.0f} ms measured beside the ros tier: '
         f'{len(stalls)} (longest {longest * 1e3:.0f} ms); reruns {len(_POLICY.reruns)} '
         f'of {STALL_RERUN_BUDGET}'
+    )
+    tr.write_line(
+        f'garbage-collector pauses in the test process: longest {_GC.longest * 1e3:.1f} ms, '
+        f'{_GC.over_20ms} of 20 ms or more'
     )
     for nodeid, stall in _POLICY.reruns:
         tr.write_line(f'  rerun {nodeid}: failed across a {stall.length * 1e3:.0f} ms stall')

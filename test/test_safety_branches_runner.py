@@ -486,6 +486,39 @@ def test_find_drive_names_a_refusal_a_silent_pole_and_a_wrong_cpr() -> None:
     assert not found and 'pole node 1: silent' in summary and 'protocol unknown' in summary
 
 
+def test_find_drive_asks_again_when_the_first_probe_replies_are_lost() -> None:
+    """A late or lost probe reply (a busy host, a booting drive) is asked again, not refused."""
+    sim = Sim(firmware='0.5', protocol='auto')
+    sim.runner.open()
+    lost: list[int] = []
+
+    def drop(msg: can.Message) -> bool:  # the first Get_Encoder_Count reply of each node
+        node, cmd = msg.arbitration_id >> 5, msg.arbitration_id & 0x1F
+        if cmd == p.Cmd.GET_ENCODER_COUNT and node not in lost:
+            lost.append(node)
+            return True
+        return False
+
+    sim.bus.drop = drop
+    found, summary = _configure(sim)
+    assert sorted(lost) == [0, 1]
+    assert found and summary.endswith('; protocol 0.5'), summary
+    probes = [m for m in sim.bus.sent if m.is_remote_frame]
+    assert len(probes) == 8  # both probes to both axes, twice
+    assert 0.2 <= sim.clock.t < 0.5  # asked again after `settle`, not at the timeout
+
+
+def test_find_drive_refuses_after_the_timeout_when_no_probe_is_ever_answered() -> None:
+    sim = Sim(firmware='0.5', protocol='auto')
+    sim.runner.open()
+    sim.bus.drop = lambda msg: msg.arbitration_id & 0x1F == p.Cmd.GET_ENCODER_COUNT
+    found, summary = _configure(sim)
+    assert found and 'protocol unknown (node 0 answered neither' in summary
+    assert sim.clock.t == pytest.approx(0.5, abs=0.02)  # the timeout (0.5: no SDO reads)
+    probes = [m for m in sim.bus.sent if m.is_remote_frame]
+    assert len(probes) == 4 * 3  # at 0, 0.2 and 0.4 s
+
+
 def test_find_drive_returns_when_the_bus_thread_has_died() -> None:
     sim = Sim(protocol='auto')
     sim.runner.open()  # no thread: nothing answers the probes, and nothing waits

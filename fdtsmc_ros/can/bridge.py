@@ -157,14 +157,21 @@ class BridgeCore:
         c = self.config
         return c.cart.cpr if node == c.motor_node else c.pole.cpr
 
-    def version_polls(self) -> list[can.Message]:
+    def version_polls(self, again: bool = False) -> list[can.Message]:
         """``protocol.probe_frames`` to both axes: Get_Version and Get_Encoder_Count RTRs.
 
-        The replies from here on are what `detect` judges.
+        The replies from here on are what `detect` judges; ``again`` asks the silent axes
+        once more and keeps what has been answered (a drive still booting, a lost frame).
         """
-        self._probe_replies = []
-        self.version_seen = None
-        return p.probe_frames(self.config.nodes)
+        if not again:
+            self._probe_replies = []
+            self.version_seen = None
+        return p.probe_frames(self.unprobed() if again else self.config.nodes)
+
+    def unprobed(self) -> list[int]:
+        """The axes that have answered neither probe since `version_polls`."""
+        answered = {m.arbitration_id >> 5 for m in self._probe_replies}
+        return [n for n in self.config.nodes if n not in answered]
 
     def _on_version(self, msg: can.Message, now: float) -> None:
         d = bytes(msg.data).ljust(8, b'\0')
@@ -763,19 +770,27 @@ class BridgeRunner:
     def find_drive(self, timeout: float, settle: float = 0.2) -> tuple[bool, str]:
         """Configure's check: the probe frames to both axes, then wait for both heartbeats.
 
-        Waits at least `settle` (for the probe replies) and at most `timeout`; then detects
-        the generation and, on 0.6, sends `BridgeCore.configure_frames` and waits up to
-        0.3 s for the SDO replies. The bus thread must be running. (found, what was seen:
-        protocol, states, errors and the drive's settings).
+        Waits at least `settle` and at most `timeout`, until both axes have beaten and
+        answered a probe; an axis still silent is probed again every `settle` (a reply late
+        behind a busy host or a booting drive must not read as "no drive"). Then it
+        detects the generation and, on 0.6, sends `BridgeCore.configure_frames` and waits
+        up to 0.3 s for the SDO replies. The bus thread must be running. (found, what was
+        seen: protocol, states, errors and the drive's settings).
         """
         with self.lock:
             self._send(self.core.version_polls())
-        start = self.clock()
+        start = asked = self.clock()
         while True:
             with self.lock:
                 beating = all(m.heartbeat_at is not None for m in self.core.monitors.values())
+                silent = self.core.unprobed()
+                if silent and self.clock() - asked >= settle:
+                    self._send(self.core.version_polls(again=True))
+                    asked = self.clock()
             waited = self.clock() - start
-            if (beating and waited >= settle) or waited >= timeout or not self.alive:
+            if (beating and not silent and waited >= settle) or waited >= timeout:
+                break
+            if not self.alive:
                 break
             self._stop.wait(0.01)
         with self.lock:
