@@ -53,7 +53,8 @@ BRIDGE_PARAMS: tuple[Param, ...] = (
     Param(
         'configure_timeout',
         1.0,
-        'configure fails unless both axes send a heartbeat within this, s',
+        'configure fails unless both axes send a heartbeat within this (an axis silent to '
+        'the firmware probes is asked again every 0.2 s meanwhile), s',
     ),
     Param(
         'bitrate',
