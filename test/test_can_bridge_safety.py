@@ -108,13 +108,33 @@ def test_rig_latency_from_the_bridges_own_log(rig: Rig) -> None:
     assert r.samples > r.torques  # polled all along, armed only part of the time
 
 
+def _value(st, key: str) -> str | None:
+    return next((kv.value for kv in st.values if kv.key == key), None)
+
+
+def _bridge_sees_one_writer(rig: Rig, timeout: float, what: str) -> None:
+    """Wait until the bridge's /diagnostics, newer than now, show one effort writer.
+
+    The bridge's own view (the graph and its DDS reader's matches), which arming checks: a
+    writer SIGKILLed earlier stays there until its DDS lease ends (about 20 s), whatever
+    this process's graph shows.
+    """
+    t0 = time.monotonic()
+    rig.wait(
+        lambda: any(
+            t > t0
+            and _value(st, 'effort_writers') == '1'
+            and _value(st, 'effort_writers_matched') == '1'
+            for t, st in list(rig.diags)
+        ),
+        timeout,
+        what,
+    )
+
+
 def _quiet_graph(rig: Rig, timeout: float = 10.0) -> None:
     """Wait until only this process's publisher is left on the effort topic."""
-    rig.wait(
-        lambda: rig.node.count_publishers('/effort_controller/commands') == 1,
-        timeout,
-        'the rogue gone from the graph',
-    )
+    _bridge_sees_one_writer(rig, timeout, 'the rogue gone from the graph')
 
 
 def test_a_second_publisher_while_armed_faults_within_100ms(rig: Rig) -> None:
@@ -255,18 +275,11 @@ def test_controller_crash_while_a_rogue_starts_ends_idle_within_100ms(rig: Rig) 
     controller = EffortProcess(rig.env, 0.05, 200.0)
     rogue = EffortProcess(rig.env, 0.0, 500.0, '--wait')
     try:
-        rig.wait(
-            lambda: rig.node.count_publishers('/effort_controller/commands') == 1,
-            10.0,
-            'only the controller on the graph',
-        )
+        # a controller SIGKILLed by an earlier run of this test lingers until its lease ends
+        _bridge_sees_one_writer(rig, 40.0, 'the bridge seeing only the controller')
         rig.control('home')
         time.sleep(0.1)
-        for _ in range(3):
-            ok, message = rig.call('arm')
-            if ok:
-                break
-            time.sleep(0.2)
+        ok, message = rig.call('arm')
         assert ok, message
         time.sleep(0.3)
         assert rig.motor_state() == 'CLOSED_LOOP_CONTROL'
