@@ -93,7 +93,7 @@ class _GcPauses:
     stall probe beside it: a test's in-process 500 Hz stand-in publisher went silent and
     the bridge rightly faulted. So before each module that is not pure, while none of its
     processes runs yet, what is alive is collected once and frozen out of every later
-    collection (`settle`); the longest pause the tests saw is in the terminal summary.
+    collection (`settle`); the longest pause a ros test saw is in the terminal summary.
     """
 
     def __init__(self) -> None:
@@ -101,9 +101,10 @@ class _GcPauses:
         self.longest = 0.0
         self.over_20ms = 0
         self._settling = False
+        self.in_ros_test = False  # only pauses inside a ros test's run count
 
     def __call__(self, phase: str, info: dict) -> None:
-        if self._settling:
+        if self._settling or not self.in_ros_test:
             return
         if phase == 'start':
             self.started = time.perf_counter()
@@ -123,10 +124,6 @@ class _GcPauses:
 
 _GC = _GcPauses()
 gc.callbacks.append(_GC)
-
-
-def pytest_collection_finish(session: pytest.Session) -> None:
-    _GC.longest, _GC.over_20ms = 0.0, 0  # the pauses of collecting (imports) do not count
 
 
 DOMAINS = 100  # ROS_DOMAIN_ID 1-100: below the ports of Linux's ephemeral range (>= 32768)
@@ -199,6 +196,7 @@ def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> 
     _POLICY.start()
     item.ihook.pytest_runtest_logstart(nodeid=item.nodeid, location=item.location)
     t0 = time.monotonic()
+    _GC.in_ros_test = True  # until the end of the rerun, if any
     reports = runtestprotocol(item, nextitem=nextitem, log=False)
     t1 = time.monotonic()
     if _failed(reports):
@@ -217,6 +215,7 @@ def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> 
                 item.ihook.pytest_runtest_logreport(report=report)
             _reset_for_rerun(item)
             reports = runtestprotocol(item, nextitem=nextitem, log=False)
+    _GC.in_ros_test = False
     for report in reports:
         item.ihook.pytest_runtest_logreport(report=report)
     item.ihook.pytest_runtest_logfinish(nodeid=item.nodeid, location=item.location)
@@ -245,8 +244,8 @@ def pytest_terminal_summary(terminalreporter, exitstatus: int, config: pytest.Co
         f'of {STALL_RERUN_BUDGET}'
     )
     tr.write_line(
-        f'garbage-collector pauses in the test process: longest {_GC.longest * 1e3:.1f} ms, '
-        f'{_GC.over_20ms} of 20 ms or more'
+        'garbage-collector pauses in the test process during ros tests: longest '
+        f'{_GC.longest * 1e3:.1f} ms, {_GC.over_20ms} of 20 ms or more'
     )
     for nodeid, stall in _POLICY.reruns:
         tr.write_line(f'  rerun {nodeid}: failed across a {stall.length * 1e3:.0f} ms stall')

@@ -535,7 +535,9 @@ class CanBridgeNode(LifecycleNode):
             values[f'{role}_count_age_ms'] = f'{mon.count_age(now) * 1e3:.1f}'
             values[f'{role}_count'] = str(mon.count)
         effort_age = math.inf if core.effort is None else now - core.effort[0]
-        writers, matched = self._writers()  # what arming checks: exactly one of each
+        # what arming checks (exactly one of each); unknown once close() has destroyed the node
+        closing = self._cmd_node not in self._cmd_exec.get_nodes()
+        writers, matched = ([], -1) if closing else self._writers()
         values.update(
             {
                 'effort_age_ms': f'{effort_age * 1e3:.1f}',
@@ -556,8 +558,8 @@ class CanBridgeNode(LifecycleNode):
                 'bus_load_pct': f'{c.bus_load() * 100:.1f}',
                 'rejected_efforts': str(core.rejected_efforts),
                 'effort_publishers_rejected': str(self.gate.rejected),
-                'effort_writers': str(len(writers)),
-                'effort_writers_matched': str(matched),
+                'effort_writers': '' if closing else str(len(writers)),
+                'effort_writers_matched': '' if closing else str(matched),
                 'effort_bound_to': '' if self.gate.bound is None else self.gate.bound.hex(),
                 **self._latency_values(),
                 'host_stalls': str(r.stalls),
