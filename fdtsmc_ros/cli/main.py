@@ -63,6 +63,10 @@ SUBCOMMANDS = {
         'fdtsmc_ros.studies.swing_up_study',
         'the swing-up and its catch on rigs drawn from the family (or identified first)',
     ),
+    'recovery-front': (
+        'fdtsmc_ros.studies.recovery_front',
+        "the paper laws' nonlinear terms against the tuned LQR on knock recovery (a front)",
+    ),
     'tune-paper': (
         'fdtsmc_ros.studies.tune',
         "differential evolution of a law's gains on the paper's plant (the TUNED presets)",

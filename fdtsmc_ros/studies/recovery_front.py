@@ -1,0 +1,178 @@
+"""Can a decoupled law's nonlinear terms buy knock recovery from the tuned LQR? The front.
+
+``fdtsmc recovery-front --compare DIR/compare.json`` takes the sets a ``fdtsmc compare`` run
+tuned and scores variants of the paper laws that move only what the linearisation leaves
+free (docs/design/linearisation.md): a superlinear cart term lambda3 sig^gamma3 beside
+FDTSMC12's linear lambda4 x3 (no slope at upright, so precision at rest is the shipped
+set's; more force the farther the cart is), and the bound z_max of the pole's target with
+phi_z scaled alike (the same slope z_max / phi_z, a lower ceiling). Each runs the knock
+staircase of ``compare`` and the 60 s precision run on a draw of the family, against the
+tuned LQR on the same rigs (paired: the per-rig recovery cost of ``compare.recovery_cost``).
+
+The default draw (seed 7) is the exploration draw: neither the training draw nor the
+held-out one (``compare.HELDOUT_SEED`` is refused), so nothing here is a held-out figure.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+import json
+from pathlib import Path
+import time
+from typing import Any
+
+import numpy as np
+
+from fdtsmc_ros.control.config import controller_config
+from fdtsmc_ros.runs.entry import standalone
+from fdtsmc_ros.studies import compare
+
+EXPLORATION_SEED = 7
+CART_TERMS = tuple((lam, gam) for lam in (1.0, 2.0, 3.0, 5.0) for gam in (1.3, 1.5, 2.0))
+Z_MAX = (1.0, 0.5, 0.3)
+
+
+def cart_term(base: dict, lam: float, gam: float) -> dict:
+    """``base`` (an FDTSMC12 set) with lambda3 sig^gamma3 beside its linear cart term."""
+    return {**base, 'lambda3': float(lam), 'gamma3': float(gam)}
+
+
+def z_bound(base: dict, z_max: float) -> dict:
+    """``base`` with the pole target bounded at ``z_max``, its slope z_max / phi_z kept."""
+    cfg = controller_config(base)
+    slope = cfg.gains.z_max / cfg.gains.phi_z
+    return {**base, 'z_max': float(z_max), 'phi_z': float(z_max / slope)}
+
+
+def variants(sets: dict[str, dict]) -> dict[str, dict]:
+    """The sets scored: the tuned LQR first (the reference), then each paper law's."""
+    out = {'LQR': sets['LQR']}
+    for law in compare.PAPER_LAWS:
+        base = sets[law]
+        out[f'{law} as tuned'] = base
+        if law == 'FDTSMC12':
+            for lam, gam in CART_TERMS:
+                out[f'{law} + cart {lam:g} sig^{gam:g}'] = cart_term(base, lam, gam)
+        for zm in Z_MAX:
+            if zm != 1.0:
+                out[f'{law} z_max {zm:g}'] = z_bound(base, zm)
+    for p in out.values():
+        controller_config(p)  # refused here, with the reason, rather than mid-run
+    return out
+
+
+def rows(
+    prec: dict[str, np.ndarray], knocks: dict[str, np.ndarray], ref_cost: np.ndarray, i: int
+) -> dict[str, Any]:
+    """Set ``i``'s figures from the batched runs: precision, knocks, paired with the reference."""
+    pr = {k: np.asarray(v)[i] for k, v in prec.items()}
+    one = {k: np.asarray(v)[i] for k, v in knocks.items()}
+    ks = compare.knock_scores(one, compare.KNOCKS)
+    cost = ks['cost']
+    d = cost - ref_cost
+    back = [float(np.median(ks['recover_s'][:, j])) for j in range(len(compare.KNOCKS))]
+    return {
+        'tight': int(np.sum(pr['tight'])),
+        'survived': int(np.sum(pr['survived'])),
+        'largest_median': float(np.median(ks['largest'])),
+        'survive_largest': int(np.sum(ks['largest'] >= max(compare.KNOCKS))),
+        'back_median_s': dict(zip(map(str, compare.KNOCKS), back)),
+        'recovery_cost': float(cost.mean()),
+        'better': int(np.sum(d < 0)),
+        'worse': int(np.sum(d > 0)),
+    }
+
+
+def front(sets: dict[str, dict], cases: Sequence, duration: float) -> dict[str, dict]:
+    """Every variant's figures; the sets of one law share a batch (``compare.score_all``)."""
+    from fdtsmc_ros.studies.tune_family import evaluate_task
+
+    by_law: dict[str, list[str]] = {}
+    for name, p in sets.items():
+        by_law.setdefault(controller_config(p).law_name, []).append(name)
+    out: dict[str, dict] = {}
+    ref_cost = None
+    for names in by_law.values():  # LQR first: it holds the reference
+        ps = [sets[n] for n in names]
+        prec = evaluate_task(ps, cases, duration, None, None)
+        kn = compare.knock_task(ps, cases, compare.KNOCKS)
+        if ref_cost is None:
+            ref_cost = compare.recovery_cost(kn, per_rig=True)[0]
+        for i, n in enumerate(names):
+            out[n] = rows(prec, kn, ref_cost, i)
+    return out
+
+
+def markdown(res: dict[str, dict], n: int, seed: int) -> str:
+    sizes = [str(s) for s in compare.KNOCKS[:4]]
+    head = (
+        f'{n} rigs of the family, seed {seed}; knocks {", ".join(map(str, compare.KNOCKS))} '
+        'rad/s; paired with the tuned LQR on the per-rig recovery cost\n\n'
+        '| set | tight | largest knock, median | survive the largest | back to tight, '
+        f'median s ({" / ".join(sizes)} rad/s) | recovery cost | better / worse than LQR |\n'
+        '|---|---|---|---|---|---|---|\n'
+    )
+    lines = []
+    for name, r in res.items():
+        back = ' / '.join(f'{r["back_median_s"][s]:.2f}' for s in sizes)
+        lines.append(
+            f'| {name} | {r["tight"]}/{n} | {r["largest_median"]:g} | {r["survive_largest"]} '
+            f'| {back} | {r["recovery_cost"]:.3f} | {r["better"]} / {r["worse"]} |'
+        )
+    return head + '\n'.join(lines) + '\n'
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        '--compare',
+        required=True,
+        type=Path,
+        help="compare.json written by 'fdtsmc compare --out DIR' (its tuned sets)",
+    )
+    parser.add_argument('--rigs', type=int, default=24, help='rigs drawn (default 24)')
+    parser.add_argument(
+        '--seed',
+        type=int,
+        default=EXPLORATION_SEED,
+        help=f'the draw (default {EXPLORATION_SEED}, the exploration draw; the held-out '
+        f'{compare.HELDOUT_SEED} is refused)',
+    )
+    parser.add_argument('--duration', type=float, default=compare.DURATION, help='s (60)')
+    parser.add_argument('--out', type=Path, help='write the figures as JSON here')
+
+
+def run(args: argparse.Namespace) -> int:
+    from fdtsmc_ros.model.family import load_family
+
+    if args.seed == compare.HELDOUT_SEED:
+        raise SystemExit(
+            f'recovery-front: seed {args.seed} is the held-out draw of fdtsmc compare; an '
+            'exploration must not look at it'
+        )
+    if args.rigs < 1:
+        raise SystemExit('recovery-front: --rigs must be at least 1')
+    try:
+        tuned = json.loads(args.compare.read_text())['sets']
+    except (OSError, ValueError, KeyError) as exc:
+        raise SystemExit(f'recovery-front: cannot read the sets of {args.compare}: {exc}') from exc
+    missing = [n for n in ('LQR', *compare.PAPER_LAWS) if n not in tuned]
+    if missing:
+        raise SystemExit(f'recovery-front: {args.compare} has no set for {", ".join(missing)}')
+    sets = variants(tuned)
+    cases = load_family(None).sample(args.rigs, args.seed)
+    t0 = time.monotonic()
+    res = front(sets, cases, args.duration)
+    print(markdown(res, len(cases), args.seed))
+    print(f'{len(sets)} sets on {len(cases)} rigs in {time.monotonic() - t0:.0f} s')
+    if args.out is not None:
+        args.out.write_text(json.dumps({'seed': args.seed, 'rigs': len(cases), 'sets': res}))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return standalone('fdtsmc_ros.studies.recovery_front', __doc__, add_arguments, run, argv)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
