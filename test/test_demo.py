@@ -55,7 +55,7 @@ def test_rig_case_sim_is_the_family_case(which, make) -> None:
     """The sim the demo starts has the case's plant, and its encoders count as the case's."""
     case = make()
     params = rig_params(which)
-    sim = params['cartpole_sim']['ros__parameters']
+    sim = params['/**/cartpole_sim']['ros__parameters']  # keyed for any namespace
     # Against the figures as written down, not the function that made the section: the
     # realistic rig as docs/guides/simulation.md and the demo's title give it, the rig's
     # encoders and pulley as config/rig.yaml ships them, a plant that waits for a command.
@@ -75,7 +75,7 @@ def test_rig_case_sim_is_the_family_case(which, make) -> None:
     for v in np.linspace(-0.2, 0.2, 2001):
         assert cfg.pole_encoder.count(v) == pole.count(v)
         assert cfg.cart_encoder.count(v) == cart.count(v)
-    assert abs(case.x0[0]) <= params['fdtsmc_controller']['ros__parameters']['engage_angle']
+    assert abs(case.x0[0]) <= params['/**/fdtsmc_controller']['ros__parameters']['engage_angle']
 
 
 def test_demo_default_is_the_rig_case_and_is_tight(tmp_path: Path) -> None:

@@ -208,7 +208,7 @@ def test_ctrl_c_ends_in_zero_effort(tmp_path, ros_env):
 
 def test_rig_refuses_without_a_healthy_drive(tmp_path, ros_env):
     rig = yaml.safe_load(Path('config/rig.yaml').read_text())
-    rig['can_bridge']['ros__parameters'].update(
+    rig['/**/can_bridge']['ros__parameters'].update(
         {'interface': 'virtual', 'channel': f'h5_nodrive_{os.getpid()}'}
     )
     params = tmp_path / 'rig.yaml'

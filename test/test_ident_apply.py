@@ -69,12 +69,51 @@ def test_a_file_it_cannot_edit_in_place_is_refused():
 def test_the_shipped_rig_file_round_trips():
     text = Path('config/rig.yaml').read_text()
     values = {('fdtsmc_controller', 'm_c'): (0.5, 'x'), ('cartpole_sim', 'm_p'): (0.07, 'y')}
-    new = yaml.safe_load(edit_params_text(text, values))
+    new_text = edit_params_text(text, values)
+    new = yaml.safe_load(new_text)
     base = yaml.safe_load(text)
-    assert new['fdtsmc_controller']['ros__parameters'].pop('m_c') == 0.5
-    base['fdtsmc_controller']['ros__parameters'].pop('m_c')
-    assert new.pop('cartpole_sim') == {'ros__parameters': {'m_p': 0.07}}
+    # the shipped keys (/**/NODE, any namespace) kept; the missing sim block added in them
+    assert new['/**/fdtsmc_controller']['ros__parameters'].pop('m_c') == 0.5
+    base['/**/fdtsmc_controller']['ros__parameters'].pop('m_c')
+    assert new.pop('/**/cartpole_sim') == {'ros__parameters': {'m_p': 0.07}}
     assert new == base
+    kept = [ln for ln in text.splitlines() if not ln.startswith('    m_c:')]
+    assert [ln for ln in new_text.splitlines() if not ln.startswith('    m_c:')][
+        : len(kept)
+    ] == kept
+
+
+def test_a_plain_file_stays_plain_and_a_wildcard_one_wildcard():
+    """The edit adds a missing node's block in the file's own key style."""
+    values = {('cartpole_sim', 'm_p'): (0.07, 'y')}
+    assert edit_params_text(BASE, values).endswith(
+        '\ncartpole_sim:\n  ros__parameters:\n    m_p: 0.07  # y\n'
+    )
+    wild = BASE.replace('fdtsmc_controller:', '/**/fdtsmc_controller:').replace(
+        'can_bridge:', '/**/can_bridge:'
+    )
+    values[('fdtsmc_controller', 'm_c')] = (0.5, 'x')
+    new = edit_params_text(wild, values)
+    assert '    m_c: 0.5  # x' in new and new.endswith(
+        '\n/**/cartpole_sim:\n  ros__parameters:\n    m_p: 0.07  # y\n'
+    )
+    assert yaml.safe_load(new)['/**/fdtsmc_controller']['ros__parameters']['m_c'] == 0.5
+
+
+def test_the_identified_file_keeps_the_base_keys_and_writes_wildcards_from_nothing():
+    """``fdtsmc identify --out``: the base's /**/ blocks (with interval comments), else /**/."""
+    from fdtsmc_ros.ident.report import params_yaml
+
+    base = yaml.safe_load(Path('config/rig.yaml').read_text())
+    text, _ = params_yaml(_Res(), base)
+    data = yaml.safe_load(text)
+    assert list(data) == [*base, '/**/cartpole_sim']
+    assert data['/**/fdtsmc_controller']['ros__parameters']['m_c'] == 0.47
+    assert any(ln.startswith('    m_c: 0.47  # 95 %') for ln in text.splitlines())
+    text, _ = params_yaml(_Res(), None)
+    assert list(yaml.safe_load(text)) == ['/**/fdtsmc_controller', '/**/cartpole_sim']
+    plain, _ = params_yaml(_Res(), {'fdtsmc_controller': {'ros__parameters': {'law': 'LQR'}}})
+    assert list(yaml.safe_load(plain)) == ['fdtsmc_controller', 'cartpole_sim']
 
 
 class _Res:

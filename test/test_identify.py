@@ -61,8 +61,8 @@ def test_identify_writes_table_yaml_and_png(excitation_bag, tmp_path, capsys):
     text = capsys.readouterr().out
     assert 'cart mass m_c' in text and 'held-out' in text
     data = yaml.safe_load(out.read_text())
-    ctl = data['fdtsmc_controller']['ros__parameters']
-    sim = data['cartpole_sim']['ros__parameters']
+    ctl = data['/**/fdtsmc_controller']['ros__parameters']
+    sim = data['/**/cartpole_sim']['ros__parameters']
     assert ctl['m_c'] == pytest.approx(0.411, rel=0.02)
     assert ctl['m_p'] == pytest.approx(0.078, rel=0.05)
     assert ctl['L'] == pytest.approx(0.175, rel=0.02)
@@ -71,11 +71,11 @@ def test_identify_writes_table_yaml_and_png(excitation_bag, tmp_path, capsys):
     # The swing-up's friction compensation is this rig's, not the family's middle.
     assert ctl['swing_up_friction_coulomb'] == pytest.approx(0.5, rel=0.1)
     assert ctl['swing_up_friction_viscous'] == pytest.approx(1.0, rel=0.1)
-    base = yaml.safe_load(Path('config/rig.yaml').read_text())['fdtsmc_controller'][
+    base = yaml.safe_load(Path('config/rig.yaml').read_text())['/**/fdtsmc_controller'][
         'ros__parameters'
     ]
     assert ctl['law'] == base['law']  # the base file's other values are kept
-    assert 'can_bridge' in data
+    assert '/**/can_bridge' in data  # the base file's keys kept
     # Loadable directly: both configurations validate what was written.
     controller_config(ctl)
     cfg = sim_config(sim)
@@ -165,8 +165,8 @@ def test_the_yaml_loads_into_both_nodes(excitation_bag, tmp_path, ros_env, ros_n
     out = tmp_path / 'ident.yaml'
     assert run([str(excitation_bag), '--out', str(out), '--params', 'config/rig.yaml']) == 0
     data = yaml.safe_load(out.read_text())
-    ctl = data['fdtsmc_controller']['ros__parameters']
-    sim = data['cartpole_sim']['ros__parameters']
+    ctl = data['/**/fdtsmc_controller']['ros__parameters']
+    sim = data['/**/cartpole_sim']['ros__parameters']
     base = ['--params-file', str(out)]
     children = [
         start_node('sim_node', base, tmp_path, env=ros_env),
@@ -210,8 +210,8 @@ def test_apply_round_trip_through_both_nodes(excitation_bag, tmp_path, ros_env, 
     base, new = yaml.safe_load(base_text), yaml.safe_load(out.read_text())
     plant = {'m_c', 'm_p', 'L', 'friction_coulomb', 'friction_viscous'}
     plant |= {'swing_up_friction_coulomb', 'swing_up_friction_viscous'}
-    ctl_b = base['fdtsmc_controller']['ros__parameters']
-    ctl_n = new['fdtsmc_controller']['ros__parameters']
+    ctl_b = base['/**/fdtsmc_controller']['ros__parameters']
+    ctl_n = new['/**/fdtsmc_controller']['ros__parameters']
     changed = {k for k in set(ctl_b) | set(ctl_n) if ctl_b.get(k) != ctl_n.get(k)}
     assert changed and changed <= plant, changed
     for k in changed:  # each change said, old -> new
@@ -222,7 +222,7 @@ def test_apply_round_trip_through_both_nodes(excitation_bag, tmp_path, ros_env, 
     }
     comments = [ln for ln in base_text.splitlines() if ln.lstrip().startswith('#')]
     assert all(c in out.read_text().splitlines() for c in comments)
-    sim = new['cartpole_sim']['ros__parameters']
+    sim = new['/**/cartpole_sim']['ros__parameters']
     assert sim['m_c'] == ctl_n['m_c'] and sim['actuation_lag'] == 0.0
     children = [
         start_node('sim_node', ['--params-file', str(out)], tmp_path, env=ros_env),

@@ -12,6 +12,8 @@ import xml.etree.ElementTree as ET
 import pytest
 import yaml
 
+from fdtsmc_ros.params import files
+
 pytestmark = pytest.mark.pure
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -61,9 +63,9 @@ def test_launch_nodes_exist_and_params_resolve(path: Path):
             assert m, source
             cfg = ROOT / m.group(1)
             assert cfg.exists(), cfg
-            data = yaml.safe_load(cfg.read_text())
-            assert node.get('name') in data, f'{cfg.name} has no section for {node.get("name")}'
-            assert 'ros__parameters' in data[node.get('name')]
+            # the node's own block, as rcl finds it (plain, /**/ or /ns/ keys alike)
+            own = files.node_params(cfg, node.get('name'), required=False).own
+            assert own, f'{cfg.name} has no section for {node.get("name")}'
 
 
 def test_setup_installs_launch_and_config():
@@ -83,25 +85,72 @@ def _rig_launch_nodes() -> list[str]:
     return sorted(names)
 
 
-def _loads_in_the_rig_launch(path: Path) -> None:
-    """Every node of rig.launch.xml finds its own section in ``path``.
+def _loads_in_the_rig_launch(path: Path, namespace: str = '/') -> None:
+    """Every node of rig.launch.xml finds its own section in ``path``, in ``namespace``.
 
     The controller's and the bridge's names are ones they know, their values ones their
     rules accept (as the nodes check them at start).
     """
     from fdtsmc_ros.can.bridge_config import BRIDGE_PARAM_NAMES, bridge_config
     from fdtsmc_ros.control.config import PARAM_NAMES, controller_config
-    from fdtsmc_ros.params.files import node_params
+    from fdtsmc_ros.params.files import as_fqn, node_params
 
     for name in _rig_launch_nodes():
-        got = node_params(path, name)  # raises, naming the file, when no section matches
+        got = node_params(path, as_fqn(name, namespace))  # raises, naming the file, if none
         assert got.own, f'{path.name}: {name} has an empty section'
-    ctl = node_params(path, 'fdtsmc_controller')
+    ctl = node_params(path, as_fqn('fdtsmc_controller', namespace))
     ctl.check_known(PARAM_NAMES)
     controller_config(ctl.values)
-    bridge = node_params(path, 'can_bridge')
+    bridge = node_params(path, as_fqn('can_bridge', namespace))
     bridge.check_known(BRIDGE_PARAM_NAMES)
     bridge_config({**bridge.values, 'interface': 'virtual'})
+
+
+SHIPPED = [
+    'rig.yaml',
+    'rig_fdtsmc12.yaml',
+    'rig_fdtsmc13.yaml',
+    'cartpole_sim.yaml',
+    'tora_sim.yaml',
+]
+
+
+@pytest.mark.parametrize('name', SHIPPED)
+def test_every_shipped_section_reaches_its_node_in_the_root_and_under_a_namespace(name) -> None:
+    """``ros2 launch ... namespace:=r1`` with a shipped file: every node finds its block.
+
+    rcl matches a plain key only against the root-namespace node: the shipped files key
+    each block ``/**/NODE`` (the node in any namespace). The same values in /, /r1 and
+    /rig/r2, and the recorder's topics relative (resolved in its own namespace).
+    """
+    path = ROOT / 'config' / name
+    data = yaml.safe_load(path.read_text())
+    nodes = [s.key for s in files.split(data)]
+    assert nodes and all(k.startswith('/**/') for k in nodes), nodes
+    for key in nodes:
+        node = key.removeprefix('/**/')
+        root = files.node_params(path, '/' + node)
+        assert root.own and root.values
+        for ns in ('/r1', '/rig/r2'):
+            assert files.node_params(path, f'{ns}/{node}').values == root.values, (ns, node)
+    topics = files.node_params(path, '/r1/mcap_recorder').values['topics']
+    assert 'joint_states' in topics and not [t for t in topics if t.startswith('/')], topics
+
+
+def test_the_shipped_rig_file_loads_in_the_rig_launch_under_r1() -> None:
+    """``rig.launch.xml namespace:=r1`` with config/rig.yaml: all three nodes configured."""
+    _loads_in_the_rig_launch(ROOT / 'config' / 'rig.yaml', '/r1')
+    _loads_in_the_rig_launch(ROOT / 'config' / 'rig.yaml')
+
+
+def test_a_plain_keyed_file_reaches_only_the_root_nodes(tmp_path) -> None:
+    """Why the shipped files are not plain: rcl's plain key is the root-namespace node only."""
+    plain = tmp_path / 'plain.yaml'
+    data = yaml.safe_load((ROOT / 'config' / 'rig.yaml').read_text())
+    plain.write_text(yaml.safe_dump({k.removeprefix('/**/'): v for k, v in data.items()}))
+    _loads_in_the_rig_launch(plain)
+    with pytest.raises(files.ParamsFileError, match='no section for node /r1/'):
+        _loads_in_the_rig_launch(plain, '/r1')
 
 
 def test_the_params_file_rig_check_writes_loads_in_every_rig_launch_node(tmp_path) -> None:
@@ -111,8 +160,10 @@ def test_the_params_file_rig_check_writes_loads_in_every_rig_launch_node(tmp_pat
     out = tmp_path / 'rig_checked.yaml'
     assert rig.main(['check', '--drill', '--firmware', '0.6', '--out', str(out)]) == 0
     _loads_in_the_rig_launch(out)
-    written = yaml.safe_load(out.read_text())['can_bridge']['ros__parameters']
+    _loads_in_the_rig_launch(out, '/r1')  # the shipped /**/ keys kept
+    written = files.section(out, 'can_bridge')
     assert written['protocol'] == '0.6' and written['track_limit'] < 0.38
+    assert '/**/can_bridge' in yaml.safe_load(out.read_text())
 
 
 def test_the_params_file_tune_writes_loads_in_every_rig_launch_node(tmp_path) -> None:
@@ -121,12 +172,39 @@ def test_the_params_file_tune_writes_loads_in_every_rig_launch_node(tmp_path) ->
 
     base = ROOT / 'config' / 'rig.yaml'
     out = tmp_path / 'tuned.yaml'
-    ctl = yaml.safe_load(base.read_text())['fdtsmc_controller']['ros__parameters']
+    ctl = files.section(base, 'fdtsmc_controller')
     tuned = {'track_limit': round(ctl['track_limit'] - 0.01, 4)}
     write_params(out, tuned, 'tuned in a test', base_path=base)
     _loads_in_the_rig_launch(out)
+    _loads_in_the_rig_launch(out, '/r1')
     doc, src = yaml.safe_load(out.read_text()), yaml.safe_load(base.read_text())
-    assert set(doc) == set(src)
-    assert doc['fdtsmc_controller']['ros__parameters'] == {**ctl, **tuned}
-    for name in set(src) - {'fdtsmc_controller'}:
-        assert doc[name] == src[name], name
+    assert list(doc) == list(src)  # the same blocks, keyed as the base (/**/NODE)
+    assert doc['/**/fdtsmc_controller']['ros__parameters'] == {**ctl, **tuned}
+    assert {k: v for k, v in doc.items() if k != '/**/fdtsmc_controller'} == {
+        k: v for k, v in src.items() if k != '/**/fdtsmc_controller'
+    }
+
+
+def test_tune_keeps_a_plain_file_plain_and_writes_a_new_one_with_wildcards(tmp_path) -> None:
+    """A user's plain file stays plain (their launch has no namespace); from nothing: /**/."""
+    from fdtsmc_ros.studies.tune_family import complete_params
+
+    plain = tmp_path / 'plain.yaml'
+    plain.write_text(
+        'can_bridge:\n  ros__parameters: {channel: can1}\n'
+        'fdtsmc_controller:\n  ros__parameters: {law: LQR, u_max: 9.0}\n'
+    )
+    doc = complete_params({'u_max': 8.0}, plain)
+    assert doc == {
+        'can_bridge': {'ros__parameters': {'channel': 'can1'}},
+        'fdtsmc_controller': {'ros__parameters': {'law': 'LQR', 'u_max': 8.0}},
+    }
+    assert complete_params({'u_max': 8.0}) == {
+        '/**/fdtsmc_controller': {'ros__parameters': {'u_max': 8.0}}
+    }
+    bridge_only = tmp_path / 'bridge.yaml'
+    bridge_only.write_text('/r1/can_bridge:\n  ros__parameters: {channel: can1}\n')
+    assert list(complete_params({'u_max': 8.0}, bridge_only)) == [
+        '/r1/fdtsmc_controller',
+        '/r1/can_bridge',
+    ]

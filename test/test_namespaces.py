@@ -5,7 +5,9 @@ Each node is started as ``ros2 run`` starts it, with ``-r __ns:=/rN`` (what a la
 states, effort commands and status live under its namespace; every publisher and
 subscriber of a rig's topics belongs to that rig, nothing is left on the root names, and
 each rig's own parameters (a different x0 in /r2) reach its own simulator. The params file
-uses ``/**/node`` keys, as a file for namespaced nodes must. Run inside scripts/netns.
+is the shipped config/cartpole_sim.yaml as it is: its ``/**/node`` keys reach nodes in any
+namespace, so each node starts with the file's values (not its defaults), and its relative
+recorder topics make a recorder in /r1 record /r1's topics. Run inside scripts/netns.
 """
 
 from __future__ import annotations
@@ -15,12 +17,12 @@ import tempfile
 
 import pytest
 from rosproc import CONFIG, nodes, spin_until
-import yaml
 
 rclpy = pytest.importorskip('rclpy')
 from rclpy.parameter_client import AsyncParameterClient  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 
+from fdtsmc_ros.bag.reader import BagReader  # noqa: E402
 from fdtsmc_ros.model.names import (  # noqa: E402
     EFFORT_TOPIC,
     JOINT_STATES_TOPIC,
@@ -28,19 +30,14 @@ from fdtsmc_ros.model.names import (  # noqa: E402
     absolute,
 )
 from fdtsmc_ros.nodes.common import sensor_qos  # noqa: E402
+from fdtsmc_ros.params import files  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
 RIGS = ('/r1', '/r2')
 UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'  # rmw's name for an endpoint whose node is not known yet
 X0_R2 = 0.25
-
-
-def _wildcard_params() -> Path:
-    data = yaml.safe_load((CONFIG / 'cartpole_sim.yaml').read_text())
-    out = Path(tempfile.mkdtemp(prefix='ns-')) / 'params.yaml'
-    out.write_text(yaml.safe_dump({f'/**/{k}': v for k, v in data.items()}))
-    return out
+SHIPPED = CONFIG / 'cartpole_sim.yaml'  # as shipped: /**/ keys, relative recorder topics
 
 
 def test_absolute_names() -> None:
@@ -54,12 +51,20 @@ def test_absolute_names() -> None:
 
 
 def test_two_namespaced_rigs_run_side_by_side_without_crosstalk() -> None:
-    params = str(_wildcard_params())
+    params = str(SHIPPED)
+    bag = Path(tempfile.mkdtemp(prefix='ns-')) / 'r1_bag'
     specs = []
     for ns in RIGS:
         extra = ['-p', f'x0:=[{X0_R2}, 0.0, 0.0, 0.0]'] if ns == '/r2' else []
         base = ['--params-file', params, '-r', f'__ns:={ns}']
         specs += [('sim_node', [*base, *extra]), ('controller_node', base)]
+    # one recorder, in /r1: it must record /r1's topics only
+    specs.append(
+        ('recorder_node', ['--params-file', params, '-r', '__ns:=/r1', '-p', f'output:={bag}'])
+    )
+    file_gamma1 = files.section(SHIPPED, '/r1/fdtsmc_controller')['gamma1']
+    file_topics = files.section(SHIPPED, '/r1/mcap_recorder')['topics']
+    assert file_gamma1 != 1.0 and not any(t.startswith('/') for t in file_topics)
     rclpy.init()
     try:
         probe = rclpy.create_node('namespace_probe')
@@ -121,6 +126,13 @@ def test_two_namespaced_rigs_run_side_by_side_without_crosstalk() -> None:
                 x0[ns] = list(future.result().values[0].double_array_value)
             assert x0['/r2'][0] == X0_R2
             assert x0['/r1'][0] == pytest.approx(-0.5235987755982988)
+            # the file's values, not the defaults (gamma1 1.0, the recorder's 5 topics)
+            for ns in RIGS:
+                assert _get(probe, f'{ns}/fdtsmc_controller', 'gamma1').double_value == (
+                    pytest.approx(file_gamma1)
+                )
+            recorded = _get(probe, '/r1/mcap_recorder', 'topics').string_array_value
+            assert list(recorded) == file_topics
             # both loops keep running: status still arrives from each controller
             before = dict(status)
             assert spin_until(probe, lambda: all(status[ns] > before[ns] + 20 for ns in RIGS), 20.0)
@@ -128,3 +140,18 @@ def test_two_namespaced_rigs_run_side_by_side_without_crosstalk() -> None:
         probe.destroy_node()
     finally:
         rclpy.shutdown()
+    # the /r1 recorder's bag: /r1's loop topics, with messages, and nothing from /r2 or /
+    with BagReader(bag) as reader:
+        counts = {name: t.message_count for name, t in reader.topics.items()}
+    for topic in (JOINT_STATES_TOPIC, EFFORT_TOPIC, STATUS_TOPIC):
+        assert counts.get(absolute(topic, '/r1'), 0) > 20, counts
+    assert all(name.startswith('/r1/') for name in counts), counts
+
+
+def _get(probe, node: str, name: str):
+    """One parameter's value (rcl_interfaces ParameterValue) of a running node."""
+    client = AsyncParameterClient(probe, node)
+    assert client.wait_for_services(timeout_sec=20.0), node
+    future = client.get_parameters([name])
+    assert spin_until(probe, future.done, 10.0), node
+    return future.result().values[0]

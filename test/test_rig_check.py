@@ -22,6 +22,7 @@ from fdtsmc_ros.emulator.emulator import miswired
 from fdtsmc_ros.emulator.emulator_config import EmulatorConfig
 from fdtsmc_ros.emulator.odrive_firmware import OdriveEmulator
 from fdtsmc_ros.emulator.sim_link import ScriptedHand, SimLink
+from fdtsmc_ros.params import files
 
 pytestmark = pytest.mark.pure
 
@@ -71,6 +72,7 @@ def test_a_correct_rig_passes_and_its_params_load(fw: str) -> None:
         'can_bridge': {'ros__parameters': {'interface': 'socketcan', 'torque_sign': 1}},
     }
     doc = rc.params_document(report, base, rc.Expect())
+    assert list(doc) == list(base)  # a plain file stays plain
     bridge = doc['can_bridge']['ros__parameters']
     assert bridge['interface'] == 'socketcan' and bridge['protocol'] == fw
     assert bridge['track_limit'] == pytest.approx(0.36, abs=0.002)
@@ -129,7 +131,7 @@ def test_a_reversed_encoder_warns_and_the_params_fix_it(
     assert any(f'{finding} -1 is written to the params' in line for line in s.todo), s.todo
     assert report.findings[finding] == -1
     doc = rc.params_document(report, {}, rc.Expect())  # the fix: the file carries the sign
-    assert doc['can_bridge']['ros__parameters'][finding] == -1
+    assert doc['/**/can_bridge']['ros__parameters'][finding] == -1  # from nothing: any ns
     if fault == 'cart-encoder':  # the pulse went along the reversed axis: still toward +x
         assert 'moved +5' in step(report, 'torque sign').saw[0]
     assert_safe(emu, link)
@@ -325,8 +327,10 @@ def test_cli_drill_writes_a_params_file_or_nothing(tmp_path, capsys) -> None:
     out = tmp_path / 'checked.yaml'
     assert rig.main(['check', '--drill', '--firmware', '0.6', '--out', str(out)]) == 0
     doc = yaml.safe_load(out.read_text())
-    assert doc['can_bridge']['ros__parameters']['protocol'] == '0.6'
-    assert 'fdtsmc_controller' in doc and 'mcap_recorder' in doc  # the whole base file
+    # the whole base file (config/rig.yaml), its /**/ keys kept: it loads under a namespace
+    assert list(doc) == ['/**/fdtsmc_controller', '/**/mcap_recorder', '/**/can_bridge']
+    assert doc['/**/can_bridge']['ros__parameters']['protocol'] == '0.6'
+    assert files.section(out, '/r1/can_bridge')['protocol'] == '0.6'
     text = capsys.readouterr().out
     assert 'written:' in text and 'rig.launch.xml params:=' in text
     out2 = tmp_path / 'bad.yaml'

@@ -163,7 +163,7 @@ def test_identifying_the_rig_first_stands_up_a_rig_the_defaults_cannot():
     p = case.plant
     assert ident['m_c'] == pytest.approx(p.m_c, rel=0.05)
     assert ident['cart_viscous'] == pytest.approx(p.cart_viscous, rel=0.2)
-    section = data['fdtsmc_controller']['ros__parameters']
+    section = data['/**/fdtsmc_controller']['ros__parameters']  # the base file's key
     assert section['swing_up_friction_viscous'] == pytest.approx(ident['cart_viscous'], abs=1e-4)
     assert section['m_p'] == pytest.approx(ident['m_p'], abs=1e-5)
     ctrl, su, _ = st.controller_from(data)
@@ -189,4 +189,4 @@ def test_identification_raises_the_excitation_when_the_pole_stays_unknown():
     assert ident['excite_u_max'] in (5.0, 8.0) and ident['unidentifiable'] == []
     assert ident['m_p'] == pytest.approx(p.m_p, rel=0.05)
     assert ident['L'] == pytest.approx(p.L, rel=0.05)
-    assert data['fdtsmc_controller']['ros__parameters']['m_p'] == pytest.approx(p.m_p, rel=0.05)
+    assert data['/**/fdtsmc_controller']['ros__parameters']['m_p'] == pytest.approx(p.m_p, rel=0.05)

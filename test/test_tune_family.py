@@ -33,7 +33,10 @@ TINY = [
 
 
 def _params(out):
-    return yaml.safe_load((out / 'params.yaml').read_text())['fdtsmc_controller']['ros__parameters']
+    # the base file's keys kept (config/rig*.yaml: /**/NODE)
+    return yaml.safe_load((out / 'params.yaml').read_text())['/**/fdtsmc_controller'][
+        'ros__parameters'
+    ]
 
 
 @pytest.fixture(scope='module')

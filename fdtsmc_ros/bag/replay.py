@@ -35,6 +35,7 @@ from fdtsmc_ros.model.joints import (
     STATUS_FIELDS_BEFORE_SWING_UP,
 )
 from fdtsmc_ros.model.joints import STATUS_INDEX as F
+from fdtsmc_ros.params import files
 from fdtsmc_ros.params.rules import ParameterError
 
 JOINT_STATES = '/joint_states'
@@ -149,30 +150,15 @@ def decode_float64_array(data: bytes) -> np.ndarray:
 
 
 def load_params(path: str | os.PathLike[str], node: str = 'fdtsmc_controller') -> dict[str, Any]:
-    """The flat ``ros__parameters`` of ``node`` in a params file (``/**`` entries too).
+    """The controller values ``node``'s blocks of a params file give (params.files.section).
 
-    BagError-free: raises ParameterError (a bad or missing section) or OSError.
+    However the file keys them (``fdtsmc_controller``, ``/**/fdtsmc_controller``,
+    ``/r1/fdtsmc_controller``, ``/**``), merged as rcl merges them; names the controller
+    does not read (``use_sim_time``, another node's in a ``/**`` block) left out. The one
+    reader of a controller's file for the replay, the tuner and the studies.
+    Raises ParameterError (params.files.ParamsFileError: unreadable, or no block).
     """
-    text = Path(path).read_text(encoding='utf-8')
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ParameterError('params file', 'valid YAML', str(exc).splitlines()[0]) from None
-    if not isinstance(data, dict):
-        raise ParameterError('params file', 'a mapping of node names', type(data).__name__)
-    values: dict[str, Any] = {}
-    found = False
-    for key in ('/**', node, '/' + node):
-        section = data.get(key)
-        if isinstance(section, dict) and isinstance(section.get('ros__parameters'), dict):
-            values.update(section['ros__parameters'])
-            found = True
-    if not found:
-        raise ParameterError(
-            'params file',
-            f'a {node}: ros__parameters section',
-            ', '.join(map(str, data)) or 'nothing',
-        )
+    values = files.section(Path(path), node)
     return {k: v for k, v in values.items() if k in PARAM_NAMES}
 
 

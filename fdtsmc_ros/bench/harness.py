@@ -68,11 +68,10 @@ def catch_predict_us(quick: bool) -> dict[str, float]:
     config/rig.yaml with ``swing_up: true``, random passes in the catch window: the prediction
     runs on the ticks near upright, inside the control period.
     """
-    from fdtsmc_ros.bag.replay import make_config
+    from fdtsmc_ros.bag.replay import load_params, make_config
     from fdtsmc_ros.control.control_core import ControlCore
-    from fdtsmc_ros.ident.report import read_params_file
 
-    section = read_params_file(config_file('rig'))['fdtsmc_controller']['ros__parameters']
+    section = load_params(config_file('rig'))
     core = ControlCore(make_config({**section, 'swing_up': True}))
     rng = np.random.default_rng(1)
     states = rng.uniform(

@@ -24,6 +24,7 @@ python-can bus on the wall clock (``BusLink``) or the emulator in simulated time
 from __future__ import annotations
 
 from collections.abc import Callable
+import copy
 from dataclasses import dataclass, field
 import math
 import time
@@ -33,6 +34,8 @@ from typing import Protocol as Interface
 import can
 
 from fdtsmc_ros.can import protocol as p
+from fdtsmc_ros.model.names import BRIDGE_NODE, CONTROLLER_NODE
+from fdtsmc_ros.params import files
 
 PASS, WARN, FAIL = 'pass', 'warn', 'fail'
 #: Hard bounds on the torque pulse, whatever the command line asks (N m, A, s).
@@ -746,13 +749,14 @@ def params_document(report: Report, base: dict[str, Any], expect: Expect) -> dic
 
     Raises ValueError if a step failed or did not run (no params file from a failed check).
     The controller's track_limit, if the base has one, is kept CONTROLLER_TRACK_MARGIN
-    inside the bridge's found one.
+    inside the bridge's found one. The blocks keep the base's keys (params.files.block: the
+    shipped ``/**/can_bridge`` stays ``/**/``, a user's plain ``can_bridge`` plain).
     """
     if not report.ok:
         names = ', '.join(s.name for s in report.failed()) or 'not every step ran'
         raise ValueError(f'not written: failed step(s): {names}')
-    doc: dict[str, Any] = {k: dict(v) if isinstance(v, dict) else v for k, v in base.items()}
-    bridge = dict(doc.get('can_bridge', {}).get('ros__parameters', {}))
+    doc: dict[str, Any] = copy.deepcopy(base)
+    bridge = files.block(doc, BRIDGE_NODE)
     found = report.findings
     for name in BRIDGE_FINDINGS:
         if name in found:
@@ -760,13 +764,9 @@ def params_document(report: Report, base: dict[str, Any], expect: Expect) -> dic
     bridge['motor_node'] = expect.motor_node
     bridge['pole_node'] = expect.pole_node
     bridge['protocol'] = found['protocol']
-    doc['can_bridge'] = {**doc.get('can_bridge', {}), 'ros__parameters': bridge}
-    ctl = doc.get('fdtsmc_controller', {}).get('ros__parameters')
-    if isinstance(ctl, dict) and 'track_limit' in ctl:
+    ctl = files.section(doc, CONTROLLER_NODE, required=False)
+    if 'track_limit' in ctl:
         inner = round(found['track_limit'] - CONTROLLER_TRACK_MARGIN, 4)
         if ctl['track_limit'] > inner:
-            doc['fdtsmc_controller'] = {
-                **doc['fdtsmc_controller'],
-                'ros__parameters': {**ctl, 'track_limit': inner},
-            }
+            files.block(doc, CONTROLLER_NODE)['track_limit'] = inner
     return doc

@@ -102,13 +102,14 @@ def swing_up_case(which: str, out: Path) -> DemoCase:
     import yaml
 
     from fdtsmc_ros.model import family
+    from fdtsmc_ros.params import files
     from fdtsmc_ros.runs.demo_cases import describe_controller, rig_params
     from fdtsmc_ros.studies.swing_up_study import hanging_x0
 
     params = rig_params(which)
     rig = family.realistic_rig() if which == 'realistic' else family.worst_corner()
-    params['cartpole_sim']['ros__parameters']['x0'] = [float(v) for v in hanging_x0(rig)]
-    controller = params['fdtsmc_controller']['ros__parameters']
+    files.block(params, 'cartpole_sim')['x0'] = [float(v) for v in hanging_x0(rig)]
+    controller = files.block(params, CONTROLLER_NODE)
     controller['swing_up'] = True
     path = out / f'demo_swing_up_{which}.yaml'
     header = (

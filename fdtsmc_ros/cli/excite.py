@@ -28,8 +28,9 @@ from fdtsmc_ros.ident.excitation import (
     Excitation,
     ExcitationDesign,
 )
-from fdtsmc_ros.ident.report import HANGING, default_sim_params, read_params_file
+from fdtsmc_ros.ident.report import HANGING, default_sim_params
 from fdtsmc_ros.model.names import DIAGNOSTICS_TOPIC, EFFORT_TOPIC, JOINT_STATES_TOPIC, absolute
+from fdtsmc_ros.params import files
 from fdtsmc_ros.runs.entry import standalone
 from fdtsmc_ros.runs.procs import raise_priority, start_node
 
@@ -107,8 +108,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _section(data: dict, node: str) -> dict:
-    sec = data.get(node) or {}
-    return dict(sec.get('ros__parameters') or {}) if isinstance(sec, dict) else {}
+    """What ``data`` gives ``node`` however it is keyed (params.files.section); {} if nothing."""
+    return files.section(data, node, required=False)
 
 
 def design_from(args: argparse.Namespace, params: dict, sim: dict) -> ExcitationDesign:
@@ -161,8 +162,8 @@ def run(args: argparse.Namespace) -> int:
         print(f'error: {bag} exists; choose another --bag', file=sys.stderr)
         return 2
     try:
-        params = read_params_file(args.params) if args.params else {}
-        sim_file = read_params_file(args.sim_params, 'sim params') if args.sim_params else {}
+        params = files.load_yaml(args.params) if args.params else {}
+        sim_file = files.load_yaml(args.sim_params, 'sim params') if args.sim_params else {}
         sim = _section(sim_file, 'cartpole_sim') if args.sim_params else default_sim_params()
         if args.sim_params and not sim:
             raise ValueError(f'{args.sim_params}: no cartpole_sim section')
@@ -257,7 +258,7 @@ def run(args: argparse.Namespace) -> int:
                 raise ExciteFault(f'refusing to start: {why} (a healthy, disarmed drive is needed)')
         else:
             sim_path = Path(tempfile.mkdtemp(prefix='fdtsmc_excite_')) / 'sim.yaml'
-            sim_path.write_text(yaml.safe_dump({'cartpole_sim': {'ros__parameters': sim}}))
+            sim_path.write_text(yaml.safe_dump(files.document({'cartpole_sim': sim})))
             children['sim'] = start_node(
                 'sim_node',
                 [

@@ -79,6 +79,7 @@ def run(args: argparse.Namespace) -> int:
     from fdtsmc_ros.ident import report
     from fdtsmc_ros.ident.bagdata import IdentError, read_record, with_command_timeout
     from fdtsmc_ros.ident.fit import identify
+    from fdtsmc_ros.params import files
 
     if args.apply and args.params:
         print('error: --apply PARAMS is the base file; not with --params', file=sys.stderr)
@@ -93,11 +94,14 @@ def run(args: argparse.Namespace) -> int:
     plot_path = Path(args.plot) if args.plot else out.with_suffix('.png')
     base_path = args.apply or args.params
     try:
-        base = report.read_params_file(base_path, 'params file') if base_path else None
+        base = files.load_yaml(base_path, 'params file') if base_path else None
+        ctl = files.section(base or {}, report.CONTROLLER, required=False)
+        sim = files.section(base or {}, report.SIM, required=False)
         truth = None
         if args.truth:
-            sec = report.read_params_file(args.truth, 'truth file').get('cartpole_sim') or {}
-            truth = report.truth_from_sim_params(sec.get('ros__parameters') or {})
+            # the sim's block however the file keys it; none is an error naming the file
+            truth_file = files.from_data(files.load_yaml(args.truth, 'truth file'), args.truth)
+            truth = report.truth_from_sim_params(files.section(truth_file, report.SIM))
     except ValueError as exc:
         print(f'error: {exc}', file=sys.stderr)
         return 1
@@ -105,8 +109,6 @@ def run(args: argparse.Namespace) -> int:
     try:
         rec = read_record(args.bag)
         rec = with_command_timeout(rec, args.command_timeout)
-        ctl = ((base or {}).get('fdtsmc_controller') or {}).get('ros__parameters') or {}
-        sim = ((base or {}).get('cartpole_sim') or {}).get('ros__parameters') or {}
         nominal = {k: float(ctl[k]) for k in ('m_p', 'L') if k in ctl}
         if 'pole_damping' in sim:
             nominal['pole_damping'] = float(sim['pole_damping'])

@@ -22,6 +22,8 @@ import yaml
 
 from fdtsmc_ros.can import protocol as p
 from fdtsmc_ros.can import rig_check as rc
+from fdtsmc_ros.model.names import BRIDGE_NODE
+from fdtsmc_ros.params import files
 
 DESCRIPTION = 'bring up a real rig: a guided check that writes the params file the launch loads'
 
@@ -131,16 +133,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _base(path: Path | None) -> tuple[Path, dict[str, Any]]:
-    from fdtsmc_ros.params.files import load_yaml
     from fdtsmc_ros.params.resources import config_file
 
     path = path or config_file('rig.yaml')
-    return path, load_yaml(path)
+    return path, files.load_yaml(path)
 
 
 def expect_from(base: dict[str, Any], args: argparse.Namespace) -> rc.Expect:
     """What the check compares the rig with: the base file's can_bridge values and the flags."""
-    bridge = base.get('can_bridge', {}).get('ros__parameters', {})
+    bridge = files.section(base, BRIDGE_NODE, required=False)  # however the file keys it
     endpoints = None
     if args.endpoints is not None:
         endpoints = (*p.shipped_endpoints(), p.load_endpoints_file(str(args.endpoints)))
@@ -222,9 +223,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         from fdtsmc_ros.can.buses import open_bus
 
-        bitrate = args.bitrate or base.get('can_bridge', {}).get('ros__parameters', {}).get(
-            'bitrate'
-        )
+        bitrate = args.bitrate or files.section(base, BRIDGE_NODE, required=False).get('bitrate')
         try:
             bus = open_bus(args.interface, args.channel, bitrate)
         except Exception as exc:  # noqa: BLE001 - python-can raises many types for a device

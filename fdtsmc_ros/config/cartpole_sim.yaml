@@ -1,7 +1,7 @@
 # The paper's cart-pole case (Section 4.1) in real time, seen through 500 count/rev encoders.
 # ros2 run fdtsmc_ros sim_node --ros-args --params-file config/cartpole_sim.yaml (same for
 # controller_node, recorder_node); each node reads its own section.
-cartpole_sim:
+/**/cartpole_sim:
   ros__parameters:
     system: cartpole
     m_c: 1.0
@@ -29,7 +29,7 @@ cartpole_sim:
     actuation_lag: 0.0
     force_limit: 200.0
 
-fdtsmc_controller:
+/**/fdtsmc_controller:
   ros__parameters:
     system: cartpole
     law: FDTSMC12
@@ -61,7 +61,7 @@ fdtsmc_controller:
     track_limit: 5.0
     stale_periods: 10
 
-mcap_recorder:
+/**/mcap_recorder:
   ros__parameters:
-    topics: [/joint_states, /effort_controller/commands, /fdtsmc_controller/status, /diagnostics,
-             /cartpole_sim/ground_truth]
+    topics: [joint_states, effort_controller/commands, fdtsmc_controller/status, diagnostics,
+             cartpole_sim/ground_truth]

@@ -1,6 +1,6 @@
 # The portable rig of Section 4.3: Table 1 values, 500 count/rev encoders on both axes.
 # The pole hangs at power-on; it is raised by hand and the law engages near upright.
-fdtsmc_controller:
+/**/fdtsmc_controller:
   ros__parameters:
     system: cartpole
     law: LQR
@@ -39,14 +39,14 @@ fdtsmc_controller:
     timer: sample
     rt_priority: 10     # SCHED_FIFO where permitted (CAP_SYS_NICE); a warning otherwise
 
-mcap_recorder:
+/**/mcap_recorder:
   ros__parameters:
-    topics: [/joint_states, /effort_controller/commands, /fdtsmc_controller/status, /diagnostics]
+    topics: [joint_states, effort_controller/commands, fdtsmc_controller/status, diagnostics]
 
 # The CAN bridge to the rig's two-axis ODrive v3.6 (firmware 0.5.x CANSimple); see README,
 # "The CAN bridge and the real rig". `fdtsmc hil` overrides interface and channel (slcan-fast
 # on a pty).
-can_bridge:
+/**/can_bridge:
   ros__parameters:
     interface: socketcan
     channel: can0

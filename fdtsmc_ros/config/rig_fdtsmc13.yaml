@@ -1,6 +1,6 @@
 # FDTSMC13 for the rig: the base file (rig.yaml) with the set `fdtsmc compare` tuned (seed 19, pop 16, 24 generations, then 8 ES rounds).
 # Held-out draw (seed 190419): 48/48 survive 60 s, 48 tight (tuned LQR 44); package's draw 48 tight. Precision goals met; recovery against the tuned LQR (time back to tight after the knocks, wins/losses/ties) 3/45/0, goal not met; with `fdtsmc identify --apply`: 48 tight (tuned LQR 44), precision goals met: docs/results/laws.md.
-fdtsmc_controller:
+/**/fdtsmc_controller:
   ros__parameters:
     system: cartpole
     law: FDTSMC13
@@ -42,10 +42,10 @@ fdtsmc_controller:
     lambda3: 3.633
     gamma3: 1.08
     rho: 0.7567
-mcap_recorder:
+/**/mcap_recorder:
   ros__parameters:
-    topics: [/joint_states, /effort_controller/commands, /fdtsmc_controller/status, /diagnostics]
-can_bridge:
+    topics: [joint_states, effort_controller/commands, fdtsmc_controller/status, diagnostics]
+/**/can_bridge:
   ros__parameters: {interface: socketcan, channel: can0, bitrate: 1000000, motor_node: 0, pole_node: 1,
     rate_hz: 500.0, cart_cpr: 500, pole_cpr: 500, pulley_radius: 0.0125, gear_ratio: 1.0, torque_sign: 1,
     pole_sign: 1, pole_zero_angle: 3.141592653589793, torque_limit: 0.3, kt: 0.03062962962962963, current_limit: 10.0,

@@ -1,5 +1,5 @@
 # TORA (Section 4.2) in real time, ideal sensing, eps = 0.1, from x0 = [1, 0, pi/6, 0].
-cartpole_sim:
+/**/cartpole_sim:
   ros__parameters:
     system: tora
     eps: 0.1
@@ -10,7 +10,7 @@ cartpole_sim:
     disturbance_bound: 0.0
     hold_until_command: true
 
-fdtsmc_controller:
+/**/fdtsmc_controller:
   ros__parameters:
     system: tora
     law: FDTSMC13
@@ -34,6 +34,6 @@ fdtsmc_controller:
     disengage_angle: 3.2
     track_limit: 100.0
 
-mcap_recorder:
+/**/mcap_recorder:
   ros__parameters:
-    topics: [/joint_states, /effort_controller/commands, /fdtsmc_controller/status, /diagnostics]
+    topics: [joint_states, effort_controller/commands, fdtsmc_controller/status, diagnostics]

@@ -19,6 +19,10 @@ import yaml
 
 from fdtsmc_ros.ident.fit import SE_INFLATION, FitResult
 from fdtsmc_ros.ident.model import PARAMS, UNITS
+from fdtsmc_ros.model.names import CONTROLLER_NODE as CONTROLLER
+from fdtsmc_ros.params import files
+
+SIM = 'cartpole_sim'  # sim_node's node name
 
 LABELS = {
     'm_c': 'cart mass m_c',
@@ -55,15 +59,9 @@ BALANCE_COULOMB_FRACTION = 0.9
 IDENTIFIED_OBSERVER_FORCE = 0.6
 
 
-def read_params_file(path: str | Path, what: str = 'params file') -> dict:
-    """A ROS params file as a mapping of node sections; ValueError (one line) if it is not."""
-    try:
-        data = yaml.safe_load(Path(path).read_text(encoding='utf-8')) or {}
-    except (OSError, yaml.YAMLError) as exc:
-        raise ValueError(f'{what} {path}: {str(exc).splitlines()[0]}') from exc
-    if not isinstance(data, dict):
-        raise ValueError(f'{what} {path}: not a params file (a mapping of node sections)')
-    return data
+# A ROS params file as a mapping of node sections; ValueError (one line) if it is not. The
+# package's one reader of a whole params file (params.files), under the name callers know.
+read_params_file = files.load_yaml
 
 
 def _fmt(k: str, v: float) -> tuple[str, str]:
@@ -137,10 +135,10 @@ def params_yaml(
     from fdtsmc_ros.control.config import PARAM_NAMES, SIM_PARAMS
 
     data = yaml.safe_load(yaml.safe_dump(base, sort_keys=False)) if base else {}
-    ctl = data.setdefault('fdtsmc_controller', {}).setdefault('ros__parameters', {}) or {}
-    data['fdtsmc_controller']['ros__parameters'] = ctl
-    sim = data.setdefault('cartpole_sim', {}).setdefault('ros__parameters', {}) or {}
-    data['cartpole_sim']['ros__parameters'] = sim
+    # The blocks as the base file keys them (a new file's: /**/, any namespace).
+    ctl = files.block(data, CONTROLLER)
+    sim = files.block(data, SIM)
+    keys = {CONTROLLER: files.node_key(data, CONTROLLER), SIM: files.node_key(data, SIM)}
     notes = []
     v = dict(res.values)
     for k in PARAMS:
@@ -205,7 +203,8 @@ def params_yaml(
     ]
     head += [f'# {n}' for n in notes]
     head.append(f'# {INTERVAL_NOTE}')
-    body = _annotate(yaml.safe_dump(data, sort_keys=False), _yaml_intervals(res))
+    comments = {keys[node]: c for node, c in _yaml_intervals(res).items()}
+    body = _annotate(yaml.safe_dump(data, sort_keys=False), comments)
     return '\n'.join(head) + '\n' + body, notes
 
 
@@ -227,7 +226,7 @@ def _yaml_intervals(res: FitResult) -> dict[str, dict[str, str]]:
     ctl['swing_up_friction_coulomb'] = ci('cart_coulomb')
     ctl['swing_up_friction_viscous'] = ci('cart_viscous')
     sim = {name: ci(k) for k, name in SIM_NAMES.items()}
-    return {'fdtsmc_controller': ctl, 'cartpole_sim': sim}
+    return {CONTROLLER: ctl, SIM: sim}
 
 
 def _annotate(text: str, comments: dict[str, dict[str, str]]) -> str:
@@ -235,7 +234,7 @@ def _annotate(text: str, comments: dict[str, dict[str, str]]) -> str:
     out, section = [], None
     for line in text.splitlines():
         if line and not line.startswith(' '):
-            section = line.rstrip(':')
+            section = line.rstrip(':').strip('\'"')
         key = line.strip().split(':', 1)[0]
         note = (comments.get(section) or {}).get(key)
         if note and line.startswith('    ') and not line.startswith('     ') and ':' in line:
@@ -270,19 +269,15 @@ def intervals_yaml(res: FitResult, source: str = '') -> str:
 
 
 def changes(base: dict, new: dict) -> list[str]:
-    """'section.key old -> new' for every value that differs (added ones too)."""
+    """'section.key old -> new' for every value that differs (added ones too).
+
+    Sections as the files key them (params.files.split: plain, ``/**/``, nested alike).
+    """
+    a_all = {sec.key: sec.values for sec in files.split(base)}
+    b_all = {sec.key: sec.values for sec in files.split(new)}
     out = []
-    for sec in sorted(set(base) | set(new)):
-        a = (
-            ((base.get(sec) or {}).get('ros__parameters') or {})
-            if isinstance(base.get(sec), dict)
-            else {}
-        )
-        b = (
-            ((new.get(sec) or {}).get('ros__parameters') or {})
-            if isinstance(new.get(sec), dict)
-            else {}
-        )
+    for sec in sorted(set(a_all) | set(b_all)):
+        a, b = a_all.get(sec, {}), b_all.get(sec, {})
         for k in list(a) + [k for k in b if k not in a]:
             if a.get(k, None) != b.get(k, None):
                 old = a.get(k, '(unset)')
@@ -363,7 +358,7 @@ def edit_params_text(text: str, values: dict[tuple[str, str], tuple[float, str]]
             continue
         m = re.match(r'^(\S[^:#]*):\s*(#.*)?$', line)
         if m:
-            node = m.group(1).strip()
+            node = m.group(1).strip().strip('\'"')  # the key: 'ctl', '/**/ctl', "/**/ctl"
             continue
         if line[:1] not in (' ', '\t'):
             node = None
@@ -385,12 +380,13 @@ def edit_params_text(text: str, values: dict[tuple[str, str], tuple[float, str]]
     inserts: dict[int, list[str]] = {}
     appended: dict[str, list[str]] = {}
     for (node, key), (value, comment) in values.items():
-        b = blocks.get(node)
+        top = files.node_key(base, node)  # as the file keys it; a new block in its style
+        b = blocks.get(top)
         item = f'{key}: {_scalar(value)}  # {comment}'
         if b is None:
-            if isinstance(base.get(node), dict):
-                raise ValueError(f'{node}: no block "ros__parameters:" to edit in place')
-            appended.setdefault(node, []).append(item)
+            if isinstance(base.get(top), dict):
+                raise ValueError(f'{top}: no block "ros__parameters:" to edit in place')
+            appended.setdefault(top, []).append(item)
             continue
         indent = b[1] if b[1] is not None else b[3] + 2
         pattern = re.compile(rf'^\s{{{indent}}}{re.escape(key)}:\s')
@@ -411,7 +407,7 @@ def edit_params_text(text: str, values: dict[tuple[str, str], tuple[float, str]]
     new = yaml.safe_load(new_text) or {}
     expect = yaml.safe_load(yaml.safe_dump(base))
     for (node, key), (value, _) in values.items():
-        expect.setdefault(node, {}).setdefault('ros__parameters', {})[key] = value
+        files.block(expect, node)[key] = value
     if new != expect:
         raise ValueError('the edited file does not load as the base with only the new values')
     return new_text
@@ -430,7 +426,7 @@ def apply_params(
     )
     changed = []
     for (node, key), (value, comment) in values.items():
-        old = ((base.get(node) or {}).get('ros__parameters') or {}).get(key, '(unset)')
+        old = files.section(base, node, required=False).get(key, '(unset)')
         if old != value:
             changed.append(f'{node}.{key}: {old} -> {_scalar(value)} ({comment})')
     return head + text, changed, kept

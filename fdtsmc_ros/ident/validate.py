@@ -229,14 +229,15 @@ def ros_sim(case, i: int, duration: float, work: Path, again: bool = False) -> d
     from fdtsmc_ros.ident.bagdata import IdentError, read_record, with_command_timeout
     from fdtsmc_ros.ident.excitation import MIN_IDENT_DURATION
     from fdtsmc_ros.ident.fit import identify
-    from fdtsmc_ros.ident.report import sim_params_of, truth_from_sim_params
+    from fdtsmc_ros.ident.report import SIM, sim_params_of, truth_from_sim_params
+    from fdtsmc_ros.params import files
 
     t0 = time.monotonic()
     out = work / f'ros{i}_{duration:g}s'
     out.mkdir(parents=True, exist_ok=True)
     sim = sim_params_of(case)
     plant = out / 'plant.yaml'
-    plant.write_text(yaml.safe_dump({'cartpole_sim': {'ros__parameters': sim}}))
+    plant.write_text(yaml.safe_dump(files.document({SIM: sim})))
     truth = truth_from_sim_params(sim)
     bag = out / 'bag'
     if not (again and bag.is_dir()):

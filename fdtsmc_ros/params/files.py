@@ -7,6 +7,12 @@ YAML keys being namespaces (``rig: {ctl: {ros__parameters: ...}}`` is ``/rig/ctl
 mappings inside a block being dotted names (``a: {b: 1}`` is ``a.b``), later blocks and
 later files overriding earlier ones.
 
+The shipped files key their blocks ``/**/NODE`` (the node in any namespace), so a launch
+with ``namespace:=r1`` or ``-r __ns:=/r1`` finds them. Tools that read a file for one node
+(``section``) and tools that write one (``block``) go through this module too, so they
+agree with rcl whichever way a user keyed the file, and a file they rewrite keeps its
+key style (``key_prefix``).
+
 Why one reader: the nodes (before rclpy builds them, so a misspelt configuration stops a node
 before it opens anything), the bag replay, the tuner and the studies must agree on what a
 file gives a node, and none of them may fall back on defaults without a word: a file with
@@ -40,6 +46,10 @@ class ParamsFileError(ParameterError):
         self.rule = message
         self.value = str(path)
 
+    def __reduce__(self) -> tuple[type[ParamsFileError], tuple[str, str]]:  # type: ignore[override]
+        # rebuilt from its own two parts (ParameterError's three would not fit __init__)
+        return (type(self), (self.rule, str(self.value)))
+
 
 @dataclass(frozen=True)
 class Section:
@@ -47,6 +57,7 @@ class Section:
 
     key: str
     values: dict[str, Any]
+    path: tuple[str, ...] = ()  # the YAML keys leading to the block, as in the file
 
     @property
     def tokens(self) -> list[str]:
@@ -139,8 +150,16 @@ class ParamsFile:
                 f'params file {self.path} has no {PARAMS_KEY} section at all '
                 f'(a params file reads "{name_of(fqn)}:\\n  {PARAMS_KEY}:\\n    name: value")'
             )
-        near = nearest(name_of(fqn), keys, key=lambda k: (_tokens(k) or [''])[-1])
-        if near is not None:
+        name = name_of(fqn)
+        same = [k for k in keys if (_tokens(k) or [''])[-1] == name]
+        near = nearest(name, keys, key=lambda k: (_tokens(k) or [''])[-1])
+        if same:  # the node's name, another namespace: a plain key is the root node only
+            where = '/' + '/'.join(_tokens(same[-1])[:-1])
+            hint = (
+                f"section '{same[-1]}' is node {as_fqn(name, where)} only; key it "
+                f"'/**/{name}' (any namespace) or '{fqn}'"
+            )
+        elif near is not None:
             hint = f"did you mean '{_respelt(near, name_of(fqn))}' for section '{near}'?"
         else:
             hint = f"name a section '{name_of(fqn)}' or '/**'"
@@ -179,6 +198,138 @@ def node_params(path: str | Path, node: str, required: bool = True) -> NodeParam
     return read(path).for_node(node, required)
 
 
+def from_data(data: dict[str, Any], path: str | Path = '<params>') -> ParamsFile:
+    """A params file's mapping already read (or built) as a ParamsFile; ``path`` names it."""
+    if not isinstance(data, dict):
+        raise ParamsFileError(
+            f'{path} is not a params file (a mapping of node names, got {type(data).__name__})',
+            path,
+        )
+    return ParamsFile(Path(path), data, tuple(split(data)))
+
+
+def section(
+    source: str | Path | dict[str, Any] | ParamsFile, node: str, required: bool = True
+) -> dict[str, Any]:
+    """The flat values a params file gives ``node``, however its blocks are keyed.
+
+    The one lookup for tools that read a file for one node (replay, tuner, studies,
+    identify, rig check): plain ``name``, ``/**/name``, ``/ns/name``, ``/**`` and nested
+    keys all count, merged as rcl merges them (file order, later blocks win; see
+    ParamsFile.for_node). ``node`` is a fully qualified name ('/r1/fdtsmc_controller') or a
+    bare name, taken in the one namespace the file names it in (`namespace_of`).
+    ``required``: no block for the node is a ParamsFileError naming file and blocks.
+    """
+    pf = source if isinstance(source, ParamsFile) else _params_file(source)
+    return dict(pf.for_node(namespace_of(pf, node), required).values)
+
+
+def namespace_of(pf: ParamsFile, node: str) -> str:
+    """``node`` as a fully qualified name, a bare name in the one namespace the file uses.
+
+    A name starting with '/' is taken as is; a bare one is put in the namespace of the
+    file's blocks that name it without wildcards (the root when none do). A file naming it
+    in several namespaces ('/r1/ctl' and '/r2/ctl') is a ParamsFileError: which rig a tool
+    should read is the user's to say.
+    """
+    if node.startswith('/'):
+        return node
+    spaces = sorted(
+        {
+            '/' + '/'.join(s.tokens[:-1])
+            for s in pf.sections
+            if s.tokens and s.tokens[-1] == node and not any('*' in t for t in s.tokens)
+        }
+    )
+    if len(spaces) > 1:
+        raise ParamsFileError(
+            f'params file {pf.path} has sections for {node} in several namespaces '
+            f'({", ".join(spaces)}): name the node in full, e.g. {as_fqn(node, spaces[0])}',
+            pf.path,
+        )
+    return as_fqn(node, spaces[0] if spaces else '/')
+
+
+# --------------------------------------------------------------------------- writing
+
+
+def key_prefix(data: dict[str, Any]) -> str:
+    """How the file keys its nodes: '' (plain ``name:``), '/**/', '/r1/', ...
+
+    The prefix every block naming one node (its last name no wildcard) shares; '/**/' (the
+    node in any namespace, as the shipped files) for a file with none, or with several
+    styles. A tool adding a block to a user's file writes it in that file's style.
+    """
+    prefixes = {s.key[: len(s.key) - len(s.tokens[-1])] for s in split(data) if _own(s)}
+    return prefixes.pop() if len(prefixes) == 1 else '/**/'
+
+
+def node_key(data: dict[str, Any], node: str) -> str:
+    """The top-level key of ``node``'s own block in ``data``; a new one in its style if none.
+
+    Own: the block's last name is the node's (not ``/**``); the last such block matching
+    the node (the one that wins in rcl's merge). A nested block (``rig: {ctl: ...}``) is
+    refused with a ParamsFileError: the writers edit top-level blocks only.
+    """
+    own = _own_section(data, node)
+    if own is None:
+        return key_prefix(data) + _bare(node)
+    if len(own.path) != 1:
+        raise ParamsFileError(
+            f"the block for {node} is nested ('{': '.join(own.path)}'): write it as one key, "
+            f"'{own.key}:'"
+        )
+    return own.path[0]
+
+
+def block(data: dict[str, Any], node: str) -> dict[str, Any]:
+    """``node``'s own ``ros__parameters`` mapping in ``data``, to write into in place.
+
+    An existing block keeps its key (a plain file stays plain, a ``/**/`` file ``/**/``); a
+    missing one is added at the end under `node_key` (the file's style, '/**/' in a new
+    file). A ``ros__parameters:`` left empty in the file becomes an empty mapping.
+    """
+    key = node_key(data, node)
+    entry = data.get(key)
+    if not isinstance(entry, dict):
+        entry = data[key] = {}
+    params = entry.get(PARAMS_KEY)
+    if not isinstance(params, dict):
+        params = entry[PARAMS_KEY] = {}
+    return params
+
+
+def document(values: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """A new params file's mapping: one ``/**/NODE`` block per node of ``values``, in order.
+
+    ``/**/`` (the node in any namespace) as the shipped files, so a file a tool writes from
+    nothing also loads under ``-r __ns:=/r1`` or a launch's ``namespace:=``.
+    """
+    data: dict[str, Any] = {}
+    for node, params in values.items():
+        block(data, node).update(params)
+    return data
+
+
+def _own(s: Section) -> bool:
+    return bool(s.tokens) and '*' not in s.tokens[-1]
+
+
+def _bare(node: str) -> str:
+    return name_of(node) if node.startswith('/') else node
+
+
+def _own_section(data: dict[str, Any], node: str) -> Section | None:
+    pf = from_data(data)
+    fqn = namespace_of(pf, node)
+    own = [s for s in pf.matching(fqn) if _own(s)]
+    return own[-1] if own else None
+
+
+def _params_file(source: str | Path | dict[str, Any]) -> ParamsFile:
+    return from_data(source) if isinstance(source, dict) else read(source)
+
+
 def split(data: dict[str, Any]) -> list[Section]:
     """Every ``ros__parameters`` block of a params file's mapping, in file order."""
     out: list[Section] = []
@@ -188,7 +339,8 @@ def split(data: dict[str, Any]) -> list[Section]:
             return
         for k, v in node.items():
             if k == PARAMS_KEY:
-                out.append(Section('/'.join(keys), flatten(v) if isinstance(v, dict) else {}))
+                values = flatten(v) if isinstance(v, dict) else {}
+                out.append(Section('/'.join(keys), values, tuple(keys)))
             else:
                 walk(v, [*keys, str(k)])
 

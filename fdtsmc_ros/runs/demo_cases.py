@@ -22,13 +22,14 @@ from typing import Any
 
 from fdtsmc_ros.model.encoder import TWO_PI
 from fdtsmc_ros.model.names import (
+    CONTROLLER_NODE,
     DIAGNOSTICS_TOPIC,
     EFFORT_TOPIC,
     GROUND_TRUTH_TOPIC,
     JOINT_STATES_TOPIC,
     STATUS_TOPIC,
-    absolute,
 )
+from fdtsmc_ros.params import files
 from fdtsmc_ros.params.resources import config_file
 
 RIG_CASES = ('realistic', 'worst')
@@ -41,16 +42,9 @@ RIG_TRACK_HALF_LENGTH = 0.4
 #: (at most the run's second half).
 PAPER_POLE_RAD = 0.1
 PAPER_WINDOW_S = 5.0
-RECORDED = [
-    absolute(t)
-    for t in (
-        JOINT_STATES_TOPIC,
-        EFFORT_TOPIC,
-        STATUS_TOPIC,
-        DIAGNOSTICS_TOPIC,
-        GROUND_TRUTH_TOPIC,
-    )
-]
+#: The recorder's topics, relative as the shipped files have them: the recorder resolves
+#: them in its own namespace ('/joint_states' in the root, '/r1/joint_states' under /r1).
+RECORDED = [JOINT_STATES_TOPIC, EFFORT_TOPIC, STATUS_TOPIC, DIAGNOSTICS_TOPIC, GROUND_TRUTH_TOPIC]
 
 
 @dataclass(frozen=True)
@@ -127,16 +121,19 @@ def sim_parameters(case: Any, controller: dict[str, Any]) -> dict[str, Any]:
 
 
 def rig_params(which: str = 'realistic', rig_yaml: Path | None = None) -> dict[str, Any]:
-    """The three nodes' sections: the sim on the case, the controller as rig.yaml ships."""
-    import yaml
+    """The three nodes' sections: the sim on the case, the controller as rig.yaml ships.
 
-    shipped = yaml.safe_load((rig_yaml or config_file('rig')).read_text(encoding='utf-8'))
-    controller = dict(shipped['fdtsmc_controller']['ros__parameters'])
-    return {
-        'cartpole_sim': {'ros__parameters': sim_parameters(_case(which), controller)},
-        'fdtsmc_controller': {'ros__parameters': controller},
-        'mcap_recorder': {'ros__parameters': {'topics': RECORDED}},
-    }
+    Keyed ``/**/NODE`` (params.files.document; reach a block with params.files.block), so
+    the demo's file also runs under a namespace.
+    """
+    controller = files.section(rig_yaml or config_file('rig'), CONTROLLER_NODE)
+    return files.document(
+        {
+            'cartpole_sim': sim_parameters(_case(which), controller),
+            CONTROLLER_NODE: controller,
+            'mcap_recorder': {'topics': RECORDED},
+        }
+    )
 
 
 def describe_controller(controller: dict[str, Any]) -> str:
@@ -161,7 +158,7 @@ def rig_case(which: str, out: Path) -> DemoCase:
     )
     path.write_text(header + yaml.safe_dump(params, sort_keys=False), encoding='utf-8')
     case = _case(which)
-    controller = params['fdtsmc_controller']['ros__parameters']
+    controller = files.block(params, CONTROLLER_NODE)
     title = (
         f'rig: the shipped rig defaults (config/rig.yaml: '
         f'{describe_controller(controller)}) on the {case.describe()}'

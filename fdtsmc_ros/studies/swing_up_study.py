@@ -51,11 +51,15 @@ PHYSICS_DT = 1e-3
 
 
 def read_params(params: str | Path | None) -> dict:
-    """A params file's contents (config/rig.yaml when None); ValueError if unreadable."""
-    from fdtsmc_ros.ident.report import read_params_file
+    """A params file's whole mapping (config/rig.yaml when None; params.files.load_yaml).
+
+    The whole file, not the controller's values (tune_family.read_params): identified_params
+    writes the identified plant into every section of it. ValueError if unreadable.
+    """
+    from fdtsmc_ros.params.files import load_yaml
     from fdtsmc_ros.params.resources import config_file
 
-    return read_params_file(params if params is not None else config_file('rig'))
+    return load_yaml(params if params is not None else config_file('rig'))
 
 
 def controller_from(
@@ -69,9 +73,10 @@ def controller_from(
     """
     from fdtsmc_ros.bag.replay import make_config
     from fdtsmc_ros.control.config import PARAM_NAMES
+    from fdtsmc_ros.params.files import section as node_section
 
     data = params if isinstance(params, dict) else read_params(params)
-    section = dict((data.get('fdtsmc_controller') or {}).get('ros__parameters') or {})
+    section = node_section(data, 'fdtsmc_controller')
     section.setdefault('swing_up', True)
     section.update(overrides or {})
     unknown = sorted(k for k in section if k not in PARAM_NAMES)

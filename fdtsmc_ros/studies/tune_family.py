@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from fdtsmc_ros.control.config import PARAM_NAMES, controller_config
+from fdtsmc_ros.control.config import controller_config
 from fdtsmc_ros.control.gains import LAWS
 from fdtsmc_ros.model.family import Family, RigCase, load_family
 from fdtsmc_ros.params.rules import ParameterError
@@ -97,19 +97,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def read_params(path: Path) -> dict[str, Any]:
-    """The controller's ros__parameters from a params file; ParameterError if unusable."""
-    import yaml
+    """The controller's values from a params file (bag.replay.load_params, the one reader).
 
-    try:
-        data = yaml.safe_load(Path(path).read_text(encoding='utf-8'))
-    except (OSError, yaml.YAMLError) as e:
-        why = str(e).splitlines()[0]
-        raise ParameterError('params', f'a readable YAML file ({path})', why) from None
-    if isinstance(data, dict) and NODE in data:
-        data = (data[NODE] or {}).get('ros__parameters', {})
-    if not isinstance(data, dict):
-        raise ParameterError('params', f'a {NODE}: ros__parameters mapping', path)
-    return {k: v for k, v in data.items() if k in PARAM_NAMES}
+    However the file keys its block (plain, ``/**/``, ``/ns/``, ``/**``); ParameterError
+    (one line naming the file) when it is unreadable or has no block for the controller.
+    """
+    from fdtsmc_ros.bag.replay import load_params
+
+    return load_params(path, NODE)
 
 
 class Space:
@@ -475,26 +470,21 @@ def complete_params(params: dict, base_path: Path | None = None) -> dict[str, An
 
     The controller section keeps every key of the base file's (also those the tuner does
     not read) with ``params`` on top; the other nodes' sections are copied as they are, so
-    the file the tuner writes runs the same launch as the one it started from.
+    the file the tuner writes runs the same launch as the one it started from. The keys
+    stay as the base file has them (params.files.block: a ``/**/`` file stays ``/**/``, a
+    plain one plain); without a base, the one block is ``/**/fdtsmc_controller`` (any
+    namespace, as the shipped files).
     """
-    import yaml
+    import copy
 
-    if base_path is None:
-        return {NODE: {'ros__parameters': dict(params)}}
-    data = yaml.safe_load(Path(base_path).read_text(encoding='utf-8')) or {}
-    if not isinstance(data, dict):
-        raise ParameterError('params', 'a params file of node sections', base_path)
-    out: dict[str, Any] = {}
-    for name, section in data.items():
-        if name == NODE:
-            ros = dict((section or {}).get('ros__parameters') or {})
-            ros.update(params)
-            out[name] = {'ros__parameters': ros}
-        else:
-            out[name] = section
-    if NODE not in out:
-        out = {NODE: {'ros__parameters': dict(params)}, **out}
-    return out
+    from fdtsmc_ros.params import files
+
+    data = copy.deepcopy(files.load_yaml(base_path)) if base_path is not None else {}
+    key = files.node_key(data, NODE)
+    if key not in data:  # the controller's block first, as the shipped files have it
+        data = {key: {files.PARAMS_KEY: {}}, **data}
+    files.block(data, NODE).update(params)
+    return data
 
 
 def write_params(path: Path, params: dict, note: str, base_path: Path | None = None) -> None:
