@@ -134,7 +134,13 @@ def test_every_shipped_section_reaches_its_node_in_the_root_and_under_a_namespac
         for ns in ('/r1', '/rig/r2'):
             assert files.node_params(path, f'{ns}/{node}').values == root.values, (ns, node)
     topics = files.node_params(path, '/r1/mcap_recorder').values['topics']
-    assert 'joint_states' in topics and not [t for t in topics if t.startswith('/')], topics
+    assert not [t for t in topics if t.startswith('/')], topics
+    # resolved as the recorder resolves them: the root's bag channels as they always were
+    from fdtsmc_ros.model.names import absolute
+
+    loop = ['/joint_states', '/effort_controller/commands', '/fdtsmc_controller/status']
+    assert [absolute(t) for t in topics][:4] == [*loop, '/diagnostics']
+    assert [absolute(t, '/r1') for t in topics][:3] == ['/r1' + t for t in loop]
 
 
 def test_the_shipped_rig_file_loads_in_the_rig_launch_under_r1() -> None:
