@@ -217,8 +217,9 @@ def test_apply_round_trip_through_both_nodes(excitation_bag, tmp_path, ros_env, 
     for k in changed:  # each change said, old -> new
         assert f'fdtsmc_controller.{k}: {ctl_b.get(k, "(unset)")} -> ' in text, k
     # Every other node's section, and every comment line, as it was.
-    assert {n: v for n, v in new.items() if n not in ('fdtsmc_controller', 'cartpole_sim')} == {
-        n: v for n, v in base.items() if n != 'fdtsmc_controller'
+    mine = ('/**/fdtsmc_controller', '/**/cartpole_sim')  # the base file's keys kept
+    assert {n: v for n, v in new.items() if n not in mine} == {
+        n: v for n, v in base.items() if n not in mine
     }
     comments = [ln for ln in base_text.splitlines() if ln.lstrip().startswith('#')]
     assert all(c in out.read_text().splitlines() for c in comments)
