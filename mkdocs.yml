@@ -45,6 +45,7 @@ nav:
       - HIL rehearsal: results/hil.md
       - Swing-up: results/swing_up.md
       - The laws compared: results/laws.md
+      - Recovery, the free nonlinear terms: results/recovery_front.md
       - Identification validated: results/identification.md
 validation:
   nav:
