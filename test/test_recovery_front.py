@@ -15,7 +15,7 @@ from fdtsmc_ros.studies import compare
 from fdtsmc_ros.studies import recovery_front as rf
 from fdtsmc_ros.studies.tune_family import read_params
 
-pytestmark = pytest.mark.pure
+pytestmark = pytest.mark.pure  # the end-to-end run: test_recovery_front_run.py (slow)
 
 
 def _sets() -> dict[str, dict]:
@@ -114,3 +114,5 @@ def test_run_refuses_the_heldout_draw_and_a_file_without_the_sets(tmp_path) -> N
         rf.main(['--compare', str(tmp_path / 'absent.json')])
     with pytest.raises(SystemExit, match='--rigs must be at least 1'):
         rf.main(['--compare', str(good), '--rigs', '0'])
+    with pytest.raises(SystemExit, match='every --knocks size must be > 0'):
+        rf.main(['--compare', str(good), '--knocks', '1', '0'])

@@ -63,28 +63,38 @@ def variants(sets: dict[str, dict]) -> dict[str, dict]:
 
 
 def rows(
-    prec: dict[str, np.ndarray], knocks: dict[str, np.ndarray], ref_cost: np.ndarray, i: int
+    prec: dict[str, np.ndarray],
+    knocks: dict[str, np.ndarray],
+    ref_cost: np.ndarray,
+    i: int,
+    sizes: Sequence[float] = compare.KNOCKS,
 ) -> dict[str, Any]:
     """Set ``i``'s figures from the batched runs: precision, knocks, paired with the reference."""
     pr = {k: np.asarray(v)[i] for k, v in prec.items()}
     one = {k: np.asarray(v)[i] for k, v in knocks.items()}
-    ks = compare.knock_scores(one, compare.KNOCKS)
+    ks = compare.knock_scores(one, sizes)
     cost = ks['cost']
     d = cost - ref_cost
-    back = [float(np.median(ks['recover_s'][:, j])) for j in range(len(compare.KNOCKS))]
+    order = sorted(sizes)
+    back = [float(np.median(ks['recover_s'][:, j])) for j in range(len(order))]
     return {
         'tight': int(np.sum(pr['tight'])),
         'survived': int(np.sum(pr['survived'])),
         'largest_median': float(np.median(ks['largest'])),
-        'survive_largest': int(np.sum(ks['largest'] >= max(compare.KNOCKS))),
-        'back_median_s': dict(zip(map(str, compare.KNOCKS), back)),
+        'survive_largest': int(np.sum(ks['largest'] >= max(order))),
+        'back_median_s': dict(zip(map(str, order), back)),
         'recovery_cost': float(cost.mean()),
         'better': int(np.sum(d < 0)),
         'worse': int(np.sum(d > 0)),
     }
 
 
-def front(sets: dict[str, dict], cases: Sequence, duration: float) -> dict[str, dict]:
+def front(
+    sets: dict[str, dict],
+    cases: Sequence,
+    duration: float,
+    sizes: Sequence[float] = compare.KNOCKS,
+) -> dict[str, dict]:
     """Every variant's figures; the sets of one law share a batch (``compare.score_all``)."""
     from fdtsmc_ros.studies.tune_family import evaluate_task
 
@@ -96,26 +106,30 @@ def front(sets: dict[str, dict], cases: Sequence, duration: float) -> dict[str, 
     for names in by_law.values():  # LQR first: it holds the reference
         ps = [sets[n] for n in names]
         prec = evaluate_task(ps, cases, duration, None, None)
-        kn = compare.knock_task(ps, cases, compare.KNOCKS)
+        kn = compare.knock_task(ps, cases, sizes)
         if ref_cost is None:
             ref_cost = compare.recovery_cost(kn, per_rig=True)[0]
         for i, n in enumerate(names):
-            out[n] = rows(prec, kn, ref_cost, i)
+            out[n] = rows(prec, kn, ref_cost, i, sizes)
     return out
 
 
-def markdown(res: dict[str, dict], n: int, seed: int) -> str:
-    sizes = [str(s) for s in compare.KNOCKS[:4]]
+def markdown(
+    res: dict[str, dict], n: int, seed: int, sizes: Sequence[float] = compare.KNOCKS
+) -> str:
+    """The table; time back for the four smallest knocks (the large ones are mostly lost)."""
+    order = sorted(sizes)
+    shown = [str(s) for s in order[:4]]
     head = (
-        f'{n} rigs of the family, seed {seed}; knocks {", ".join(map(str, compare.KNOCKS))} '
+        f'{n} rigs of the family, seed {seed}; knocks {", ".join(map(str, order))} '
         'rad/s; paired with the tuned LQR on the per-rig recovery cost\n\n'
         '| set | tight | largest knock, median | survive the largest | back to tight, '
-        f'median s ({" / ".join(sizes)} rad/s) | recovery cost | better / worse than LQR |\n'
+        f'median s ({" / ".join(shown)} rad/s) | recovery cost | better / worse than LQR |\n'
         '|---|---|---|---|---|---|---|\n'
     )
     lines = []
     for name, r in res.items():
-        back = ' / '.join(f'{r["back_median_s"][s]:.2f}' for s in sizes)
+        back = ' / '.join(f'{r["back_median_s"][s]:.2f}' for s in shown)
         lines.append(
             f'| {name} | {r["tight"]}/{n} | {r["largest_median"]:g} | {r["survive_largest"]} '
             f'| {back} | {r["recovery_cost"]:.3f} | {r["better"]} / {r["worse"]} |'
@@ -138,7 +152,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help=f'the draw (default {EXPLORATION_SEED}, the exploration draw; the held-out '
         f'{compare.HELDOUT_SEED} is refused)',
     )
-    parser.add_argument('--duration', type=float, default=compare.DURATION, help='s (60)')
+    parser.add_argument(
+        '--duration', type=float, default=compare.DURATION, help='precision run, s (60)'
+    )
+    parser.add_argument(
+        '--knocks',
+        type=float,
+        nargs='+',
+        default=list(compare.KNOCKS),
+        help=f"knock sizes, rad/s (default {' '.join(map(str, compare.KNOCKS))}: compare's)",
+    )
     parser.add_argument('--out', type=Path, help='write the figures as JSON here')
 
 
@@ -152,6 +175,8 @@ def run(args: argparse.Namespace) -> int:
         )
     if args.rigs < 1:
         raise SystemExit('recovery-front: --rigs must be at least 1')
+    if args.duration <= 0 or not all(k > 0 for k in args.knocks):
+        raise SystemExit('recovery-front: --duration and every --knocks size must be > 0')
     try:
         tuned = json.loads(args.compare.read_text())['sets']
     except (OSError, ValueError, KeyError) as exc:
@@ -162,8 +187,8 @@ def run(args: argparse.Namespace) -> int:
     sets = variants(tuned)
     cases = load_family(None).sample(args.rigs, args.seed)
     t0 = time.monotonic()
-    res = front(sets, cases, args.duration)
-    print(markdown(res, len(cases), args.seed))
+    res = front(sets, cases, args.duration, args.knocks)
+    print(markdown(res, len(cases), args.seed, args.knocks))
     print(f'{len(sets)} sets on {len(cases)} rigs in {time.monotonic() - t0:.0f} s')
     if args.out is not None:
         args.out.write_text(json.dumps({'seed': args.seed, 'rigs': len(cases), 'sets': res}))
