@@ -45,11 +45,11 @@ def refused(proc) -> str:
 def test_misspelt_controller_section(tmp_path) -> None:
     f = tmp_path / 'rig.yaml'
     f.write_text(
-        (CONFIG / 'rig.yaml').read_text().replace('fdtsmc_controller:', 'fdtsmc_controler:')
+        (CONFIG / 'rig.yaml').read_text().replace('/**/fdtsmc_controller:', '/**/fdtsmc_controler:')
     )
     line = refused(run_node(CONTROLLER, '--params-file', str(f)))
     assert f'params file {f} has no section for node /fdtsmc_controller' in line
-    assert "did you mean 'fdtsmc_controller' for section 'fdtsmc_controler'?" in line
+    assert "did you mean '/**/fdtsmc_controller' for section '/**/fdtsmc_controler'?" in line
 
 
 def test_launch_renamed_node(tmp_path) -> None:
@@ -80,8 +80,8 @@ def test_wildcard_section_starts_and_logs_its_sources(tmp_path) -> None:
     f.write_text(
         (CONFIG / 'rig.yaml')
         .read_text()
-        .replace('fdtsmc_controller:', '/**:', 1)
-        .split('mcap_recorder:')[0]
+        .replace('/**/fdtsmc_controller:', '/**:', 1)
+        .split('/**/mcap_recorder:')[0]
     )
     proc = subprocess.Popen(
         node_command(CONTROLLER, ['--params-file', str(f), '-r', '__node:=ctl']),
