@@ -16,6 +16,7 @@ import yaml
 
 from fdtsmc_ros.model.joints import STATUS_FIELDS
 from fdtsmc_ros.nodes.common import reliable_qos
+from fdtsmc_ros.params import files
 from fdtsmc_ros.params.resources import config_file
 from fdtsmc_ros.runs.demo_cases import rig_params
 
@@ -26,8 +27,8 @@ F = {name: i for i, name in enumerate(STATUS_FIELDS)}
 
 def test_the_node_adapts_its_friction_compensation_on_the_sim_rig(ros_node, tmp_path: Path):
     params = rig_params('realistic', config_file('rig_fdtsmc13'))
-    params['cartpole_sim']['ros__parameters']['cart_coulomb'] = 1.4
-    ctl = params['fdtsmc_controller']['ros__parameters']
+    files.block(params, 'cartpole_sim')['cart_coulomb'] = 1.4
+    ctl = files.block(params, 'fdtsmc_controller')
     # stale_periods 25 as rosproc.RIG_CONTROLLER: a loaded host's 25 ms stall is not a fault here
     ctl.update({'friction_coulomb': 0.4, 'friction_adapt': 1.0, 'stale_periods': 25})
     path = tmp_path / 'adapt.yaml'
