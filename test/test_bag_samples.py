@@ -27,7 +27,7 @@ SAMPLES = {
 
 
 @pytest.mark.parametrize('name', sorted(SAMPLES))
-def test_sample_bag_is_whole_and_replays_within_rounding(name: str) -> None:
+def test_sample_bag_is_whole_and_replays_within_rounding(name: str, tmp_path: Path) -> None:
     bag = ROOT / 'bags' / name
     assert sum(f.stat().st_size for f in bag.glob('*.mcap')) < 2 << 20  # small in the repo
     counts: dict[str, int] = {}
@@ -51,7 +51,7 @@ def test_sample_bag_is_whole_and_replays_within_rounding(name: str) -> None:
         capture_output=True,
         text=True,
         timeout=120,
-        cwd=ROOT,
+        cwd=tmp_path,  # a replay that is not bit-identical writes its plot and CSV here
     )
     assert res.returncode == 0, res.stderr
     report = dict(
