@@ -88,12 +88,16 @@ def test_rows_pair_each_rig_with_the_reference() -> None:
     prec = {
         'tight': np.array([[True, True, False], [True, False, False]]),
         'survived': np.ones((2, n), dtype=bool),
+        'pole_counts': np.ones((2, n)),
+        'cart_m': np.full((2, n), 0.01),
+        'tv_per_s': np.full((2, n), 20.0),
     }
     ref = compare.recovery_cost({kk: v[0] for kk, v in knocks.items()}, per_rig=True)
     r0 = rf.rows(prec, knocks, ref, 0)
     r1 = rf.rows(prec, knocks, ref, 1)
     assert (r0['better'], r0['worse'], r0['tight']) == (0, 0, 2)
     assert (r1['better'], r1['worse'], r1['tight']) == (1, 1, 1)
+    assert r1['p'] == pytest.approx(1.0)  # one win, one loss: no evidence either way
     assert r0['recovery_cost'] == pytest.approx(1.0 / compare.KNOCK_GAP)
     assert r1['survive_largest'] == 2 and r1['largest_median'] == max(compare.KNOCKS)
     assert r1['recovery_cost'] == pytest.approx(

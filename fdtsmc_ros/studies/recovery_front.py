@@ -69,23 +69,25 @@ def rows(
     i: int,
     sizes: Sequence[float] = compare.KNOCKS,
 ) -> dict[str, Any]:
-    """Set ``i``'s figures from the batched runs: precision, knocks, paired with the reference."""
-    pr = {k: np.asarray(v)[i] for k, v in prec.items()}
-    one = {k: np.asarray(v)[i] for k, v in knocks.items()}
-    ks = compare.knock_scores(one, sizes)
-    cost = ks['cost']
-    d = cost - ref_cost
-    order = sorted(sizes)
-    back = [float(np.median(ks['recover_s'][:, j])) for j in range(len(order))]
+    """Set ``i``'s figures from the batched runs, in compare's own summaries and pairing.
+
+    Paired with the reference on the per-rig recovery cost (lower is better): wins, losses,
+    the sign test's p and the win share's interval (``compare.paired``).
+    """
+    pr = compare.precision_summary({k: np.asarray(v)[i] for k, v in prec.items()})
+    ks = compare.knock_scores({k: np.asarray(v)[i] for k, v in knocks.items()}, sizes)
+    kn = compare.knock_summary(ks, sizes)
+    vs = compare.paired(ks['cost'], ref_cost, higher_better=False)
     return {
-        'tight': int(np.sum(pr['tight'])),
-        'survived': int(np.sum(pr['survived'])),
-        'largest_median': float(np.median(ks['largest'])),
-        'survive_largest': int(np.sum(ks['largest'] >= max(order))),
-        'back_median_s': dict(zip(map(str, order), back)),
-        'recovery_cost': float(cost.mean()),
-        'better': int(np.sum(d < 0)),
-        'worse': int(np.sum(d > 0)),
+        'tight': pr['tight'],
+        'survived': pr['survived'],
+        'largest_median': kn['largest_median'],
+        'survive_largest': kn['survive_all'],
+        'back_median_s': dict(zip(map(str, sorted(sizes)), kn['recover_median_s'])),
+        'recovery_cost': float(ks['cost'].mean()),
+        'better': vs['wins'],
+        'worse': vs['losses'],
+        'p': vs['p'],
     }
 
 
@@ -129,12 +131,16 @@ def markdown(
     )
     lines = []
     for name, r in res.items():
-        back = ' / '.join(f'{r["back_median_s"][s]:.2f}' for s in shown)
+        back = ' / '.join(_s(r['back_median_s'][s]) for s in shown)
         lines.append(
             f'| {name} | {r["tight"]}/{n} | {r["largest_median"]:g} | {r["survive_largest"]} '
             f'| {back} | {r["recovery_cost"]:.3f} | {r["better"]} / {r["worse"]} |'
         )
     return head + '\n'.join(lines) + '\n'
+
+
+def _s(v: float | None) -> str:
+    return 'inf' if v is None else f'{v:.2f}'  # None: the median rig was not back in time
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
