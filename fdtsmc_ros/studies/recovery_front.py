@@ -97,20 +97,25 @@ def front(
     duration: float,
     sizes: Sequence[float] = compare.KNOCKS,
 ) -> dict[str, dict]:
-    """Every variant's figures; the sets of one law share a batch (``compare.score_all``)."""
+    """Every variant's figures, paired with the first set (`variants`: the tuned LQR).
+
+    The sets of one law share a batch (``compare.score_all``); the reference's batch runs
+    first, so its per-rig recovery cost is there for every other set.
+    """
     from fdtsmc_ros.studies.tune_family import evaluate_task
 
     by_law: dict[str, list[str]] = {}
-    for name, p in sets.items():
+    for name, p in sets.items():  # dict order: the reference's law is the first key
         by_law.setdefault(controller_config(p).law_name, []).append(name)
+    reference = next(iter(sets))
     out: dict[str, dict] = {}
-    ref_cost = None
-    for names in by_law.values():  # LQR first: it holds the reference
+    ref_cost = np.zeros(0)
+    for names in by_law.values():
         ps = [sets[n] for n in names]
         prec = evaluate_task(ps, cases, duration, None, None)
         kn = compare.knock_task(ps, cases, sizes)
-        if ref_cost is None:
-            ref_cost = compare.recovery_cost(kn, per_rig=True)[0]
+        if reference in names:
+            ref_cost = compare.recovery_cost(kn, per_rig=True)[names.index(reference)]
         for i, n in enumerate(names):
             out[n] = rows(prec, kn, ref_cost, i, sizes)
     return out
