@@ -14,6 +14,7 @@ from fdtsmc_ros.can.arming import ArmingSequence, ArmPhase
 from fdtsmc_ros.can.axis_monitor import AxisMonitor
 from fdtsmc_ros.can.rig_units import RigGeometry, clamp_torque
 from fdtsmc_ros.emulator.emulator import EmulatorConfig, OdriveEmulator, main, parse_fault
+from fdtsmc_ros.emulator.emulator_runner import run_realtime
 
 pytestmark = pytest.mark.pure
 
@@ -490,3 +491,53 @@ def test_cli_events_name_the_rig_first(capsys) -> None:
     )
     rig = json.loads(lines[1])
     assert rig['event'] == 'rig' and rig['cart_viscous'] == 2.5 and rig['cart_coulomb'] == 0.5
+
+
+def test_a_state_change_is_stamped_no_earlier_than_the_frame_that_caused_it() -> None:
+    """An Estop drained late in an iteration is dated after it was handled.
+
+    The runner drains every waiting frame in one iteration. CI of 2eb4663: the change was
+    dated at the iteration's start, before the test's own e-stop call, and was missed.
+    """
+    channel = f'emu-test-{next(_channels)}'
+    drive_bus = can.Bus(interface='virtual', channel=channel)
+    host = can.Bus(interface='virtual', channel=channel)
+    emu = OdriveEmulator(drive_bus, EmulatorConfig())
+    ticks = itertools.count()
+
+    def clock() -> float:  # 1 ms a reading: each read is later than the one before
+        return next(ticks) * 1e-3
+
+    handled: list[float] = []
+    handle = emu.handle
+
+    def timed_handle(msg: can.Message) -> None:
+        handle(msg)
+        if msg.arbitration_id == p.estop(0).arbitration_id:
+            handled.append(clock())
+
+    emu.handle = timed_handle  # type: ignore[method-assign]
+    events: list[dict] = []
+    stop = threading.Event()
+
+    def on_event(ev: dict) -> None:
+        events.append(ev)
+        if ev.get('event') == 'state' and 'ESTOP_REQUESTED' in ev['error']:
+            stop.set()
+
+    emu.on_event = on_event
+    host.send(p.poll(p.Cmd.GET_IQ, 0))
+    host.send(p.estop(0))  # waiting behind the poll: drained after the iteration began
+    runner = threading.Thread(target=run_realtime, args=(emu, stop), kwargs={'clock': clock})
+    runner.start()
+    runner.join(5.0)
+    stop.set()
+    host.shutdown()
+    drive_bus.shutdown()
+    estop_ev = next(
+        e
+        for e in events
+        if e.get('event') == 'state' and e['node'] == 0 and 'ESTOP_REQUESTED' in e['error']
+    )
+    assert handled and estop_ev['to'] == 'IDLE'
+    assert estop_ev['t'] >= handled[0], (estop_ev['t'], handled[0])

@@ -126,7 +126,9 @@ def run_realtime(
         if send_many is not None:
             emu.flush_output(send_many)
         if emu.on_event is not None:
-            emu.watch_states(wall)
+            # stamped now, not at the iteration's start: a frame drained after `wall` (an
+            # Estop read 5 ms into a drain) must not date its state change before it came
+            emu.watch_states(clock())
             if plant_every and emu.step_index >= next_plant:
                 next_plant = emu.step_index + plant_every
                 x = emu.physics.x
