@@ -148,9 +148,9 @@ def test_demo_swing_up_from_hanging_and_its_bag_replays_bit_exact(tmp_path: Path
     when the stall probe measured it; a catch that runs the cart into the track limit (a
     lost catch, docs/guides/swing_up.md) fails.
 
-    20 s: "tight" is judged over the run's second half from the hand-over on, so a 12 s run
-    judged the catch's own end when the hand-over came at 6.3 s (a CI run: cart 3.4 cm just
-    after the catch, 0.6 cm 1.3 s later); catches take up to 10 s (the demo's goal).
+    20 s: "tight" is judged over the second half of the balance after the hand-over, and
+    catches take up to 10 s (the demo's goal), so at least 5 s are judged, from 5 s after
+    the hand-over (a CI run: cart 3.4 cm just after the catch, 0.6 cm 1.3 s later).
     """
     from fdtsmc_ros.bag.replay import load_params, make_config, replay
 

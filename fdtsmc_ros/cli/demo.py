@@ -525,19 +525,23 @@ def swing_up_figures(status: np.ndarray, truth: np.ndarray, tight: bool) -> dict
 
 
 def _tight(monitor, truth: np.ndarray, case: DemoCase) -> dict:
-    """core.metrics.RIG_GOAL's figures over the last window (at most the run's second half).
+    """core.metrics.RIG_GOAL's figures over the last window, at most the run's second half.
+
+    With the swing-up, at most the second half of the time since the hand-over.
 
     The true pole in counts, the cart, and sum |du| / s of the efforts the controller sent.
     """
     t_end = truth[-1, 0]
     window = min(RIG_GOAL['window_s'], 0.5 * (t_end - truth[0, 0]))
     if case.goal == 'swing_up':
-        # After the hand-over only: the balance the swing-up delivers, not the swinging.
+        # The second half of the balance after the hand-over, as hil_analysis.balance and
+        # rig_verdict judge a short run: the balance the swing-up delivers, not the catch's
+        # own transient (a hand-over late in the run was judged on the cart still settling).
         status = np.array(monitor.status)
         mode = status[:, F['mode']]
         balance = np.flatnonzero(mode == MODE_CODE[BALANCE])
         since = t_end - status[balance[0], F['sample_stamp']] if balance.size else 0.0
-        window = max(0.0, min(window, since))
+        window = max(0.0, min(window, 0.5 * since))
     tail = truth[truth[:, 0] >= t_end - window]
     efforts = np.array(monitor.efforts) if monitor.efforts else np.zeros((0, 2))
     recent = efforts[efforts[:, 0] >= efforts[-1, 0] - window, 1] if len(efforts) else efforts

@@ -1,0 +1,72 @@
+"""``fdtsmc demo``'s judgement of a swing-up run, on hand-made rows (no processes)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fdtsmc_ros.cli.demo import _tight
+from fdtsmc_ros.control.swing_up_modes import BALANCE, CATCH, MODE_CODE
+from fdtsmc_ros.model.joints import STATUS_FIELDS
+from fdtsmc_ros.model.joints import STATUS_INDEX as F
+from fdtsmc_ros.runs.demo_cases import DemoCase
+from fdtsmc_ros.sim.metrics import RIG_GOAL
+
+pytestmark = pytest.mark.pure
+
+DT = 0.005
+
+
+@dataclass
+class Recorded:
+    """What demo's monitor holds after a run: status rows, truth (t, cart, pole), efforts."""
+
+    status: list = field(default_factory=list)
+    truth_t_x: list = field(default_factory=list)
+    efforts: list = field(default_factory=list)
+
+
+def run(handover_s: float, end_s: float, settle_s: float, cart_settling_m: float) -> Recorded:
+    """Balance from ``handover_s``: the cart at ``cart_settling_m`` for ``settle_s``, then 5 mm."""
+    rec = Recorded()
+    for t in np.arange(0.0, end_s, DT):
+        row = [0.0] * len(STATUS_FIELDS)
+        row[F['stamp']] = row[F['sample_stamp']] = t
+        row[F['mode']] = MODE_CODE[BALANCE if t >= handover_s else CATCH]
+        rec.status.append(row)
+        cart = cart_settling_m if handover_s <= t < handover_s + settle_s else 0.005
+        rec.truth_t_x.append((t, cart, 0.001))
+        rec.efforts.append((t, 0.0))
+    return rec
+
+
+CASE = DemoCase('rig', 'swing-up', Path('rig.yaml'), 'swing_up')
+
+
+def figures(rec: Recorded) -> dict:
+    return _tight(rec, np.array(rec.truth_t_x), CASE)
+
+
+def test_a_late_hand_over_is_judged_on_the_second_half_of_its_balance() -> None:
+    # hand-over at 14 s of 20: the cart settles from 3.5 cm for 1.3 s (as in a CI run);
+    # the last 6 s would include it, the second half of the 6 s since does not
+    s = figures(run(14.0, 20.0, 1.3, 0.035))
+    assert s['window_s'] == pytest.approx(3.0, abs=DT)
+    assert s['window_cart_max_m'] == pytest.approx(0.005)
+    assert s['tight']
+
+
+def test_a_balance_that_stays_off_is_not_tight() -> None:
+    # the cart 3.5 cm for 4 s of a 6 s balance: inside the judged second half
+    s = figures(run(14.0, 20.0, 4.0, 0.035))
+    assert s['window_cart_max_m'] == pytest.approx(0.035)
+    assert not s['tight']
+
+
+def test_an_early_hand_over_is_judged_on_the_goals_window() -> None:
+    s = figures(run(5.0, 80.0, 1.3, 0.035))
+    assert s['window_s'] == pytest.approx(RIG_GOAL['window_s'])
+    assert s['tight']
