@@ -6,6 +6,9 @@ and says what happened and, where there is one, what to do next.
 
 from __future__ import annotations
 
+from types import TracebackType
+from typing import Self
+
 
 class BagError(Exception):
     """Base class: anything wrong with writing or reading a bag."""
@@ -37,3 +40,31 @@ class UnsupportedEncodingError(BagError):
 
 class MissingTopicError(BagError):
     """Requested topics are not in the bag."""
+
+
+class ClosedOnExit:
+    """Base of the bag's reader and writer: a ``with`` block closes it.
+
+    One rule for both: a BagError from close() is raised when the block ended normally, and
+    dropped when the block is already raising, so the block's own error is the one reported.
+    """
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        if exc_type is None:
+            self.close()
+            return
+        try:
+            self.close()
+        except BagError:
+            pass

@@ -17,13 +17,13 @@ from dataclasses import dataclass
 import heapq
 import os
 from pathlib import Path
-from types import TracebackType
 from typing import Any, NamedTuple
 
 import yaml
 
 from fdtsmc_ros.bag.errors import (
     BagPathError,
+    ClosedOnExit,
     CorruptBagError,
     MissingTopicError,
     UnsupportedEncodingError,
@@ -87,7 +87,7 @@ class _Source:
     loose: list[LoadedMessage] | None = None
 
 
-class BagReader:
+class BagReader(ClosedOnExit):
     """A bag directory (``metadata.yaml`` + ``*.mcap``) or one ``.mcap`` file, opened for reading.
 
     Use as a context manager. ``topics``, ``message_count``, ``start_ns``/``end_ns`` come from
@@ -463,14 +463,3 @@ class BagReader:
         for scan in self.scans:
             scan.close()
         self.scans = []
-
-    def __enter__(self) -> BagReader:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()

@@ -28,7 +28,6 @@ import errno
 import os
 from pathlib import Path
 import threading
-from types import TracebackType
 
 from mcap.writer import CompressionType, Writer
 from mcap.writer import __version__ as MCAP_VERSION
@@ -39,6 +38,7 @@ from fdtsmc_ros.bag.errors import (
     BagExistsError,
     BagPathError,
     BagWriteError,
+    ClosedOnExit,
     DiskFullError,
 )
 from fdtsmc_ros.bag.msgdef import full_definition, normalize_type_name, type_hash
@@ -271,7 +271,7 @@ class TopicEntry:
     sequence: int = 0
 
 
-class BagWriter:
+class BagWriter(ClosedOnExit):
     """Write a rosbag2 (MCAP, metadata version 9) bag directory.
 
     ``BagWriter(path)`` then ``add_topic`` and ``write``; ``close()`` (or leaving a ``with``
@@ -584,20 +584,3 @@ class BagWriter:
                     self._write_metadata_yaml()
                 except BagError:
                     pass
-
-    def __enter__(self) -> BagWriter:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        if exc_type is None:
-            self.close()
-        else:
-            try:
-                self.close()
-            except BagError:
-                pass
