@@ -200,42 +200,26 @@ def run(args: argparse.Namespace) -> int:
                 children,
                 30.0,
             )
-            children.append(
-                start_node(
-                    'sim_node',
-                    base + ['-p', f'wait_for_subscribers:={wait}'],
-                    out,
-                    preexec=raise_priority,
-                )
+        # The loop's processes real-time where permitted (SCHED_FIFO 10, else nice -10), as
+        # on the rig: on a busy machine a starved sim leaves 30 ms gaps in /joint_states,
+        # and the controller goes stale (25 ms at the rig defaults) and lets go.
+        children.append(
+            start_node(
+                'sim_node',
+                base + ['-p', f'wait_for_subscribers:={wait}'],
+                out,
+                preexec=raise_priority,
             )
+        )
+        # The controller last, once the recorder listens (it subscribes when it sees the
+        # sim's publisher): the sim then lets go at the first command. A controller started
+        # earlier acts on the held pose for as long as the recorder takes, and a law with
+        # integral action or an effort-fed observer winds up against the hold.
+        if not args.no_record:
             _wait_for_listener(monitor, children, 30.0)
-            children.append(
-                start_node('controller_node', base + REALTIME, out, preexec=raise_priority)
-            )
-        else:
-            # The loop's processes real-time where permitted (SCHED_FIFO 10, else nice -10),
-            # as on the rig: on a busy machine a starved sim leaves 30 ms gaps in
-            # /joint_states, and the controller goes stale (25 ms at the rig defaults) and
-            # lets go.
-            children.append(
-                start_node(
-                    'sim_node',
-                    base + ['-p', f'wait_for_subscribers:={wait}'],
-                    out,
-                    preexec=raise_priority,
-                )
-            )
-            # The controller last, once the recorder listens (it subscribes when it sees the
-            # sim's publisher): the sim then lets go at the first command. A controller
-            # started earlier acts on the held pose for as long as the recorder takes, and a
-            # law with integral action or an effort-fed observer winds up against the hold.
-            if not args.no_record:
-                _wait_for_listener(monitor, children, 30.0)
-            # Real-time from the start, as fdtsmc hil starts it: its own rt_priority comes
-            # after rclpy.init, too late for the DDS threads that deliver its joint states.
-            children.append(
-                start_node('controller_node', base + REALTIME, out, preexec=raise_priority)
-            )
+        # Real-time from the start, as fdtsmc hil starts it: its own rt_priority comes after
+        # rclpy.init, too late for the DDS threads that deliver its joint states.
+        children.append(start_node('controller_node', base + REALTIME, out, preexec=raise_priority))
         print(f'demo: {case.title}', flush=True)
         print(
             f'demo: sim, controller{"" if args.no_record else ", recorder"} started '
