@@ -66,11 +66,35 @@ def test_the_cart_term_has_no_slope_at_upright_and_pushes_when_far() -> None:
     assert abs(added(0.1)) > 0.3  # and a push when the cart is far off
 
 
+def test_the_reaching_term_is_sublinear_near_upright() -> None:
+    """k2 sig^rho(sigma), rho < 1: 100 times closer, only 100^rho times less force."""
+    base = _sets()['FDTSMC13']
+    plus = rf.reaching(base, 5.0)
+    assert {k for k in plus if plus[k] != base.get(k)} == {'k2'}
+
+    def added(a: float) -> float:
+        x = (a, 0.0, 0.0, 0.0)
+        return _u(plus, x) - _u(base, x)
+
+    rho = controller_config(base).gains.rho
+    assert 0 < rho < 1
+    # 0.01^rho = 0.031 if sigma were linear in the pole angle (a linear term: 0.01); the
+    # surface's own exponents (gamma > 1) make sigma a little superlinear: 0.028 here
+    ratio = added(1e-6) / added(1e-4)
+    assert 0.02 < ratio < 0.04, (ratio, 0.01**rho)
+
+
 def test_variants_are_all_valid_and_start_with_the_reference() -> None:
     v = rf.variants(_sets())
     names = list(v)
     assert names[0] == 'LQR'
-    assert len([n for n in names if n.startswith('FDTSMC12 + cart')]) == len(rf.CART_TERMS)
+    cart_only = [n for n in names if n.startswith('FDTSMC12 + cart') and 'reach' not in n]
+    assert len(cart_only) == len(rf.CART_TERMS)
+    for law in compare.PAPER_LAWS:
+        for k2 in rf.REACHING_K2:
+            assert v[f'{law} + reach k2 {k2:g}']['k2'] == k2
+    both = v[f'FDTSMC12 + cart 1 sig^1.5 + reach k2 {rf.REACHING_K2[-1]:g}']
+    assert (both['lambda3'], both['gamma3'], both['k2']) == (1.0, 1.5, rf.REACHING_K2[-1])
     assert 'FDTSMC13 z_max 0.3' in v and 'FDTSMC13 z_max 1' not in v
     assert v['FDTSMC12 as tuned'] == _sets()['FDTSMC12']
 

@@ -5,7 +5,9 @@ tuned and scores variants of the paper laws that move only what the linearisatio
 free (docs/design/linearisation.md): a superlinear cart term lambda3 sig^gamma3 beside
 FDTSMC12's linear lambda4 x3 (no slope at upright, so precision at rest is the shipped
 set's; more force the farther the cart is), and the bound z_max of the pole's target with
-phi_z scaled alike (the same slope z_max / phi_z, a lower ceiling). Each runs the knock
+phi_z scaled alike (the same slope z_max / phi_z, a lower ceiling), and the power reaching
+term k2 sig^rho(sigma) the tuned sets switched off (k2 ~ 1e-9; rho < 1: most force, against
+the linear term, where sigma is small), alone and with a cart term. Each runs the knock
 staircase of ``compare`` and the 60 s precision run on a draw of the family, against the
 tuned LQR on the same rigs (paired: the per-rig recovery cost of ``compare.recovery_cost``).
 
@@ -31,6 +33,10 @@ from fdtsmc_ros.studies import compare
 EXPLORATION_SEED = 7
 CART_TERMS = tuple((lam, gam) for lam in (1.0, 2.0, 3.0, 5.0) for gam in (1.3, 1.5, 2.0))
 Z_MAX = (1.0, 0.5, 0.3)
+REACHING_K2 = (1.0, 5.0, 20.0)
+#: The cart term the reaching gains are also tried with (the lowest recovery cost of the
+#: cart grid on seed 7: docs/results/recovery_front.md).
+REACHING_WITH_CART = (1.0, 1.5)
 
 
 def cart_term(base: dict, lam: float, gam: float) -> dict:
@@ -45,6 +51,11 @@ def z_bound(base: dict, z_max: float) -> dict:
     return {**base, 'z_max': float(z_max), 'phi_z': float(z_max / slope)}
 
 
+def reaching(base: dict, k2: float) -> dict:
+    """``base`` with the power reaching term k2 sig^rho(sigma) at ``k2`` (rho as tuned)."""
+    return {**base, 'k2': float(k2)}
+
+
 def variants(sets: dict[str, dict]) -> dict[str, dict]:
     """The sets scored: the tuned LQR first (the reference), then each paper law's."""
     out = {'LQR': sets['LQR']}
@@ -57,6 +68,12 @@ def variants(sets: dict[str, dict]) -> dict[str, dict]:
         for zm in Z_MAX:
             if zm != 1.0:
                 out[f'{law} z_max {zm:g}'] = z_bound(base, zm)
+        for k2 in REACHING_K2:
+            out[f'{law} + reach k2 {k2:g}'] = reaching(base, k2)
+            if law == 'FDTSMC12':
+                lam, gam = REACHING_WITH_CART
+                with_cart = cart_term(base, lam, gam)
+                out[f'{law} + cart {lam:g} sig^{gam:g} + reach k2 {k2:g}'] = reaching(with_cart, k2)
     for p in out.values():
         controller_config(p)  # refused here, with the reason, rather than mid-run
     return out
