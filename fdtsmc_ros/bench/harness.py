@@ -21,6 +21,7 @@ import numpy as np
 from fdtsmc_ros.control.gains import LAWS
 from fdtsmc_ros.control.laws import NUMPY_OPS, make_core, make_law
 from fdtsmc_ros.control.presets import CARTPOLE_X0, recommended
+from fdtsmc_ros.control.timing import percentile_summary
 from fdtsmc_ros.model.disturbance import Disturbance
 from fdtsmc_ros.model.joints import STATUS_FIELDS
 from fdtsmc_ros.model.joints import STATUS_INDEX as F
@@ -83,7 +84,7 @@ def catch_predict_us(quick: bool) -> dict[str, float]:
         t0 = time.perf_counter()
         keeps(x)
         times.append(time.perf_counter() - t0)
-    return {**_percentiles(np.asarray(times) * 1e6), 'steps': core.predictor.steps}
+    return {**percentile_summary(np.asarray(times) * 1e6), 'steps': core.predictor.steps}
 
 
 def sim_realtime_factor(quick: bool, control_rate: float = 1000.0) -> float:
@@ -131,17 +132,6 @@ def batch_rollout_steps_per_s(quick: bool) -> tuple[float, dict]:
 # ----------------------------------------------------------------------------- ROS 2 parts
 
 MODES = ('sample', 'deadline', 'rclpy')  # what clocks the controller (parameter ``timer``)
-
-
-def _percentiles(values_us: np.ndarray) -> dict[str, float]:
-    if values_us.size == 0:
-        return {'p50': math.nan, 'p99': math.nan, 'max': math.nan, 'n': 0}
-    return {
-        'p50': float(np.percentile(values_us, 50)),
-        'p99': float(np.percentile(values_us, 99)),
-        'max': float(values_us.max()),
-        'n': int(values_us.size),
-    }
 
 
 def _cpu_seconds(pid: int) -> float:
@@ -256,11 +246,13 @@ def _pooled(timer: str, rate: float, rt: int, parts: list[dict]) -> dict:
         'rate_hz': rate,
         'sensor_rate_hz': 1000.0,
         'rt_priority': rt,
-        'period_err_us': _percentiles(cat['err']),
-        'latency_us': _percentiles(cat['lat']),
-        'sample_age_at_tick_us': _percentiles(cat['age']),
-        'sim_to_controller_transit_us': _percentiles(cat['transit'][np.isfinite(cat['transit'])]),
-        'sim_stamp_period_err_us': _percentiles(cat['sim_stamp_err']),
+        'period_err_us': percentile_summary(cat['err']),
+        'latency_us': percentile_summary(cat['lat']),
+        'sample_age_at_tick_us': percentile_summary(cat['age']),
+        'sim_to_controller_transit_us': percentile_summary(
+            cat['transit'][np.isfinite(cat['transit'])]
+        ),
+        'sim_stamp_period_err_us': percentile_summary(cat['sim_stamp_err']),
         'compute_us_p50': float(np.median(cat['compute'])) if cat['compute'].size else math.nan,
         'ticks_per_s': sum(p['ticks'] for p in parts) / wall,
         'cpu_fraction': sum(p['cpu'] * p['seconds'] for p in parts) / wall,
@@ -269,7 +261,7 @@ def _pooled(timer: str, rate: float, rt: int, parts: list[dict]) -> dict:
 
 
 def dds_floor(seconds: float, work: Path) -> dict:
-    return _percentiles(dds_floor_samples(seconds, work))
+    return percentile_summary(dds_floor_samples(seconds, work))
 
 
 def dds_floor_samples(seconds: float, work: Path) -> np.ndarray:
@@ -406,7 +398,7 @@ def effort_publish(quick: bool, work: Path) -> dict:
         while pub.get_subscription_count() == 0 and time.monotonic() < end:
             time.sleep(0.05)
         if pub.get_subscription_count() == 0:
-            return {**_percentiles(np.array([])), 'why_null': 'sim_node never subscribed'}
+            return {**percentile_summary(np.array([])), 'why_null': 'sim_node never subscribed'}
         time.sleep(1.0)
         took = []
         for _ in range(1000 if quick else 5000):
@@ -415,7 +407,7 @@ def effort_publish(quick: bool, work: Path) -> dict:
             pub.publish(raw)
             took.append(time.perf_counter() - t0)
             time.sleep(0.001)
-        return _percentiles(np.array(took) * 1e6)
+        return percentile_summary(np.array(took) * 1e6)
     finally:
         sim.stop()
         node.destroy_node()
@@ -506,7 +498,7 @@ def loop_and_latency(rate: float, seconds: float, work: Path, rt: int = 0, round
     if between:
         out['sample_executor_between_ticks'] = _pooled('sample', rate, rt, between)
     if floor:
-        out['dds_floor_us'] = _percentiles(np.concatenate(floor))
+        out['dds_floor_us'] = percentile_summary(np.concatenate(floor))
     return out
 
 

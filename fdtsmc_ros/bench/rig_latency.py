@@ -30,7 +30,6 @@ import argparse
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 import json
-import math
 from pathlib import Path
 import sys
 
@@ -38,6 +37,7 @@ import can
 import numpy as np
 
 from fdtsmc_ros.can.protocol import AxisState, Cmd, split_id
+from fdtsmc_ros.control.timing import percentile_summary
 from fdtsmc_ros.runs.entry import standalone
 
 FLOOR_US = 150.0
@@ -55,15 +55,7 @@ class RigLatency:
 
     def summary(self) -> dict[str, float | int]:
         """p50/p99/max in us and n (NaN figures when the log has no armed torque)."""
-        v = np.asarray(self.latencies_us, dtype=float)
-        if v.size == 0:
-            return {'p50_us': math.nan, 'p99_us': math.nan, 'max_us': math.nan, 'n': 0}
-        return {
-            'p50_us': float(np.percentile(v, 50)),
-            'p99_us': float(np.percentile(v, 99)),
-            'max_us': float(v.max()),
-            'n': int(v.size),
-        }
+        return percentile_summary(np.asarray(self.latencies_us, dtype=float), '_us')
 
 
 def analyse(

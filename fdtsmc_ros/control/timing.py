@@ -9,6 +9,7 @@ accumulate error; missed deadlines are counted and skipped, never bunched up.
 from __future__ import annotations
 
 from collections.abc import Callable
+import math
 import sys
 import threading
 import time
@@ -36,23 +37,33 @@ class PeriodStats:
 
     def summary(self, nominal: float) -> dict[str, float]:
         p = self.periods()
-        if p.size == 0:
-            return {
-                'n': 0,
-                'p50_us': float('nan'),
-                'p99_us': float('nan'),
-                'max_us': float('nan'),
-                'mean_period_s': float('nan'),
-            }
-        err = np.abs(p - nominal) * 1e6
+        err = percentile_summary(np.abs(p - nominal) * 1e6, '_us')
+        out = {'n': err.pop('n'), **err, 'mean_period_s': float(p.mean()) if p.size else math.nan}
+        if p.size:
+            out['overruns'] = self.overruns
+        return out
+
+
+def percentile_summary(values: np.ndarray, suffix: str = '') -> dict[str, float]:
+    """p50, p99 and max of a sample (NaN when it is empty) and its size n.
+
+    One summary of a spread of times, shared by the loop's period error, the bench's latencies
+    and the rig's CAN-log latency; ``suffix`` names the unit in the keys (``'_us'``).
+    """
+    v = np.asarray(values, dtype=float)
+    if v.size == 0:
         return {
-            'n': int(p.size),
-            'p50_us': float(np.percentile(err, 50)),
-            'p99_us': float(np.percentile(err, 99)),
-            'max_us': float(err.max()),
-            'mean_period_s': float(p.mean()),
-            'overruns': self.overruns,
+            f'p50{suffix}': math.nan,
+            f'p99{suffix}': math.nan,
+            f'max{suffix}': math.nan,
+            'n': 0,
         }
+    return {
+        f'p50{suffix}': float(np.percentile(v, 50)),
+        f'p99{suffix}': float(np.percentile(v, 99)),
+        f'max{suffix}': float(v.max()),
+        'n': int(v.size),
+    }
 
 
 class FixedRateLoop:
