@@ -205,3 +205,23 @@ def test_demo_swing_up_refuses_the_paper_case() -> None:
         timeout=60,
     )
     assert res.returncode == 2 and '--swing-up runs the rig case' in res.stderr, res.stderr
+
+
+def test_demo_runs_counts_the_runs_that_met_the_goal(tmp_path: Path) -> None:
+    """``--runs 2``: two demos in a row, each in its own process and folder, and a count.
+
+    Goal met or not on a loaded host, the count must agree with the per-run lines and the
+    exit code with the count; each folder holds its own run's summary and logs.
+    """
+    code, out = demo('--runs', '2', '--duration', '3', '--no-record', '--out', str(tmp_path))
+    lines = [ln for ln in out.splitlines() if ln.startswith('run ')]
+    assert [ln.split(':')[0] for ln in lines] == ['run 1/2', 'run 2/2'], out
+    met = sum(': goal met;' in ln for ln in lines)
+    assert f'demo: goal met on {met} of 2 consecutive runs' in out, out
+    assert code == (0 if met == 2 else 1), out
+    for i in (1, 2):
+        folder = tmp_path / f'run_{i:02d}'
+        text = (folder / 'demo.txt').read_text()
+        assert 'summary, case rig' in text and 'goal of the rig case met:' in text, text
+        assert (folder / 'controller_node.log').is_file() and (folder / 'demo.png').is_file()
+    assert demo('--runs', '0')[0] == 2

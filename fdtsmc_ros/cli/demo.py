@@ -95,6 +95,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="directory for the plot and logs (default: the bag directory's parent)",
     )
     p.add_argument('--no-record', action='store_true', help='do not start the recorder')
+    p.add_argument(
+        '--runs',
+        type=int,
+        default=1,
+        help='run the demo this many times in a row, each in its own process and folder '
+        '(OUT/run_01, ...), and say on how many the goal was met (exit 0 only if on all)',
+    )
 
 
 def swing_up_case(which: str, out: Path) -> DemoCase:
@@ -151,9 +158,14 @@ def run(args: argparse.Namespace) -> int:
     if args.params and not Path(args.params).is_file():
         print(f'error: params file {args.params} not found', file=sys.stderr)
         return 2
+    if args.runs < 1:
+        print('error: --runs must be at least 1', file=sys.stderr)
+        return 2
     stamp = datetime.now().strftime('%Y%m%d-%H%M%S')
     bag = Path(args.bag) if args.bag else Path('out') / f'demo_{stamp}' / 'bag'
     out = Path(args.out) if args.out else bag.parent
+    if args.runs > 1:
+        return repeat(args, out)
     if not args.no_record and bag.exists() and any(bag.iterdir()):
         print(f'error: {bag} exists and is not empty; choose another --bag', file=sys.stderr)
         return 2
@@ -262,6 +274,38 @@ def run(args: argparse.Namespace) -> int:
     if not args.no_record and (bag / 'metadata.yaml').exists():
         print(f'bag: {bag}  (fdtsmc bag info {bag})')
     return code
+
+
+def repeat(args: argparse.Namespace, out: Path) -> int:
+    """``--runs N``: N demos in a row, each in a fresh process and its own OUT/run_NN.
+
+    A fresh process each: one run's DDS participants or a stuck child cannot carry into the
+    next, so a run's verdict is its own.
+    """
+    import subprocess
+
+    same = ['--duration', f'{args.duration:g}']
+    same += ['--swing-up'] if args.swing_up else []
+    same += ['--paper'] if args.paper else ['--params', args.params] if args.params else []
+    same += ['--rig', args.rig] if not (args.paper or args.params) else []
+    same += ['--no-record'] if args.no_record else []
+    met = 0
+    for i in range(1, args.runs + 1):
+        folder = out / f'run_{i:02d}'
+        folder.mkdir(parents=True, exist_ok=True)
+        where = ['--out', str(folder)] + ([] if args.no_record else ['--bag', str(folder / 'bag')])
+        cmd = [sys.executable, '-m', 'fdtsmc_ros.cli.main', 'demo', *same, *where]
+        with open(folder / 'demo.txt', 'w', encoding='utf-8') as log:
+            rc = subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT, check=False).returncode
+        text = (folder / 'demo.txt').read_text(encoding='utf-8')
+        verdict = next(
+            (ln.strip() for ln in text.splitlines() if ln.strip().startswith('tight over')), ''
+        )
+        met += rc == 0
+        state = 'goal met' if rc == 0 else f'goal NOT met (exit {rc})'
+        print(f'run {i}/{args.runs}: {state}; {verdict or "no summary"}; {folder}', flush=True)
+    print(f'demo: goal met on {met} of {args.runs} consecutive runs ({out})')
+    return 0 if met == args.runs else 1
 
 
 MONITOR_PRIORITY = 5  # SCHED_FIFO for the demo's monitor: above normal load, below the loop's 10
