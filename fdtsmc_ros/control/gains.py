@@ -67,6 +67,26 @@ _COMMON: dict[str, Rule] = {
     'u_max': POSITIVE,
 }
 
+# NDTSMC: s3 (eq. 11) on both subsystems, of either system.
+_NDTSMC: dict[str, Rule] = {
+    'lambda1': POSITIVE,
+    'lambda3': POSITIVE,
+    'gamma1': ONE_TO_TWO,
+    'gamma3': ONE_TO_TWO,
+}
+# DSMC, Lo and Kuo (1998), on either system: linear surfaces, 0 < z_u < 1, switching gain only.
+_DSMC: dict[str, Rule] = {
+    'lambda1': POSITIVE,
+    'lambda3': POSITIVE,
+    'K': POSITIVE,
+    'phi1': POSITIVE,
+    'phi_z': POSITIVE,
+    'z_max': OPEN_UNIT,
+    'u_max': POSITIVE,
+    'k1': NON_NEGATIVE,
+    'k2': NON_NEGATIVE,
+}
+
 # Which gains each (system, law) reads and the rule the paper states for each.
 _RULES: dict[tuple[str, str], dict[str, Rule]] = {
     # sigma1 = s1 (eq. 9, 22): gamma1 > 1, 1 < gamma2 <= 2; sigma2 = x4 + l3 sig^g3(x3) + l4 x3.
@@ -88,25 +108,8 @@ _RULES: dict[tuple[str, str], dict[str, Rule]] = {
         'gamma2': ONE_TO_TWO,
         'gamma3': ONE_TO_TWO,
     },
-    # s3 (eq. 11) on both subsystems.
-    ('cartpole', 'NDTSMC'): {
-        'lambda1': POSITIVE,
-        'lambda3': POSITIVE,
-        'gamma1': ONE_TO_TWO,
-        'gamma3': ONE_TO_TWO,
-    },
-    # Lo and Kuo (1998): linear surfaces, 0 < z_u < 1, switching gain only.
-    ('cartpole', 'DSMC'): {
-        'lambda1': POSITIVE,
-        'lambda3': POSITIVE,
-        'K': POSITIVE,
-        'phi1': POSITIVE,
-        'phi_z': POSITIVE,
-        'z_max': OPEN_UNIT,
-        'u_max': POSITIVE,
-        'k1': NON_NEGATIVE,
-        'k2': NON_NEGATIVE,
-    },
+    ('cartpole', 'NDTSMC'): _NDTSMC,
+    ('cartpole', 'DSMC'): _DSMC,
     # sigma1 = x2 + l1 sig^g1(x1) + l2 x1 (s2 shape); sigma2 = s1 on x3 - z (eq. 34).
     ('tora', 'FDTSMC12'): {
         'lambda1': POSITIVE,
@@ -126,23 +129,8 @@ _RULES: dict[tuple[str, str], dict[str, Rule]] = {
         'gamma3': ABOVE_ONE,
         'gamma4': ONE_TO_TWO,
     },
-    ('tora', 'NDTSMC'): {
-        'lambda1': POSITIVE,
-        'lambda3': POSITIVE,
-        'gamma1': ONE_TO_TWO,
-        'gamma3': ONE_TO_TWO,
-    },
-    ('tora', 'DSMC'): {
-        'lambda1': POSITIVE,
-        'lambda3': POSITIVE,
-        'K': POSITIVE,
-        'phi1': POSITIVE,
-        'phi_z': POSITIVE,
-        'z_max': OPEN_UNIT,
-        'u_max': POSITIVE,
-        'k1': NON_NEGATIVE,
-        'k2': NON_NEGATIVE,
-    },
+    ('tora', 'NDTSMC'): _NDTSMC,
+    ('tora', 'DSMC'): _DSMC,
 }
 _LQR_RULES: dict[str, Rule] = {'lqr_r': POSITIVE, 'u_max': POSITIVE}
 
