@@ -44,33 +44,33 @@ class Surface:
 
 def surfaces(system: str, law: str, g: Gains) -> tuple[Surface, Surface]:
     """(secondary, main) surfaces of a law, as the paper defines them."""
-    if system == 'cartpole':
-        table = {
-            'FDTSMC12': (
-                Surface(g.lambda3, g.gamma3, g.lambda4, 1.0),
-                Surface(g.lambda1, g.gamma1, g.lambda2, g.gamma2),
-            ),
-            'FDTSMC13': (
-                Surface(g.lambda3, g.gamma3),
-                Surface(g.lambda1, g.gamma1, g.lambda2, g.gamma2),
-            ),
-            'NDTSMC': (Surface(g.lambda3, g.gamma3), Surface(g.lambda1, g.gamma1)),
-            'DSMC': (Surface(g.lambda3, 1.0), Surface(g.lambda1, 1.0)),
-        }
-    else:
-        table = {
-            'FDTSMC12': (
-                Surface(g.lambda1, g.gamma1, g.lambda2, 1.0),
-                Surface(g.lambda3, g.gamma3, g.lambda4, g.gamma4),
-            ),
-            'FDTSMC13': (
-                Surface(g.lambda1, g.gamma1),
-                Surface(g.lambda3, g.gamma3, g.lambda4, g.gamma4),
-            ),
-            'NDTSMC': (Surface(g.lambda1, g.gamma1), Surface(g.lambda3, g.gamma3)),
-            'DSMC': (Surface(g.lambda1, 1.0), Surface(g.lambda3, 1.0)),
-        }
+    if system == 'cartpole':  # the cart (x3, x4) is the secondary subsystem, the pole main
+        table = _law_surfaces(
+            (g.lambda3, g.gamma3, g.lambda4), (g.lambda1, g.gamma1, g.lambda2, g.gamma2)
+        )
+    else:  # TORA: the cart (x1, x2) is secondary, the rotor main
+        table = _law_surfaces(
+            (g.lambda1, g.gamma1, g.lambda2), (g.lambda3, g.gamma3, g.lambda4, g.gamma4)
+        )
     return table[law]
+
+
+def _law_surfaces(
+    sec: tuple[float, float, float], main: tuple[float, float, float, float]
+) -> dict[str, tuple[Surface, Surface]]:
+    """Each law's (secondary, main) surfaces from the two subsystems' (lambda, gamma) gains.
+
+    The paper builds the laws alike on both systems; only which subsystem is the secondary one
+    differs, so one table serves both.
+    """
+    c_s, p_s, lin_s = sec
+    c_m, p_m, lin_m, pow_m = main
+    return {
+        'FDTSMC12': (Surface(c_s, p_s, lin_s, 1.0), Surface(c_m, p_m, lin_m, pow_m)),
+        'FDTSMC13': (Surface(c_s, p_s), Surface(c_m, p_m, lin_m, pow_m)),
+        'NDTSMC': (Surface(c_s, p_s), Surface(c_m, p_m)),
+        'DSMC': (Surface(c_s, 1.0), Surface(c_m, 1.0)),
+    }
 
 
 def _sat_scalar(v: float) -> float:
