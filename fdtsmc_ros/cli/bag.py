@@ -53,20 +53,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument(
         '--topics', nargs='+', default=[], metavar='TOPIC', help='play only these topics'
     )
-    p.add_argument(
-        '--start',
-        type=float,
-        default=0.0,
-        metavar='S',
-        help='skip S seconds from the start of the bag',
-    )
-    p.add_argument(
-        '--duration',
-        type=float,
-        default=0.0,
-        metavar='S',
-        help='play S seconds of bag time (default: to the end)',
-    )
+    _add_window(p, 'play')
     p.add_argument(
         '--clock',
         type=float,
@@ -144,6 +131,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument(
         '--speed', type=float, default=1.0, help='bag seconds per second of animation (default 1)'
     )
+    _add_window(p, 'animate')
+    p.add_argument('--no-progress', action='store_true', help='no progress bar on stderr')
+
+    p = sub.add_parser('recover', help='rewrite truncated files and metadata.yaml after a crash')
+    p.add_argument('path', help='bag directory or .mcap file')
+    p.add_argument(
+        '--no-backup',
+        action='store_true',
+        help='do not keep the damaged original next to the recovered file',
+    )
+
+
+def _add_window(p: argparse.ArgumentParser, verb: str) -> None:
+    """--start and --duration: the part of the bag that play and animate read, alike."""
     p.add_argument(
         '--start',
         type=float,
@@ -156,16 +157,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=float,
         default=0.0,
         metavar='S',
-        help='animate S seconds of bag time (default: to the end)',
-    )
-    p.add_argument('--no-progress', action='store_true', help='no progress bar on stderr')
-
-    p = sub.add_parser('recover', help='rewrite truncated files and metadata.yaml after a crash')
-    p.add_argument('path', help='bag directory or .mcap file')
-    p.add_argument(
-        '--no-backup',
-        action='store_true',
-        help='do not keep the damaged original next to the recovered file',
+        help=f'{verb} S seconds of bag time (default: to the end)',
     )
 
 
