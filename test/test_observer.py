@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from rig_lqr import RIG_LQR
 
 from fdtsmc_ros.control.config import controller_config
 from fdtsmc_ros.control.control_core import ControlCore
@@ -19,16 +20,7 @@ from fdtsmc_ros.sim.simulate import simulate_rig
 
 pytestmark = pytest.mark.pure
 
-RIG = dict(
-    m_c=0.411,
-    m_p=0.078,
-    L=0.175,
-    rate_hz=200.0,
-    law='LQR',
-    lqr_q=[100.0, 1.0, 10.0, 1.0],
-    lqr_r=0.1,
-    u_max=10.0,
-)
+RIG = RIG_LQR
 
 
 def test_discretise_matches_a_fine_euler_integration():

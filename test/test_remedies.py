@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import pytest
+from rig_lqr import RIG_LQR
 
 from fdtsmc_ros.control.config import DEFAULTS, controller_config
 from fdtsmc_ros.control.control_core import INTEGRAL_LIMIT, ControlCore
@@ -12,16 +13,7 @@ from fdtsmc_ros.params.rules import ParameterError
 
 pytestmark = pytest.mark.pure
 
-BASE = dict(
-    m_c=0.411,
-    m_p=0.078,
-    L=0.175,
-    rate_hz=200.0,
-    law='LQR',
-    lqr_q=[100.0, 1.0, 300.0, 1.0],
-    lqr_r=0.1,
-    u_max=10.0,
-)
+BASE = {**RIG_LQR, 'lqr_q': [100.0, 1.0, 300.0, 1.0]}
 
 
 def test_defaults_keep_todays_behaviour():
