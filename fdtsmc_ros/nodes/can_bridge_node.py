@@ -83,7 +83,7 @@ from fdtsmc_ros.nodes.common import (
     JOINT_STATES_TOPIC,
     NeverSpun,
     StartupError,
-    declare,
+    declare_table,
     node_main,
     param_help,
     reliable_qos,
@@ -110,12 +110,7 @@ class CanBridgeNode(LifecycleNode):
     def __init__(self, **node_kwargs: object) -> None:
         """``node_kwargs`` go to rclpy's Node (``context``, ``cli_args``: in-process tests)."""
         super().__init__(NODE_NAME, **node_kwargs)
-        values = {
-            prm.name: declare(
-                self, prm.name, prm.default, prm.description, prm.low, prm.high, read_only=True
-            )
-            for prm in BRIDGE_PARAMS
-        }
+        values = declare_table(self, BRIDGE_PARAMS, read_only=True)
         try:
             self.config = c = bridge_config({n: values[n] for n in BRIDGE_PARAM_NAMES})
         except ParameterError as exc:

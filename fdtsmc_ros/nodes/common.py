@@ -38,6 +38,7 @@ from fdtsmc_ros.model.names import (  # noqa: F401 - re-exported: nodes import t
 from fdtsmc_ros.nodes.param_sources import GivenParameters, given_parameters, node_fqn
 from fdtsmc_ros.params.files import ROS_OWN_PARAMS  # noqa: F401 - accepted on every node
 from fdtsmc_ros.params.files import unknown_message as _unknown_message
+from fdtsmc_ros.params.table import Param
 
 
 def sensor_qos(depth: int = 10) -> QoSProfile:
@@ -104,6 +105,25 @@ def declare(
         raise StartupError(
             f'{node.get_name()}: bad parameter: {name} must be {rule} (got {value!r})'
         ) from exc
+
+
+def declare_table(node: Node, params: Iterable[Param], read_only: bool = False) -> dict[str, Any]:
+    """Declare a node's parameter table in its order (a tuple default as the list ROS takes).
+
+    The one way the controller, sim and bridge nodes declare their tables: name -> value.
+    """
+    return {
+        p.name: declare(
+            node,
+            p.name,
+            list(p.default) if isinstance(p.default, tuple) else p.default,
+            p.description,
+            p.low,
+            p.high,
+            read_only=read_only,
+        )
+        for p in params
+    }
 
 
 def _kind(default: Any) -> str:

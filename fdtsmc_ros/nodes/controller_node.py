@@ -55,6 +55,7 @@ from fdtsmc_ros.nodes.common import (
     StartupError,
     accept,
     declare,
+    declare_table,
     hot_logger,
     node_main,
     param_help,
@@ -153,15 +154,7 @@ class ControllerNode(Node):
         super().__init__(NODE_NAME)
         if self.get_parameter(USE_SIM_TIME).value:
             raise StartupError(f'{self.get_name()}: {SIM_TIME_REFUSED}')
-        for p in CONTROLLER_PARAMS:
-            declare(
-                self,
-                p.name,
-                list(p.default) if isinstance(p.default, tuple) else p.default,
-                p.description,
-                p.low,
-                p.high,
-            )
+        declare_table(self, CONTROLLER_PARAMS)
         self.realtime_on = bool(declare(self, 'realtime', *NODE_PARAMS['realtime']))
         cpus_text = declare(self, 'realtime_cpus', *NODE_PARAMS['realtime_cpus'])
         try:

@@ -40,7 +40,7 @@ from fdtsmc_ros.nodes.common import (
     EFFORT_TOPIC,
     JOINT_STATES_TOPIC,
     StartupError,
-    declare,
+    declare_table,
     node_main,
     param_help,
     reliable_qos,
@@ -68,18 +68,7 @@ class SimNode(Node):
 
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
-        values = {
-            p.name: declare(
-                self,
-                p.name,
-                list(p.default) if isinstance(p.default, tuple) else p.default,
-                p.description,
-                p.low,
-                p.high,
-                read_only=True,
-            )
-            for p in SIM_PARAMS
-        }
+        values = declare_table(self, SIM_PARAMS, read_only=True)
         try:
             self.config = c = sim_config(values)
             plant = sim_plant(c)
