@@ -84,11 +84,9 @@ from fdtsmc_ros.nodes.common import (
     NeverSpun,
     StartupError,
     declare_table,
-    node_main,
-    param_help,
     reliable_qos,
-    run,
     sensor_qos,
+    table_node_main,
     take_loop,
 )
 from fdtsmc_ros.nodes.markers import make_marker_array
@@ -627,13 +625,8 @@ class CanBridgeNode(LifecycleNode):
 
 
 def main(args: list[str] | None = None) -> int:
-    return node_main(
-        'can_bridge_node',
-        NODE_NAME,
-        __doc__,
-        param_help(BRIDGE_PARAMS),
-        lambda argv: run(CanBridgeNode, argv),
-        args,
+    return table_node_main(
+        'can_bridge_node', NODE_NAME, __doc__, BRIDGE_PARAMS, CanBridgeNode, args
     )
 
 

@@ -529,6 +529,26 @@ def node_main(
     return start(argv)
 
 
+def table_node_main(
+    executable: str,
+    node_name: str,
+    doc: str,
+    params: Iterable[Param],
+    make_node: Callable[[], Node],
+    args: list[str] | None = None,
+    more_help: dict[str, str] | None = None,
+) -> int:
+    """node_main for a node built from a Param table: help from the table, then run(make_node)."""
+    return node_main(
+        executable,
+        node_name,
+        doc,
+        {**param_help(params), **(more_help or {})},
+        lambda argv: run(make_node, argv),
+        args,
+    )
+
+
 def print_help(name: str, node_name: str, doc: str, params: dict[str, str]) -> None:
     print(f'usage: {name} [--ros-args [--params-file FILE] [-p NAME:=VALUE] [-r FROM:=TO]]\n')
     print(doc.strip() + '\n')

@@ -57,12 +57,10 @@ from fdtsmc_ros.nodes.common import (
     declare,
     declare_table,
     hot_logger,
-    node_main,
-    param_help,
     refuse,
     reliable_qos,
-    run,
     sensor_qos,
+    table_node_main,
 )
 from fdtsmc_ros.nodes.sample_loop import MAX_TAKES, SampleClockedLoop
 from fdtsmc_ros.nodes.tick_cdr import Float64ArrayWriter, JointStateView
@@ -677,16 +675,14 @@ def _key(params: list[Parameter]) -> tuple:
 
 
 def main(args: list[str] | None = None) -> int:
-    return node_main(
+    return table_node_main(
         'controller_node',
         NODE_NAME,
         __doc__,
-        {
-            **param_help(CONTROLLER_PARAMS),
-            **{n: f'{d} [default {v!r}]' for n, (v, d) in NODE_PARAMS.items()},
-        },
-        lambda argv: run(ControllerNode, argv),
+        CONTROLLER_PARAMS,
+        ControllerNode,
         args,
+        more_help={n: f'{d} [default {v!r}]' for n, (v, d) in NODE_PARAMS.items()},
     )
 
 

@@ -41,11 +41,9 @@ from fdtsmc_ros.nodes.common import (
     JOINT_STATES_TOPIC,
     StartupError,
     declare_table,
-    node_main,
-    param_help,
     reliable_qos,
-    run,
     sensor_qos,
+    table_node_main,
 )
 from fdtsmc_ros.nodes.markers import make_marker_array
 from fdtsmc_ros.nodes.tick_cdr import JointStateWriter
@@ -294,14 +292,7 @@ class SimNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    return node_main(
-        'sim_node',
-        NODE_NAME,
-        __doc__,
-        param_help(SIM_PARAMS),
-        lambda argv: run(SimNode, argv),
-        args,
-    )
+    return table_node_main('sim_node', NODE_NAME, __doc__, SIM_PARAMS, SimNode, args)
 
 
 if __name__ == '__main__':
