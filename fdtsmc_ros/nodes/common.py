@@ -43,20 +43,20 @@ from fdtsmc_ros.params.table import Param
 
 def sensor_qos(depth: int = 10) -> QoSProfile:
     """Best-effort subscriptions match both reliable and best-effort publishers."""
-    return QoSProfile(
-        depth=depth,
-        history=HistoryPolicy.KEEP_LAST,
-        reliability=ReliabilityPolicy.BEST_EFFORT,
-        durability=DurabilityPolicy.VOLATILE,
-    )
+    return _keep_last(depth, ReliabilityPolicy.BEST_EFFORT)
 
 
 def reliable_qos(depth: int = 10) -> QoSProfile:
     """Effort commands: RELIABLE, as a ros2_control JointGroupEffortController subscribes."""
+    return _keep_last(depth, ReliabilityPolicy.RELIABLE)
+
+
+def _keep_last(depth: int, reliability: ReliabilityPolicy) -> QoSProfile:
+    """The package's topics keep the last ``depth`` samples, volatile; reliability differs."""
     return QoSProfile(
         depth=depth,
         history=HistoryPolicy.KEEP_LAST,
-        reliability=ReliabilityPolicy.RELIABLE,
+        reliability=reliability,
         durability=DurabilityPolicy.VOLATILE,
     )
 
