@@ -52,7 +52,7 @@ import sys
 import threading
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 import rclpy
 from rclpy.executors import (
     ExternalShutdownException,
@@ -84,6 +84,7 @@ from fdtsmc_ros.nodes.common import (
     NeverSpun,
     StartupError,
     declare_table,
+    diagnostics,
     reliable_qos,
     sensor_qos,
     table_node_main,
@@ -565,17 +566,9 @@ class CanBridgeNode(LifecycleNode):
 
     def _publish_status(self, level: int, message: str, values: dict[str, str]) -> None:
         c = self.config
-        msg = DiagnosticArray()
-        msg.header.stamp = self.get_clock().now().to_msg()
-        msg.status = [
-            DiagnosticStatus(
-                level=level,
-                name=f'{NODE_NAME}: drive',
-                message=message,
-                hardware_id=f'{c.interface}:{c.channel}',
-                values=[KeyValue(key=k, value=v) for k, v in values.items()],
-            )
-        ]
+        msg = diagnostics(
+            self, level, f'{NODE_NAME}: drive', message, f'{c.interface}:{c.channel}', values
+        )
         with self._diag_lock:
             self.diag_pub.publish(msg)
 

@@ -10,6 +10,7 @@ import threading
 import time
 from typing import Any
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (
     FloatingPointRange,
     IntegerRange,
@@ -49,6 +50,24 @@ def sensor_qos(depth: int = 10) -> QoSProfile:
 def reliable_qos(depth: int = 10) -> QoSProfile:
     """Effort commands: RELIABLE, as a ros2_control JointGroupEffortController subscribes."""
     return _keep_last(depth, ReliabilityPolicy.RELIABLE)
+
+
+def diagnostics(
+    node: Node, level: int, name: str, message: str, hardware_id: str, values: dict[str, str]
+) -> DiagnosticArray:
+    """A node's one-status /diagnostics message, stamped now: how every node reports itself."""
+    msg = DiagnosticArray()
+    msg.header.stamp = node.get_clock().now().to_msg()
+    msg.status = [
+        DiagnosticStatus(
+            level=level,
+            name=name,
+            message=message,
+            hardware_id=hardware_id,
+            values=[KeyValue(key=k, value=v) for k, v in values.items()],
+        )
+    ]
+    return msg
 
 
 def _keep_last(depth: int, reliability: ReliabilityPolicy) -> QoSProfile:

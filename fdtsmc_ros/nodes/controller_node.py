@@ -25,7 +25,7 @@ import threading
 import time
 from typing import NamedTuple
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.logging import LoggingSeverity
 from rclpy.node import Node
@@ -56,6 +56,7 @@ from fdtsmc_ros.nodes.common import (
     accept,
     declare,
     declare_table,
+    diagnostics,
     hot_logger,
     refuse,
     reliable_qos,
@@ -627,19 +628,9 @@ class ControllerNode(Node):
                     'swing_up_boost': f'{self.core.swing.boost:.3f}',
                 }
             )
-        msg = DiagnosticArray()
-        msg.header.stamp = self.get_clock().now().to_msg()
-        msg.status = [
-            DiagnosticStatus(
-                level=level,
-                name=f'{NODE_NAME}: loop',
-                message=self.supervisor.reason
-                if modes is None
-                else f'{self.supervisor.reason}; swing-up {modes.mode}',
-                hardware_id='sim',
-                values=[KeyValue(key=k, value=v) for k, v in values.items()],
-            )
-        ]
+        reason = self.supervisor.reason
+        message = reason if modes is None else f'{reason}; swing-up {modes.mode}'
+        msg = diagnostics(self, level, f'{NODE_NAME}: loop', message, 'sim', values)
         self.diag_pub.publish(msg)
 
     def _zero(self) -> None:
