@@ -982,45 +982,49 @@ def figures(res: dict, out: Path, prefix: str = 'laws') -> list[Path]:
         return {'color': colours.get(base), 'ls': '--' if name.endswith(IDENTIFIED) else '-'}
 
     paths = []
-    fig, axes = plt.subplots(1, 2, figsize=(11, 3.8))
-    for d, ax in zip(('heldout', 'package'), axes):
-        for name in names:
-            v = np.array([np.inf if x is None else x for x in res['per_rig'][name][d]['ratio']])
-            v = np.sort(v)
-            ax.step(v, np.arange(1, v.size + 1) / v.size, where='post', label=name, **style(name))
-        ax.axvline(1.0, color='k', ls=':', lw=1)
-        seed = res['seeds'][d]
-        ax.set(
-            xscale='log',
-            xlabel='worst goal ratio over the last 30 s (<= 1: tight)',
-            ylabel='fraction of rigs',
-            title=f'{d} draw (seed {seed})',
-        )
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
-    fig.tight_layout()
-    paths.append(out / f'{prefix}_precision_cdf.png')
-    fig.savefig(paths[-1], dpi=90)
-    plt.close(fig)
-    if res['per_rig'][names[0]]['heldout']['largest_knock'] is not None:
-        fig, axes = plt.subplots(1, 2, figsize=(11, 3.8))
-        for d, ax in zip(('heldout', 'package'), axes):
-            for name in names:
-                v = np.sort(np.array(res['per_rig'][name][d]['largest_knock']))
-                ax.step(
-                    v, 1.0 - np.arange(v.size) / v.size, where='post', label=name, **style(name)
-                )
-            ax.set(
-                xlabel='largest pole-rate knock survived (rad/s)',
-                ylabel='fraction of rigs surviving at least',
-                title=f'{d} draw (seed {res["seeds"][d]})',
-            )
-            ax.grid(alpha=0.3)
-        axes[0].legend(fontsize=8)
+
+    def save(fig: Any, name: str) -> None:
         fig.tight_layout()
-        paths.append(out / f'{prefix}_knock_cdf.png')
+        paths.append(out / f'{prefix}_{name}.png')
         fig.savefig(paths[-1], dpi=90)
         plt.close(fig)
+
+    def cdf_pair(key: str, survival: bool, mark: float | None, name: str, **axis: Any) -> None:
+        """A panel a draw (held-out, package), a step line a set: the CDF of per_rig[key]."""
+        fig, axes = plt.subplots(1, 2, figsize=(11, 3.8))
+        for d, ax in zip(('heldout', 'package'), axes):
+            for n in names:
+                v = np.sort(
+                    np.array([np.inf if x is None else x for x in res['per_rig'][n][d][key]])
+                )
+                i = np.arange(v.size)
+                frac = 1.0 - i / v.size if survival else (i + 1) / v.size
+                ax.step(v, frac, where='post', label=n, **style(n))
+            if mark is not None:
+                ax.axvline(mark, color='k', ls=':', lw=1)
+            ax.set(**axis, title=f'{d} draw (seed {res["seeds"][d]})')
+            ax.grid(alpha=0.3)
+        axes[0].legend(fontsize=8)
+        save(fig, name)
+
+    cdf_pair(
+        'ratio',
+        False,
+        1.0,
+        'precision_cdf',
+        xscale='log',
+        xlabel='worst goal ratio over the last 30 s (<= 1: tight)',
+        ylabel='fraction of rigs',
+    )
+    if res['per_rig'][names[0]]['heldout']['largest_knock'] is not None:
+        cdf_pair(
+            'largest_knock',
+            True,
+            None,
+            'knock_cdf',
+            xlabel='largest pole-rate knock survived (rad/s)',
+            ylabel='fraction of rigs surviving at least',
+        )
     fig, ax = plt.subplots(figsize=(6.5, 3.8))
     for law, t in res['tuned'].items():
         h = np.array(t['history'], dtype=float)
@@ -1034,10 +1038,7 @@ def figures(res: dict, out: Path, prefix: str = 'laws') -> list[Path]:
     )
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    paths.append(out / f'{prefix}_convergence.png')
-    fig.savefig(paths[-1], dpi=90)
-    plt.close(fig)
+    save(fig, 'convergence')
     return paths
 
 
