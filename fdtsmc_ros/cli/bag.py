@@ -14,6 +14,7 @@ import functools
 import importlib
 from pathlib import Path
 import sys
+from typing import Any
 
 from fdtsmc_ros.bag.errors import BagError
 from fdtsmc_ros.bag.scan import Problem
@@ -308,17 +309,20 @@ def cmd_replay(args: argparse.Namespace) -> int:
     return _damaged(args.path, result.problems, 'the replay covers the readable part')
 
 
+def _drawn(kind: str, out: object, count: str, path: str, data: Any) -> int:
+    """Plot's and animate's closing line: what was drawn from which series, and any damage."""
+    source = 'the controller status' if data.source == 'status' else 'the joint states'
+    print(f'{kind}: {out} ({count} from {source})')
+    return _damaged(path, data.problems, f'the {kind} shows the readable part')
+
+
 @_guarded
 def cmd_plot(args: argparse.Namespace) -> int:
     from fdtsmc_ros.bag.plot import load, plot
 
     data = load(args.path)
     out = plot(data, Path(args.out), Path(args.path).name)
-    print(
-        f'plot: {out} ({data.samples} samples from '
-        f'{"the controller status" if data.source == "status" else "the joint states"})'
-    )
-    return _damaged(args.path, data.problems, 'the plot shows the readable part')
+    return _drawn('plot', out, f'{data.samples} samples', args.path, data)
 
 
 @_guarded
@@ -339,11 +343,7 @@ def cmd_animate(args: argparse.Namespace) -> int:
         )
     except ValueError as exc:
         return _fail(str(exc), 2)
-    print(
-        f'animation: {args.out} ({len(frames.t)} frames from '
-        f'{"the controller status" if data.source == "status" else "the joint states"})'
-    )
-    return _damaged(args.path, data.problems, 'the animation shows the readable part')
+    return _drawn('animation', args.out, f'{len(frames.t)} frames', args.path, data)
 
 
 @_guarded
