@@ -535,20 +535,19 @@ class BridgeCore:
                 f'drive silent: no frame from nodes {c.motor_node},{c.pole_node} for '
                 f'{rx_age * 1e3:.1f} ms (bus off, cable or drive power?)'
             )
-        for n, mon in self.monitors.items():
-            age = self.age(mon.count_at, now)
-            if age > c.encoder_timeout:
-                return (
-                    f'encoder replies stale: node {n} last count {age * 1e3:.1f} ms ago '
-                    f'(limit {c.encoder_timeout * 1e3:.0f} ms)'
-                )
-        for n, mon in self.monitors.items():
-            age = self.age(mon.heartbeat_at, now)
-            if age > c.heartbeat_timeout:
-                return (
-                    f'heartbeat lost: node {n} last heartbeat {age * 1e3:.0f} ms ago '
-                    f'(limit {c.heartbeat_timeout * 1e3:.0f} ms)'
-                )
+        # Count replies on every node first, then heartbeats: one check, two kinds of evidence.
+        for stamp, limit, stale in (
+            ('count_at', c.encoder_timeout, 'encoder replies stale: node {n} last count {ms:.1f}'),
+            (
+                'heartbeat_at',
+                c.heartbeat_timeout,
+                'heartbeat lost: node {n} last heartbeat {ms:.0f}',
+            ),
+        ):
+            for n, mon in self.monitors.items():
+                age = self.age(getattr(mon, stamp), now)
+                if age > limit:
+                    return stale.format(n=n, ms=age * 1e3) + f' ms ago (limit {limit * 1e3:.0f} ms)'
         age = self.age(None if self.effort is None else self.effort[0], now)
         if age > c.effort_timeout:
             when = 'never received' if self.effort is None else f'last {age * 1e3:.1f} ms ago'
