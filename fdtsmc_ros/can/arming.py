@@ -122,6 +122,11 @@ class ArmingSequence:
         self.last_refusal = step
         return step
 
+    def _drop(self, reason: Refusal, detail: str) -> ArmStep:
+        """Armed, then an axis error or a state change: disarmed, sending the disarm frames."""
+        self.phase = ArmPhase.DISARMED
+        return ArmStep(ArmPhase.DISARMED, self._disarm_frames(), reason, detail)
+
     def request(self, now: float, monitors: Mapping[int, AxisMonitor]) -> ArmStep:
         """Start arming; refuses at once if any watched axis has no fresh heartbeat."""
         if self.phase in (ArmPhase.ARMING, ArmPhase.ARMED):
@@ -153,20 +158,12 @@ class ArmingSequence:
             mon = monitors[self.config.motor_node]
             for node in self._nodes():
                 if monitors[node].error:
-                    self.phase = ArmPhase.DISARMED
-                    return ArmStep(
-                        ArmPhase.DISARMED,
-                        self._disarm_frames(),
-                        Refusal.AXIS_ERROR,
-                        f'node {node}: {self._error(monitors[node].error)}',
+                    return self._drop(
+                        Refusal.AXIS_ERROR, f'node {node}: {self._error(monitors[node].error)}'
                     )
             if mon.state != p.AxisState.CLOSED_LOOP_CONTROL:
-                self.phase = ArmPhase.DISARMED
-                return ArmStep(
-                    ArmPhase.DISARMED,
-                    self._disarm_frames(),
-                    Refusal.DROPPED_OUT,
-                    f'state {p.state_name(mon.state)}{_procedure(mon)}',
+                return self._drop(
+                    Refusal.DROPPED_OUT, f'state {p.state_name(mon.state)}{_procedure(mon)}'
                 )
         return ArmStep(self.phase)
 
