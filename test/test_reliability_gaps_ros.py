@@ -4,8 +4,11 @@
   so nothing outside the test sees it): the count the recorder reports (the writer's, which
   recorder_node logs at close) is what a reader finds after ``fdtsmc bag recover``, and no
   ``.metadata.yaml.tmp`` is left beside the bag.
+- The emulated ODrive as a process on a pty hub: when the hub is killed under it, it ends by
+  itself, non-zero, saying the bus went away (the runner's logic on a clock of the test's own
+  is in test_reliability_gaps.py).
 
-ros tier: it starts a process (unshare).
+ros tier: each starts processes (unshare; the hub and the emulator).
 """
 
 from __future__ import annotations
@@ -13,16 +16,23 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
+import signal
 import subprocess
 import sys
 import textwrap
+import time
 
+import can
 import pytest
 from rosproc import ROOT
 
 from fdtsmc_ros.bag.reader import BagReader
 from fdtsmc_ros.bag.recover import recover
 from fdtsmc_ros.bag.writer import METADATA_TMP
+from fdtsmc_ros.can.buses import open_bus
+from fdtsmc_ros.emulator.emulator import process_command
+from fdtsmc_ros.emulator.emulator_config import EmulatorConfig
+from fdtsmc_ros.runs.procs import start_pty_hub
 
 pytestmark = pytest.mark.ros
 
@@ -98,3 +108,47 @@ def test_enospc_reported_count_is_what_is_readable_and_no_tmp_is_left(tmp_path: 
     with BagReader(out) as r:
         readable = sum(1 for _ in r.messages())
     assert readable == reported
+
+
+def test_emulator_process_ends_saying_why_when_its_hub_is_killed(tmp_path: Path) -> None:
+    hub, paths = start_pty_hub(tmp_path, 2, cwd=ROOT, preexec=None)
+    emu = subprocess.Popen(
+        process_command(paths[0], interface='slcan-fast'),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+    )
+    port = None
+    try:
+        assert emu.stdout is not None
+        assert 'emulated ODrive on' in emu.stdout.readline()
+        port = open_bus('slcan-fast', paths[1])
+        # alive on the bus first: its heartbeats (every 0.1 s) reach the other port
+        end = time.monotonic() + 10.0
+        while (msg := port.recv(0.5)) is None and time.monotonic() < end:
+            pass
+        assert msg is not None, 'no frame from the emulator'
+        assert emu.poll() is None
+        hub.proc.send_signal(signal.SIGKILL)
+        killed = time.monotonic()
+        try:
+            out, err = emu.communicate(timeout=10.0)
+        except subprocess.TimeoutExpired:
+            pytest.fail('the emulator kept running 10 s after its hub was killed')
+        took = time.monotonic() - killed
+    finally:
+        if port is not None:
+            try:
+                port.shutdown()
+            except can.CanError:
+                pass
+        if emu.poll() is None:
+            emu.kill()
+            emu.wait()
+        hub.stop()
+    assert emu.returncode == 1, err
+    assert 'fdtsmc emulator: the bus went away: bus failed for' in err
+    assert 'Traceback' not in err
+    # the runner's limit, plus a loaded host's start-up of the exit path
+    assert EmulatorConfig().bus_lost_after_s <= took < EmulatorConfig().bus_lost_after_s + 3.0
