@@ -294,36 +294,28 @@ class Hil:
         ]
         if a.can_log:
             bridge.append(f'can_log:={Path(a.can_log).resolve()}')
-        self.children['bridge'] = start_node(
-            'can_bridge_node',
-            _ros_args(self.params, *bridge),
-            self.logdir,
-            env=self.env,
-            name='can_bridge',
-            preexec=raise_priority,
-            new_session=True,
-        )
+        self._start('bridge', 'can_bridge_node', 'can_bridge', bridge)
         # spin_us 0: no busy-wait before each deadline; under SCHED_FIFO the wake-up is
         # prompt anyway, and the CPU is needed by the other four loop processes.
         controller = ['spin_us:=0'] + (['swing_up:=true'] if a.swing_up else [])
-        self.children['controller'] = start_node(
-            'controller_node',
-            _ros_args(self.params, *controller),
+        self._start('controller', 'controller_node', 'controller', controller)
+        if a.bag:  # not part of the loop: normal priority
+            out = f'output:={Path(a.bag).resolve()}'
+            self._start('recorder', 'recorder_node', 'recorder', [out], loop=False)
+
+    def _start(
+        self, key: str, executable: str, name: str, params: list[str], loop: bool = True
+    ) -> None:
+        """One node of the run, in its own session; the loop's nodes at raised priority."""
+        self.children[key] = start_node(
+            executable,
+            _ros_args(self.params, *params),
             self.logdir,
             env=self.env,
-            name='controller',
-            preexec=raise_priority,
+            name=name,
+            preexec=raise_priority if loop else None,
             new_session=True,
         )
-        if a.bag:
-            self.children['recorder'] = start_node(  # not part of the loop: normal priority
-                'recorder_node',
-                _ros_args(self.params, f'output:={Path(a.bag).resolve()}'),
-                self.logdir,
-                env=self.env,
-                name='recorder',
-                new_session=True,
-            )
 
     def stop_all(self) -> None:
         for key in ('recorder', 'controller', 'bridge', 'emulator', 'hub'):
