@@ -67,12 +67,17 @@ def _config_path() -> Path:
     return config_file('rig.yaml')
 
 
-def parse_inject(text: str) -> tuple[str, float]:
-    name, _, at = text.partition('@')
+def _split_number(text: str, sep: str) -> tuple[str, float]:
+    """'NAME<sep>NUMBER' -> (NAME, NUMBER): NaN where the number does not parse."""
+    name, _, number = text.partition(sep)
     try:
-        t = float(at)
+        return name, float(number)
     except ValueError:
-        t = math.nan
+        return name, math.nan
+
+
+def parse_inject(text: str) -> tuple[str, float]:
+    name, t = _split_number(text, '@')
     if name not in FAULTS or not t >= 0.0:
         raise argparse.ArgumentTypeError(
             f'expected FAULT@T (T >= 0 s after arming) with FAULT '
@@ -83,11 +88,7 @@ def parse_inject(text: str) -> tuple[str, float]:
 
 def parse_rig_param(text: str) -> tuple[str, float]:
     """'cart_coulomb=1.2' -> ('cart_coulomb', 1.2): one rig parameter of the emulator."""
-    name, _, value = text.partition('=')
-    try:
-        v = float(value)
-    except ValueError:
-        v = math.nan
+    name, v = _split_number(text, '=')
     if name not in RIG_PARAMS or not (math.isfinite(v) and v >= 0.0):
         raise argparse.ArgumentTypeError(
             f'expected NAME=VALUE (VALUE >= 0) with NAME in {", ".join(RIG_PARAMS)}, got {text!r}'
