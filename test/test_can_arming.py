@@ -62,25 +62,21 @@ def test_refused_with_stale_pole_heartbeat() -> None:
     assert '0.400 s ago' in step.detail
 
 
-def test_refused_on_axis_error_after_request() -> None:
+@pytest.mark.parametrize(
+    ('node', 'at', 'error'),
+    [(0, 1.1, p.AxisError.WATCHDOG_TIMER_EXPIRED), (1, 1.05, p.AxisError.ENCODER_FAILED)],
+)
+def test_refused_on_axis_error_after_request(node: int, at: float, error: p.AxisError) -> None:
+    """An error on the motor axis or on the pole's: refused, naming it, the motor disarmed."""
     seq = ArmingSequence()
     mons = monitors(at=0.9)
     seq.request(1.0, mons)
-    beat(mons, 0, 1.1, IDLE, error=p.AxisError.WATCHDOG_TIMER_EXPIRED)
-    step = seq.update(1.1, mons)
+    beat(mons, node, at, IDLE, error=error)
+    step = seq.update(at, mons)
     assert step.phase is ArmPhase.REFUSED and step.refusal is Refusal.AXIS_ERROR
-    assert 'WATCHDOG_TIMER_EXPIRED' in step.detail
+    assert f'node {node}: {error.name}' in step.detail
     assert [p.decode(m) for m in step.frames] == [p.SetInputTorque(0, 0.0), p.SetAxisState(0, IDLE)]
     assert seq.last_refusal == step
-
-
-def test_refused_on_pole_axis_error() -> None:
-    seq = ArmingSequence()
-    mons = monitors(at=0.9)
-    seq.request(1.0, mons)
-    beat(mons, 1, 1.05, IDLE, error=p.AxisError.ENCODER_FAILED)
-    step = seq.update(1.05, mons)
-    assert step.refusal is Refusal.AXIS_ERROR and 'node 1: ENCODER_FAILED' in step.detail
 
 
 def test_refused_when_state_not_confirmed_in_time() -> None:
