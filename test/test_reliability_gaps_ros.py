@@ -7,8 +7,12 @@
 - The emulated ODrive as a process on a pty hub: when the hub is killed under it, it ends by
   itself, non-zero, saying the bus went away (the runner's logic on a clock of the test's own
   is in test_reliability_gaps.py).
+- The controller node bound to its joints: a JointState with a position count that differs
+  from its name count, taken from DDS as the loop takes it, is counted in
+  ``ignored_length_mismatch`` (the diagnostics) and never acted on: the last good sample
+  stays the node's sample.
 
-ros tier: each starts processes (unshare; the hub and the emulator).
+ros tier: each starts processes (unshare; the hub and the emulator) or a ROS 2 context.
 """
 
 from __future__ import annotations
@@ -152,3 +156,74 @@ def test_emulator_process_ends_saying_why_when_its_hub_is_killed(tmp_path: Path)
     assert 'Traceback' not in err
     # the runner's limit, plus a loaded host's start-up of the exit path
     assert EmulatorConfig().bus_lost_after_s <= took < EmulatorConfig().bus_lost_after_s + 3.0
+
+
+def _wait(predicate, timeout: float, what: str, each=None) -> None:  # noqa: ANN001
+    end = time.monotonic() + timeout
+    while not predicate():
+        assert time.monotonic() < end, f'timed out waiting for {what}'
+        if each is not None:
+            each()
+        time.sleep(0.02)
+
+
+def test_length_mismatch_is_counted_and_the_last_good_sample_kept() -> None:
+    rclpy = pytest.importorskip('rclpy')
+    from sensor_msgs.msg import JointState
+
+    from fdtsmc_ros.model.joints import PUBLISHED_JOINTS
+    from fdtsmc_ros.nodes.common import sensor_qos
+    from fdtsmc_ros.nodes.controller_node import IGNORED_KINDS, ControllerNode
+
+    cart_pole = list(PUBLISHED_JOINTS['cartpole'])  # (cart, pole)
+    # rclpy timer: nothing ticks unless spun, so the test takes the samples as a tick does
+    rclpy.init(args=['--ros-args', '-p', 'timer:=rclpy'])
+    node = probe = None
+    try:
+        node = ControllerNode()
+        probe = rclpy.create_node(f'test_gaps_probe_{os.getpid()}')
+        pub = probe.create_publisher(JointState, '/joint_states', sensor_qos())
+        stamp = [0]
+
+        def send(positions: list[float]) -> None:
+            stamp[0] += 1
+            msg = JointState(name=cart_pole, position=positions)
+            msg.header.stamp.sec = stamp[0]
+            pub.publish(msg)
+
+        def take() -> None:
+            node._take_samples()
+
+        # a good sample first: cart 0.05 m, pole 3.0 rad
+        _wait(
+            lambda: node._sample is not None,
+            10.0,
+            'the good sample',
+            lambda: (send([0.05, 3.0]), take()),
+        )
+        good = node._sample
+        assert (good[2], good[3]) == (3.0, 0.05)  # (x1 pole, x3 cart): the names were read
+        node._new_sample = False
+        # then fewer positions than names, and more
+        for bad in ([0.2], [0.3, 1.0, 7.0]):
+            before = node.ignored['length_mismatch']
+            _wait(
+                lambda before=before: node.ignored['length_mismatch'] > before,
+                10.0,
+                f'the {len(bad)}-position sample to be counted',
+                lambda bad=bad: (send(bad), take()),
+            )
+        assert node._sample is good and not node._new_sample  # never acted on
+        assert all(node.ignored[k] == 0 for k in IGNORED_KINDS if k != 'length_mismatch')
+        # the diagnostics say so
+        sent: list = []
+        node.diag_pub = type('Capture', (), {'publish': staticmethod(sent.append)})()
+        node._publish_diagnostics()
+        values = {kv.key: kv.value for kv in sent[0].status[0].values}
+        assert int(values['ignored_length_mismatch']) == node.ignored['length_mismatch'] >= 2
+        assert values['ignored_foreign'] == '0'
+    finally:
+        for n in (probe, node):
+            if n is not None:
+                n.destroy_node()
+        rclpy.shutdown()
