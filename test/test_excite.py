@@ -53,13 +53,19 @@ def sim_params(path: Path) -> dict:
     return v
 
 
+EXCITE = [sys.executable, '-m', 'fdtsmc_ros.cli.excite']
+
+
 def excite(args: list[str], env: dict, timeout: float = 240.0) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, '-m', 'fdtsmc_ros.cli.excite', *args],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=timeout,
+        [*EXCITE, *args], env=env, capture_output=True, text=True, timeout=timeout
+    )
+
+
+def excite_started(args: list[str], env: dict) -> subprocess.Popen:
+    """``fdtsmc excite`` running, its output piped as text for read_until."""
+    return subprocess.Popen(
+        [*EXCITE, *args], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
     )
 
 
@@ -185,13 +191,7 @@ def read_until(proc: subprocess.Popen, text: str, timeout: float = 120.0) -> Non
 
 def test_ctrl_c_ends_in_zero_effort(tmp_path, ros_env):
     bag = tmp_path / 'bag'
-    proc = subprocess.Popen(
-        [sys.executable, '-m', 'fdtsmc_ros.cli.excite', '--duration', '60', '--bag', str(bag)],
-        env=ros_env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    proc = excite_started(['--duration', '60', '--bag', str(bag)], ros_env)
     try:
         read_until(proc, 'exciting for')
         time.sleep(3.0)
@@ -310,18 +310,7 @@ def test_rig_fault_of_the_drive_ends_the_run_even_with_rearm(tmp_path, ros_env):
     """
     rig = EmulatedDrive(tmp_path, [], env=ros_env, control=True)
     try:
-        proc = subprocess.Popen(
-            [
-                sys.executable,
-                '-m',
-                'fdtsmc_ros.cli.excite',
-                *rig.excite_args(tmp_path, 30.0, 10, short=True),
-            ],
-            env=ros_env,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
+        proc = excite_started(rig.excite_args(tmp_path, 30.0, 10, short=True), ros_env)
         try:
             read_until(proc, 'armed (')
             time.sleep(2.0)
