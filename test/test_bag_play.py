@@ -98,6 +98,22 @@ def play_cli(*args: str) -> subprocess.Popen:
     )
 
 
+def play_window(path: Path, topics: list[str], start: float, duration: float, *extra: str):
+    """``bag play`` of [start, start + duration) s of topics, once subscribers are there."""
+    return play_cli(
+        str(path),
+        '--topics',
+        *topics,
+        '--start',
+        f'{start:.3f}',
+        '--duration',
+        f'{duration:g}',
+        *extra,
+        '--wait-for-subscribers',
+        '15',
+    )
+
+
 def collect(
     node, probe: Probe, proc: subprocess.Popen, expected: int, timeout: float
 ) -> tuple[int, str, str]:
@@ -124,17 +140,7 @@ def test_play_delivers_every_message_byte_for_byte(ros_node) -> None:
     want = recorded(SAMPLE, topics, round(T0 + 0.5, 3), 2.0)
     assert len(want) > 2000
     probe = Probe(ros_node, {JS: JointState, EFFORT: Float64MultiArray})
-    proc = play_cli(
-        str(SAMPLE),
-        '--topics',
-        *topics,
-        '--start',
-        f'{T0 + 0.5:.3f}',
-        '--duration',
-        '2',
-        '--wait-for-subscribers',
-        '15',
-    )
+    proc = play_window(SAMPLE, topics, T0 + 0.5, 2.0)
     code, out, err = collect(ros_node, probe, proc, len(want), 30)
     assert code == 0, err
     assert f'played {len(want)} messages' in out
@@ -154,19 +160,7 @@ def test_play_keeps_the_recorded_timing_scaled_by_rate(ros_node, rate) -> None:
     assert len(want) > 800
     probe = Probe(ros_node, {EFFORT: Float64MultiArray})
     started = time.perf_counter()
-    proc = play_cli(
-        str(SAMPLE),
-        '--topics',
-        EFFORT,
-        '--start',
-        f'{T0 + 0.5:.3f}',
-        '--duration',
-        '2',
-        '--rate',
-        str(rate),
-        '--wait-for-subscribers',
-        '15',
-    )
+    proc = play_window(SAMPLE, [EFFORT], T0 + 0.5, 2.0, '--rate', str(rate))
     code, out, err = collect(ros_node, probe, proc, len(want), 30)
     assert code == 0, err
     assert [g[1] for g in probe.got] == [w[1] for w in want]
@@ -205,19 +199,7 @@ def test_bare_mcap_file_with_clock(ros_node) -> None:
         QoSProfile(depth=100),
     )
     probe = Probe(ros_node, {JS: JointState})
-    proc = play_cli(
-        str(file),
-        '--topics',
-        JS,
-        '--start',
-        f'{T0 + 1.0:.3f}',
-        '--duration',
-        '1',
-        '--clock',
-        '50',
-        '--wait-for-subscribers',
-        '15',
-    )
+    proc = play_window(file, [JS], T0 + 1.0, 1.0, '--clock', '50')
     code, out, err = collect(ros_node, probe, proc, len(want), 30)
     assert code == 0, err
     assert [g[1] for g in probe.got] == [w[1] for w in want]
