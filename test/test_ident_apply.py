@@ -116,20 +116,22 @@ def test_the_identified_file_keeps_the_base_keys_and_writes_wildcards_from_nothi
     assert list(yaml.safe_load(plain)) == ['fdtsmc_controller', 'cartpole_sim']
 
 
+# The fitted plant: the sim section takes it as it is (under its own names for the delay).
+FIT_PLANT = {
+    'm_c': 0.47,
+    'm_p': 0.069,
+    'L': 0.192,
+    'cart_coulomb': 0.62,
+    'cart_viscous': 1.35,
+    'pole_damping': 0.0011,
+}
+
+
 class _Res:
     """Just what applied_values reads from a FitResult."""
 
     def __init__(self, held=(), wide=()):
-        self.values = {
-            'm_c': 0.47,
-            'm_p': 0.069,
-            'L': 0.192,
-            'cart_coulomb': 0.62,
-            'cart_viscous': 1.35,
-            'pole_damping': 0.0011,
-            'delay': 0.0037,
-            'pole_offset': 0.0,
-        }
+        self.values = {**FIT_PLANT, 'delay': 0.0037, 'pole_offset': 0.0}
         self.se = {k: 0.01 * abs(v) for k, v in self.values.items()}
         self.held = held
         self.identified = {k: k not in held and k not in wide for k in self.values}
@@ -151,16 +153,7 @@ def test_apply_writes_the_plant_and_friction_and_keeps_what_was_held():
         'swing_up_friction_coulomb': 0.62,
         'swing_up_friction_viscous': 1.35,
     }
-    assert sim == {
-        'm_c': 0.47,
-        'm_p': 0.069,
-        'L': 0.192,
-        'cart_coulomb': 0.62,
-        'cart_viscous': 1.35,
-        'pole_damping': 0.0011,
-        'actuation_delay': 0.0037,
-        'actuation_lag': 0.0,
-    }
+    assert sim == {**FIT_PLANT, 'actuation_delay': 0.0037, 'actuation_lag': 0.0}
     assert kept == []
     values, kept = applied_values(_Res(held=('m_p', 'L', 'pole_damping'), wide=('cart_viscous',)))
     names = {k for _, k in values}
