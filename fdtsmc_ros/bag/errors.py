@@ -1,7 +1,8 @@
 """Exceptions of the bag layer: one class per failure a user can act on.
 
 The CLI catches :class:`BagError` and prints its message, so every message names the file
-and says what happened and, where there is one, what to do next.
+and says what happened and, where there is one, what to do next. :class:`ClosedOnExit` is
+here too: the one rule for which error a ``with`` block over a reader or writer reports.
 """
 
 from __future__ import annotations
