@@ -4,9 +4,9 @@
 adapter goes (every receive and send fails, or, as a hung-up pty does, reads return nothing
 at once and writes fail). The runner must stop by itself ``bus_lost_after_s`` later, say why
 in ``emu.bus_lost`` and in one 'bus-lost' event; a quiet healthy bus and a glitch shorter than
-that limit must not stop it, nor (xfail, a bug: see its reason) a glitch long after an
-earlier one on a bus where the drive's own sends succeed. The process half (the hub killed
-under a running emulator) is in test_reliability_gaps_ros.py.
+that limit must not stop it, nor a glitch long after an earlier one on a bus where the
+drive's own sends succeed (a failure is over when a frame comes in or goes out). The
+process half (the hub killed under a running emulator) is in test_reliability_gaps_ros.py.
 """
 
 from __future__ import annotations
@@ -148,12 +148,6 @@ def test_a_glitch_shorter_than_the_limit_does_not_stop_the_runner() -> None:
     assert emu.stats.rejected['bus receive error'] > 0  # it did see the glitch
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason='emulator_runner.run_realtime forgets a failure only when a frame arrives: on a '
-    'bus where nobody else talks yet, a glitch is remembered, and one failed read 19 s later '
-    'reads as "bus failed for 19.0 s". A successful send should clear it too.',
-)
 def test_a_glitch_long_ago_on_a_quiet_bus_does_not_make_the_next_one_fatal() -> None:
     # no other traffic (the bridge not started yet); the drive's own heartbeats go out fine
     glitches = {'gone': [(1.0, 1.3), (20.0, 20.001)], 'every': None}

@@ -95,6 +95,7 @@ def run_realtime(
     lost_after = emu.config.bus_lost_after_s
     failing_since: float | None = None
     errors = _bus_errors(emu)
+    sent = emu.stats.sent
     while not stop_event.is_set():
         wait = (emu.step_index + 1) * dt - (clock() - start)
         msg = _recv(emu, max(0.0, wait))
@@ -109,9 +110,12 @@ def run_realtime(
                 )
                 emu._event({'event': 'bus-lost', 't': wall, 'reason': emu.bus_lost})
                 break
-        elif msg is not None:
+        elif msg is not None or emu.stats.sent > sent:
+            # the bus works (a frame in, or one of ours out): a failure before is over. Not
+            # only frames in: on a bus where nobody else talks yet, a glitch would be
+            # remembered, and one failed read many seconds later read as a long failure.
             failing_since = None
-        errors = now_errors
+        errors, sent = now_errors, emu.stats.sent
         pace.note(wall - start, wall - last)
         last = wall
         emu.run_to(wall - start)
