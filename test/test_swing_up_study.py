@@ -190,3 +190,18 @@ def test_identification_raises_the_excitation_when_the_pole_stays_unknown():
     assert ident['m_p'] == pytest.approx(p.m_p, rel=0.05)
     assert ident['L'] == pytest.approx(p.L, rel=0.05)
     assert data['/**/fdtsmc_controller']['ros__parameters']['m_p'] == pytest.approx(p.m_p, rel=0.05)
+
+
+@pytest.mark.parametrize(
+    'argv', (['--set', 'a=1', '--set', 'b=2'], ['--set', 'a=1', 'b=2'], ['--set', 'a=1 ', 'b=2'])
+)
+def test_every_set_override_is_kept(argv) -> None:
+    """``--set`` repeated kept only the last one (it was nargs='*').
+
+    A grid run with two --set flags silently ran the default for all but the last.
+    """
+    import argparse
+
+    ap = argparse.ArgumentParser()
+    st.add_arguments(ap)
+    assert [s.strip() for s in ap.parse_args(argv).set] == ['a=1', 'b=2']

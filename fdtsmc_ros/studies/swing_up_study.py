@@ -500,10 +500,12 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument('--params', type=Path, default=None, help='params file (config/rig.yaml)')
     ap.add_argument(
         '--set',
-        nargs='*',
+        nargs='+',
+        action='extend',
         default=[],
         metavar='NAME=VALUE',
-        help='override controller or swing_up* parameters',
+        help='override controller or swing_up* parameters (several after one --set, or '
+        '--set repeated: every one is applied)',
     )
     ap.add_argument('--duration', type=float, default=DURATION, help='seconds a run (60)')
     ap.add_argument('--jobs', type=int, default=1, help='local processes (1)')
