@@ -7,9 +7,12 @@ paper's printed case is ``--paper``. Each summary names its case and its goal's 
 from __future__ import annotations
 
 import math
+import os
 from pathlib import Path
+import signal
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -225,3 +228,40 @@ def test_demo_runs_counts_the_runs_that_met_the_goal(tmp_path: Path) -> None:
         assert 'summary, case rig' in text and 'goal of the rig case met:' in text, text
         assert (folder / 'controller_node.log').is_file() and (folder / 'demo.png').is_file()
     assert demo('--runs', '0')[0] == 2
+
+
+def test_ctrl_c_during_runs_lets_the_running_demo_stop_its_nodes(tmp_path: Path) -> None:
+    """Ctrl-C in the second of three runs: that demo stops its nodes and says what ran.
+
+    SIGINT to the process group, as a terminal sends it. The demo stops its nodes in order
+    and writes its summary (no traceback: rclpy's own SIGINT handler has shut its context
+    down first), and the tally counts the runs before.
+    """
+
+    def default_sigint() -> None:  # a shell's background job would inherit SIGINT ignored
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+    cmd = [sys.executable, '-m', 'fdtsmc_ros.cli.main', 'demo', '--runs', '3']
+    cmd += ['--duration', '8', '--no-record', '--out', str(tmp_path)]
+    proc = subprocess.Popen(
+        cmd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+        preexec_fn=default_sigint,
+    )
+    second = tmp_path / 'run_02' / 'demo.txt'
+    end = time.monotonic() + 120
+    while time.monotonic() < end and 't   2.' not in (
+        second.read_text() if second.exists() else ''
+    ):
+        time.sleep(0.1)
+    os.killpg(proc.pid, signal.SIGINT)
+    out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 130, out
+    assert 'run 2/3: interrupted' in out and 'of the 1 runs before' in out, out
+    assert 'run 3/3' not in out and not (tmp_path / 'run_03').exists(), out
+    text = second.read_text()
+    assert 'interrupted: stopping the nodes' in text and 'summary, case rig' in text, text
+    assert 'Traceback' not in text, text

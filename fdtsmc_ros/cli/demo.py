@@ -253,7 +253,8 @@ def run(args: argparse.Namespace) -> int:
                 code = 1
         monitor.stop()
         monitor.destroy_node()
-        rclpy.shutdown()
+        if rclpy.ok():  # a Ctrl-C has shut the context down already (rclpy's SIGINT handler)
+            rclpy.shutdown()
     if not args.no_record and code == 0:
         # The recorder (real time, every message) is the record of the run: the summary is
         # judged from it, not from what this process took live, which a loaded host can
@@ -284,7 +285,7 @@ def repeat(args: argparse.Namespace, out: Path) -> int:
     """
     import subprocess
 
-    same = ['--duration', f'{args.duration:g}']
+    same = ['--duration', repr(args.duration)]
     same += ['--swing-up'] if args.swing_up else []
     same += ['--paper'] if args.paper else ['--params', args.params] if args.params else []
     same += ['--rig', args.rig] if not (args.paper or args.params) else []
@@ -296,7 +297,16 @@ def repeat(args: argparse.Namespace, out: Path) -> int:
         where = ['--out', str(folder)] + ([] if args.no_record else ['--bag', str(folder / 'bag')])
         cmd = [sys.executable, '-m', 'fdtsmc_ros.cli.main', 'demo', *same, *where]
         with open(folder / 'demo.txt', 'w', encoding='utf-8') as log:
-            rc = subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT, check=False).returncode
+            child = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
+            try:
+                rc = child.wait()
+            except KeyboardInterrupt:
+                # The Ctrl-C reached the demo too (one process group): let it stop its nodes
+                # in order and write its summary, rather than kill it as subprocess.run does.
+                child.wait()
+                print(f'run {i}/{args.runs}: interrupted; {folder}', file=sys.stderr)
+                print(f'demo: interrupted; goal met on {met} of the {i - 1} runs before ({out})')
+                return 130
         text = (folder / 'demo.txt').read_text(encoding='utf-8')
         verdict = next(
             (ln.strip() for ln in text.splitlines() if ln.strip().startswith('tight over')), ''
