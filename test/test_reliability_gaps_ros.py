@@ -92,9 +92,37 @@ def _in_mount_namespace(script: str, mnt: Path, out: Path) -> subprocess.Complet
     )
 
 
+def _can_mount_tmpfs(mnt: Path) -> str | None:
+    """None if a private tmpfs can be mounted here; else why not.
+
+    No mount namespace for this user: Ubuntu's restricted user namespaces, a container's
+    seccomp profile.
+    """
+    flags = '-m' if os.getuid() == 0 else '-rm'
+    probe = subprocess.run(
+        [
+            'unshare',
+            flags,
+            'sh',
+            '-c',
+            f'mount -t tmpfs -o size={TMPFS_KB}k probe "$1"',
+            'sh',
+            str(mnt),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=30,
+        check=False,
+    )
+    return None if probe.returncode == 0 else probe.stderr.strip() or f'exit {probe.returncode}'
+
+
 def test_enospc_reported_count_is_what_is_readable_and_no_tmp_is_left(tmp_path: Path) -> None:
     mnt, out = tmp_path / 'mnt', tmp_path / 'copy'
     mnt.mkdir()
+    why = _can_mount_tmpfs(mnt)
+    if why is not None:
+        pytest.skip(f'no private tmpfs here (a full disk cannot be made): {why}')
     done = _in_mount_namespace(DISK_FULL_CHILD, mnt, out)
     assert done.returncode == 0, f'child failed ({done.returncode}): {done.stderr[-2000:]}'
     seen = json.loads(done.stdout.strip().splitlines()[-1])
