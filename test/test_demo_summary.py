@@ -38,7 +38,7 @@ def run(handover_s: float, end_s: float, settle_s: float, cart_settling_m: float
         row[F['mode']] = MODE_CODE[BALANCE if t >= handover_s else CATCH]
         rec.status.append(row)
         cart = cart_settling_m if handover_s <= t < handover_s + settle_s else 0.005
-        rec.truth_t_x.append((t, cart, 0.001))
+        rec.truth_t_x.append((t, cart, 0.001 * np.cos(t)))  # moving: the sim has let go
         rec.efforts.append((t, 0.0))
     return rec
 
@@ -70,3 +70,17 @@ def test_an_early_hand_over_is_judged_on_the_goals_window() -> None:
     s = figures(run(5.0, 80.0, 1.3, 0.035))
     assert s['window_s'] == pytest.approx(RIG_GOAL['window_s'])
     assert s['tight']
+
+
+def test_the_truth_after_the_controllers_last_tick_is_not_judged() -> None:
+    """The controller stops first; the pole the sim then lets fall is no part of the run."""
+    from fdtsmc_ros.cli.demo import summarise
+
+    rec = run(5.0, 40.0, 0.0, 0.005)
+    rig = DemoCase('rig', 'rig', Path('rig.yaml'), 'tight')
+    assert summarise(rec, rig)['tight']
+    last = rec.truth_t_x[-1][0]
+    for k in range(1, 60):  # 0.3 s more of truth, no status: the pole falls to 0.03 rad
+        rec.truth_t_x.append((last + k * DT, 0.005, 0.0005 * k))
+    s = summarise(rec, rig)
+    assert s['tight'] and s['window_pole_max_counts'] < 1.0, s

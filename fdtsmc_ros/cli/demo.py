@@ -468,6 +468,12 @@ def summarise(monitor, case: DemoCase) -> dict:
     if truth.size:  # from the sim's release: the held x0 before it is no part of the run
         moved = np.flatnonzero(np.any(truth[:, 1:] != truth[0, 1:], axis=1))
         truth = truth[max(0, moved[0] - 1) :] if moved.size else truth
+    if truth.size and status.size:
+        # To the controller's last tick: the controller stops first, and the sim's truth
+        # after it (the pole falling under a zero command until the sim stops, 0.03 rad in
+        # one run of 20) is no part of the closed loop that the goal judges.
+        ended = truth[truth[:, 0] <= status[-1, F['stamp']]]
+        truth = ended if len(ended) > 1 else truth
     if truth.size and case.goal == 'swing_up':
         truth = truth.copy()  # the sim's true angle is continuous: upright is 2 pi k
         truth[:, 2] = np.remainder(truth[:, 2] + math.pi, 2.0 * math.pi) - math.pi
