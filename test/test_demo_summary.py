@@ -84,3 +84,37 @@ def test_the_truth_after_the_controllers_last_tick_is_not_judged() -> None:
         rec.truth_t_x.append((last + k * DT, 0.005, 0.0005 * k))
     s = summarise(rec, rig)
     assert s['tight'] and s['window_pole_max_counts'] < 1.0, s
+
+
+def test_runs_passes_every_other_option_on_to_each_run() -> None:
+    """An option added to the demo but not to ``passed_on`` would be dropped from --runs."""
+    import argparse
+
+    from fdtsmc_ros.cli import demo
+
+    ap = argparse.ArgumentParser()
+    demo.add_arguments(ap)
+    given = {
+        '--duration': ['7.25'],
+        '--swing-up': [],
+        '--rig': ['worst'],
+        '--no-record': [],
+        '--paper': [],
+        '--params': ['x.yaml'],
+    }
+    options = {
+        a.option_strings[0]
+        for a in ap._actions
+        if a.option_strings and a.dest not in (*demo.PER_RUN, 'help')
+    }
+    assert options == set(given), options  # a new option: give it here and pass it on
+    for flag, value in given.items():
+        argv = [flag, *value]
+        if flag == '--swing-up':
+            argv = [flag, '--duration', '3']
+        args = ap.parse_args(argv)
+        if args.duration is None:
+            args.duration = 20.0
+        line = demo.passed_on(args)
+        assert flag in line, (flag, line)
+        assert all(v in line for v in value), (flag, line)

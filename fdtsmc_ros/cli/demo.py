@@ -277,6 +277,20 @@ def run(args: argparse.Namespace) -> int:
     return code
 
 
+#: What ``--runs`` sets for each run itself, rather than passing it on.
+PER_RUN = ('runs', 'out', 'bag')
+
+
+def passed_on(args: argparse.Namespace) -> list[str]:
+    """The command line of one run of ``--runs``: every option as given, but PER_RUN."""
+    same = ['--duration', repr(args.duration)]
+    same += ['--swing-up'] if args.swing_up else []
+    same += ['--paper'] if args.paper else ['--params', args.params] if args.params else []
+    same += ['--rig', args.rig] if not (args.paper or args.params) else []
+    same += ['--no-record'] if args.no_record else []
+    return same
+
+
 def repeat(args: argparse.Namespace, out: Path) -> int:
     """``--runs N``: N demos in a row, each in a fresh process and its own OUT/run_NN.
 
@@ -285,11 +299,7 @@ def repeat(args: argparse.Namespace, out: Path) -> int:
     """
     import subprocess
 
-    same = ['--duration', repr(args.duration)]
-    same += ['--swing-up'] if args.swing_up else []
-    same += ['--paper'] if args.paper else ['--params', args.params] if args.params else []
-    same += ['--rig', args.rig] if not (args.paper or args.params) else []
-    same += ['--no-record'] if args.no_record else []
+    same = passed_on(args)
     met = 0
     for i in range(1, args.runs + 1):
         folder = out / f'run_{i:02d}'
