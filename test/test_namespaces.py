@@ -30,6 +30,7 @@ from fdtsmc_ros.model.names import (  # noqa: E402
     absolute,
 )
 from fdtsmc_ros.nodes.common import sensor_qos  # noqa: E402
+from fdtsmc_ros.nodes.recorder_node import NODE_NAME as RECORDER_NODE  # noqa: E402
 from fdtsmc_ros.params import files  # noqa: E402
 
 pytestmark = pytest.mark.ros
@@ -87,8 +88,21 @@ def test_two_namespaced_rigs_run_side_by_side_without_crosstalk() -> None:
                     ends += probe.get_subscriptions_info_by_topic(absolute(topic, ns))
                 return all(e.node_name != UNKNOWN_NODE for e in ends)
 
-            def ready() -> bool:
+            def recording() -> bool:
+                # The recorder subscribes once it has discovered a topic's publisher, and
+                # DDS discovers pairwise: a sim the probe sees may not be known to the
+                # recorder for up to an announcement period (CI: the recorder ran 2.7 s
+                # without seeing the sim, and the bag had no /r1/joint_states).
                 return all(
+                    any(
+                        (e.node_namespace, e.node_name) == ('/r1', RECORDER_NODE)
+                        for e in probe.get_subscriptions_info_by_topic(absolute(t, '/r1'))
+                    )
+                    for t in (JOINT_STATES_TOPIC, EFFORT_TOPIC, STATUS_TOPIC)
+                )
+
+            def ready() -> bool:
+                return recording() and all(
                     probe.count_publishers(absolute(JOINT_STATES_TOPIC, ns)) == 1
                     and probe.count_publishers(absolute(EFFORT_TOPIC, ns)) == 1
                     and status[ns] > 20
