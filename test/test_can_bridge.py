@@ -13,6 +13,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 from contextlib import contextmanager
 import json
+import math
 import os
 from pathlib import Path
 import signal
@@ -566,7 +567,7 @@ def test_estop(rig: Rig) -> None:
         lambda: any(
             e.get('node') == 0 and 'ESTOP_REQUESTED' in e.get('error', '')
             for e in rig.snapshot()
-            if e['t'] >= t0
+            if e.get('t', -math.inf) >= t0  # the rig line and errors carry no time
         ),
         1.0,
         'estop error',

@@ -119,8 +119,17 @@ def run_realtime(
         pace.note(wall - start, wall - last)
         last = wall
         emu.run_to(wall - start)
+        # Each state change is stamped just after what made it: the plant's steps up to
+        # `wall` (its own watchdog) at `wall`, a frame when it has been handled. Not all at
+        # `wall`: a frame drained after it (an Estop read 5 ms into a drain) must not date
+        # its change before it came; nor at the iteration's end, which a long drain delays.
+        watch = emu.watch_states if emu.on_event is not None else None
+        if watch is not None:
+            watch(wall)
         while msg is not None:  # drain what is waiting: one frame a step lags
             emu.handle(msg)
+            if watch is not None:
+                watch(clock())
             msg = _recv(emu, 0.0)
         while pending and pending[0][1] <= wall - start:
             emu.inject(pending.pop(0)[0], wall)
@@ -129,10 +138,8 @@ def run_realtime(
         emu.take_hand_requests()
         if send_many is not None:
             emu.flush_output(send_many)
-        if emu.on_event is not None:
-            # stamped now, not at the iteration's start: a frame drained after `wall` (an
-            # Estop read 5 ms into a drain) must not date its state change before it came
-            emu.watch_states(clock())
+        if watch is not None:
+            watch(clock())  # the injected faults and the hand's moves
             if plant_every and emu.step_index >= next_plant:
                 next_plant = emu.step_index + plant_every
                 x = emu.physics.x
