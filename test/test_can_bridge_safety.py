@@ -32,6 +32,8 @@ pytestmark = pytest.mark.ros
 
 PUB = str(Path(__file__).resolve().parent / 'effort_pub.py')
 ACT_LIMIT = 0.020
+#: Effort younger than this is being sent (the bridge's stale limit: 25 periods, 50 ms).
+EFFORT_FRESH_MS = 50.0
 ROGUE_WORDS = ('second publisher', 'publishers matched', 'out of sequence')
 
 
@@ -112,12 +114,15 @@ def _value(st, key: str) -> str | None:
     return next((kv.value for kv in st.values if kv.key == key), None)
 
 
-def _bridge_sees_one_writer(rig: Rig, timeout: float, what: str) -> None:
-    """Wait until the bridge's /diagnostics, newer than now, show one effort writer.
+def _bridge_sees_one_writer(rig: Rig, timeout: float, what: str, sending: bool = True) -> None:
+    """Wait until the bridge's /diagnostics, newer than now, show one effort writer, sending.
 
     The bridge's own view (the graph and its DDS reader's matches), which arming checks: a
     writer SIGKILLed earlier stays there until its DDS lease ends (about 20 s), whatever
-    this process's graph shows.
+    this process's graph shows. One writer is not enough: on a rerun the one may be that
+    dead writer while the new one is not yet discovered (CI of 6ae534a: armed on it,
+    "effort commands stale (1165 ms)"), so with ``sending`` its effort must be fresh too,
+    younger than EFFORT_FRESH_MS.
     """
     t0 = time.monotonic()
     rig.wait(
@@ -125,6 +130,7 @@ def _bridge_sees_one_writer(rig: Rig, timeout: float, what: str) -> None:
             t > t0
             and _value(st, 'effort_writers') == '1'
             and _value(st, 'effort_writers_matched') == '1'
+            and (not sending or float(_value(st, 'effort_age_ms') or 'inf') < EFFORT_FRESH_MS)
             for t, st in list(rig.diags)
         ),
         timeout,
@@ -134,7 +140,7 @@ def _bridge_sees_one_writer(rig: Rig, timeout: float, what: str) -> None:
 
 def _quiet_graph(rig: Rig, timeout: float = 10.0) -> None:
     """Wait until only this process's publisher is left on the effort topic."""
-    _bridge_sees_one_writer(rig, timeout, 'the rogue gone from the graph')
+    _bridge_sees_one_writer(rig, timeout, 'the rogue gone from the graph', sending=False)
 
 
 def test_a_second_publisher_while_armed_faults_within_100ms(rig: Rig) -> None:
