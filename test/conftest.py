@@ -258,6 +258,24 @@ def pytest_unconfigure(config: pytest.Config) -> None:
 
 
 @pytest.fixture
+def host_stalls():
+    """``between(t0, t1)``: the probe's measured stalls overlapping [t0, t1] (monotonic s).
+
+    For a test whose figure is a rate over wall time: a VM pause stops every process at
+    once, so its length is lost to any rate and says nothing about the code under test
+    (docs/design/testing.md, "Rates over wall time"). Empty where no probe runs.
+    """
+
+    def between(t0: float, t1: float) -> list[Stall]:
+        if _POLICY.out is None:
+            return []
+        time.sleep(2 * THRESHOLD_S)  # a stall still in progress at t1 is written when it ends
+        return [s for s in read_stalls(_POLICY.out) if s.overlaps(t0, t1)]
+
+    return between
+
+
+@pytest.fixture
 def ros_env() -> dict[str, str]:
     """Environment for child processes that create ROS 2 contexts (same domain, loopback)."""
     env = dict(os.environ)

@@ -4,7 +4,8 @@ The shipped sim and controller (the rig case: config/rig.yaml's controller, samp
 200 Hz, on the realistic sim plant) run quiet, then beside a foreign JointState flood
 (``nodes.load_sources flood``: another robot's joints, unthrottled; the nodes real-time
 from exec where the host permits it, as ``fdtsmc demo`` starts them), then beside a storm of
-200 set_parameters calls a second. In each phase: ticks a second within 2 % of 200, tick
+200 set_parameters calls a second. In each phase: ticks a second within 2 % of 200 (over the
+ticks no measured host stall overlaps, at most a quarter of the phase set aside), tick
 to publish p99 at most 1.5 times the quiet phase's, the pole engaged throughout; the
 flood is counted in the diagnostics (``ignored_foreign``), the storm's changes applied.
 """
@@ -12,7 +13,9 @@ flood is counted in the diagnostics (``ignored_foreign``), the storm's changes a
 from __future__ import annotations
 
 from pathlib import Path
+import re
 import sys
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
@@ -28,6 +31,13 @@ pytestmark = pytest.mark.ros
 
 PHASE_S = 8.0
 RATE_HZ = 200.0
+# A tick's interval is taken from its publish stamp and period; the probe wakes every 2 ms
+MARGIN_S = 0.005
+# At most this share of a phase may be set aside (figures()), or it measured too little
+SET_ASIDE_SHARE_MAX = 0.25
+SLOW_PUBLISH_LINE = re.compile(
+    r'\[WARN\] \[(\d+\.\d+)\] \[[^]]*\]: effort publish call took (\d+) ms'
+)
 
 
 class Watch:
@@ -43,18 +53,44 @@ class Watch:
             if s.name.startswith('fdtsmc_controller'):
                 self.diag = {kv.key: kv.value for kv in s.values}
 
-    def phase(self, node, seconds: float) -> dict[str, float]:
-        """Figures over the next ``seconds`` of status rows."""
+    def phase(self, node, seconds: float) -> np.ndarray:
+        """The status rows of the next ``seconds``."""
         first = len(self.rows)
         spin_for(node, seconds)
         rows = np.array(self.rows[first:])
         assert len(rows) > 0.8 * RATE_HZ * seconds, f'{len(rows)} status rows in {seconds} s'
-        period = rows[:, F['period_s']]
-        return {
-            'ticks_per_s': 1.0 / float(np.mean(period[period > 0])),
-            'publish_p99_us': float(np.percentile(rows[:, F['compute_s']], 99) * 1e6),
-            'engaged': float(np.mean(rows[:, F['engaged']])),
-        }
+        return rows
+
+
+def slow_publishes(log: str) -> list[tuple[float, float]]:
+    """(start, end) wall-clock s of each effort publish call the controller logged as slow."""
+    return [(float(t) - float(ms) / 1e3, float(t)) for t, ms in SLOW_PUBLISH_LINE.findall(log)]
+
+
+def figures(rows: np.ndarray, set_aside: list[tuple[float, float]]) -> dict[str, float]:
+    """A phase's figures; the tick rate over the ticks no ``set_aside`` interval overlaps.
+
+    Set aside (wall clock): the host stalls the probe beside the tests measured (a VM pause
+    stops the sim, the controller and the load alike: a 476 ms one took 9 ticks/s off an
+    8 s phase in CI) and the effort publish calls the controller itself logged as blocked
+    (a Fast DDS write that now and then blocks about 327 ms, in the quiet phase as under
+    load: docs/design/reliability.md). Neither is the flood's or the storm's doing; the time
+    set aside is a figure of its own and bounded, and any other slow tick counts.
+    """
+    period = rows[:, F['period_s']]
+    end = rows[:, F['stamp']]  # each tick's publish instant (wall clock)
+    start = end - period
+    aside = np.zeros(len(rows), dtype=bool)
+    for a, b in set_aside:
+        aside |= (start < b + MARGIN_S) & (end + MARGIN_S > a)
+    kept = (period > 0) & ~aside
+    return {
+        'ticks_per_s': 1.0 / float(np.mean(period[kept])),
+        'set_aside_s': float(np.sum(period[aside])),
+        'longest_period_ms': float(np.max(period) * 1e3),
+        'publish_p99_us': float(np.percentile(rows[:, F['compute_s']], 99) * 1e6),
+        'engaged': float(np.mean(rows[:, F['engaged']])),
+    }
 
 
 def load(kind: str, seconds: float, out: Path, *extra: str):
@@ -62,7 +98,9 @@ def load(kind: str, seconds: float, out: Path, *extra: str):
     return start(kind, cmd, out)
 
 
-def test_flood_and_storm_move_neither_the_tick_rate_nor_the_publish_time(ros_node, tmp_path):
+def test_flood_and_storm_move_neither_the_tick_rate_nor_the_publish_time(
+    ros_node, tmp_path, host_stalls
+):
     case = rig_case('realistic', tmp_path)
     base = ['--params-file', str(case.params)]
     watch = Watch(ros_node)
@@ -90,24 +128,34 @@ def test_flood_and_storm_move_neither_the_tick_rate_nor_the_publish_time(ros_nod
         spin_for(ros_node, 2.0)
         stormed = watch.phase(ros_node, PHASE_S)
         assert storm.proc.wait(30) == 0, storm.output()
-        watch.diag = {}
+        watch.diag, asked = {}, time.time()
         spin_until(ros_node, lambda: bool(watch.diag), 3.0)
-        served = {k: v for k, v in watch.diag.items() if k.startswith('parameter_')}
+        served_all = dict(watch.diag)
+        served = {k: v for k, v in served_all.items() if k.startswith('parameter_')}
         assert all(p.alive() for p in procs), procs[1].output()[-3000:]
     ctl = procs[1].output()
-    figures = {'quiet': quiet, 'flood': flooded, 'storm': stormed}
-    for name, f in figures.items():
-        assert abs(f['ticks_per_s'] - RATE_HZ) <= 0.02 * RATE_HZ, (name, figures, served)
-        assert f['engaged'] == 1.0, (name, figures, ctl[-3000:])
+    wall_minus_mono = time.time() - time.monotonic()
+    aside = [(x.start + wall_minus_mono, x.end + wall_minus_mono) for x in host_stalls(0, 1e12)]
+    aside += slow_publishes(ctl)
+    rows = {'quiet': quiet, 'flood': flooded, 'storm': stormed}
+    figs = {name: figures(r, aside) for name, r in rows.items()}
+    # the controller counts each slow publish it logs (the log is rate-limited: at least as
+    # many), up to the diagnostics read after ``asked``
+    logged = [p for p in slow_publishes(ctl) if p[1] < asked]
+    assert int(served_all.get('effort_publish_slow', -1)) >= len(logged), (served_all, logged)
+    for name, f in figs.items():
+        assert f['set_aside_s'] <= SET_ASIDE_SHARE_MAX * PHASE_S, (name, figs)
+        assert abs(f['ticks_per_s'] - RATE_HZ) <= 0.02 * RATE_HZ, (name, figs, served)
+        assert f['engaged'] == 1.0, (name, figs, ctl[-3000:])
     for name in ('flood', 'storm'):
-        assert figures[name]['publish_p99_us'] <= 1.5 * quiet['publish_p99_us'], figures
+        assert figs[name]['publish_p99_us'] <= 1.5 * figs['quiet']['publish_p99_us'], figs
     # The flood reached the controller, was counted and never acted on: at least 5 foreign
     # messages a tick received over the phase (its joint states are best effort, so DDS drops
     # what a busy host's reader cannot take: a CI run received 22128 of 48942 sent, 9 a
     # tick), and never more counted than sent.
     assert sent > 5 * RATE_HZ * PHASE_S, sent
-    assert 5 * RATE_HZ * PHASE_S < ignored <= sent, (ignored, sent, figures)
+    assert 5 * RATE_HZ * PHASE_S < ignored <= sent, (ignored, sent, figs)
     # the storm's changes were applied (u_max back and forth)
     assert ctl.count('parameter u_max set to') > 100, ctl[-2000:]
     assert 'storm sent' in storm.output()
-    print(figures, f'flood sent {sent}, ignored {ignored};', storm.output().strip(), served)
+    print(figs, f'set aside {aside}; flood sent {sent}, ignored {ignored};', storm.output(), served)

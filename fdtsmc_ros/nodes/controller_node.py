@@ -72,6 +72,12 @@ NODE_NAME = 'fdtsmc_controller'
 # newest own sample out of the queue between two ticks; each tick takes them all (bounded).
 SENSOR_DEPTH = 100
 SENSOR_LOG_S = 5.0  # one line per kind of ignored sample at most this often, with its count
+# An effort publish call longer than this is counted and logged (at most every
+# SLOW_PUBLISH_LOG_S): no new command left for the drive meanwhile. Measured here: now and
+# then one Fast DDS write blocks about 327 ms, with or without load, over shared memory or
+# UDP, synchronous or asynchronous (docs/design/reliability.md, "A publish that blocks").
+SLOW_PUBLISH_S = 0.02
+SLOW_PUBLISH_LOG_S = 1.0
 # Node-level parameters (beside control.config's table): the real-time request.
 NODE_PARAMS = {
     'realtime': (
@@ -176,6 +182,9 @@ class ControllerNode(Node):
         # executor's thread while the loop swaps a configuration in
         self._config_lock = threading.Lock()
         self.faults = 0  # ticks whose computation failed (zero effort each)
+        self.slow_publishes = 0  # effort publish calls over SLOW_PUBLISH_S
+        self.publish_max_s = 0.0
+        self._slow_publish_logged = -math.inf
         self.armed = False  # swing-up: the operator's ~/swing_up_start (default off)
         self._events_logged = 0  # swing-up mode changes logged so far (core.modes.events)
         self._layouts: dict[bytes, OwnLayout | tuple[str, str]] = {}  # raw names -> layout
@@ -492,7 +501,9 @@ class ControllerNode(Node):
         # as long as the reader it wakes runs first (docs/results/benchmarks.md, effort_publish_us).
         # The ROS clock: use_sim_time is refused on this node.
         stamp = time.time()
+        sent = time.perf_counter()
         self.effort_pub.publish(effort)
+        self._note_publish(time.perf_counter() - sent)
         self.status_pub.publish(
             self._status_cdr(
                 stamp,
@@ -513,6 +524,22 @@ class ControllerNode(Node):
                 d.get('energy', math.nan),
             )
         )
+
+    def _note_publish(self, took: float) -> None:
+        """Count and log an effort publish call that blocked (the drive waited for it)."""
+        self.publish_max_s = max(self.publish_max_s, took)
+        if took <= SLOW_PUBLISH_S:
+            return
+        self.slow_publishes += 1
+        now = time.monotonic()
+        if now - self._slow_publish_logged >= SLOW_PUBLISH_LOG_S:
+            self._slow_publish_logged = now
+            self._say(
+                f'effort publish call took {took * 1e3:.0f} ms (the DDS write blocked: no new'
+                f' command meanwhile; {self.slow_publishes} over {SLOW_PUBLISH_S * 1e3:.0f} ms'
+                ' so far)',
+                LoggingSeverity.WARN,
+            )
 
     def _sense(self, now: float, sample) -> tuple:
         """Measure a new sample (if any), then supervise: (x, state, sample stamp, age)."""
@@ -608,6 +635,8 @@ class ControllerNode(Node):
             'period_err_max_us': f'{timing["max_us"]:.1f}',
             'overruns': str(timing.get('overruns', 0)),
             'compute_us': f'{self._compute * 1e6:.1f}',
+            'effort_publish_max_ms': f'{self.publish_max_s * 1e3:.1f}',
+            'effort_publish_slow': str(self.slow_publishes),
             'tick_faults': str(self.faults),
             **{f'ignored_{k}': str(v) for k, v in self.ignored.items()},
             'observer_restarts': str(self.observer_restarts),
