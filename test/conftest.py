@@ -45,7 +45,7 @@ STALL_RERUN_BUDGET = 3
 class _StallPolicy:
     out: Path | None = None
     proc: subprocess.Popen[bytes] | None = None
-    reruns: list[tuple[str, Stall]] = field(default_factory=list)
+    reruns: list[tuple[str, Stall, str]] = field(default_factory=list)
     refused: list[tuple[str, str]] = field(default_factory=list)
     untiered: list[str] = field(default_factory=list)
 
@@ -175,6 +175,17 @@ def _failed(reports: list[pytest.TestReport]) -> bool:
     return any(r.failed for r in reports)
 
 
+def _first_failure(reports: list[pytest.TestReport]) -> str:
+    """The failed attempt's crash line, for the summary: a rerun must not hide what failed."""
+    for r in reports:
+        if r.failed:
+            crash = getattr(r.longrepr, 'reprcrash', None)
+            text = crash.message if crash is not None else str(r.longrepr)
+            line = ' '.join(text.split())
+            return line if len(line) <= 300 else line[:297] + '...'
+    return ''
+
+
 def _reset_for_rerun(item: pytest.Item) -> None:
     """Forget the failed attempt's fixture results so the rerun sets them up afresh."""
     for defs in item._fixtureinfo.name2fixturedefs.values():
@@ -208,7 +219,7 @@ def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> 
                 (item.nodeid, f'stall of {stall.length * 1e3:.0f} ms, but the budget is spent')
             )
         else:
-            _POLICY.reruns.append((item.nodeid, stall))
+            _POLICY.reruns.append((item.nodeid, stall, _first_failure(reports)))
             for report in reports:
                 if report.failed:
                     report.outcome = 'rerun'  # type: ignore[assignment]
@@ -247,8 +258,9 @@ def pytest_terminal_summary(terminalreporter, exitstatus: int, config: pytest.Co
         'garbage-collector pauses in the test process during ros tests: longest '
         f'{_GC.longest * 1e3:.1f} ms, {_GC.over_20ms} of 20 ms or more'
     )
-    for nodeid, stall in _POLICY.reruns:
+    for nodeid, stall, why in _POLICY.reruns:
         tr.write_line(f'  rerun {nodeid}: failed across a {stall.length * 1e3:.0f} ms stall')
+        tr.write_line(f'    first attempt: {why}')
     for nodeid, why in _POLICY.refused:
         tr.write_line(f'  not rerun {nodeid}: {why}')
 

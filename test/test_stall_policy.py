@@ -86,6 +86,8 @@ def test_only_stalled_ros_failures_rerun_within_the_budget(tmp_path: Path) -> No
     assert 'not rerun test_inner.py::test_fails_without_a_stall: no host stall' in out, out
     assert 'not rerun test_inner.py::test_fails_once_across_a_stall[3]: stall of' in out, out
     assert 'budget is spent' in out and 'reruns 3 of 3' in out, out
+    # each rerun names what its first attempt failed on
+    assert out.count('first attempt: AssertionError: first attempt') == 3, out
     # the pure test stalled and failed too, and was not considered at all
     policy = out.split('host stalls')[1].split('short test summary')[0]
     assert 'test_pure_inner' not in policy and 'FAILED test_pure_inner.py' in out, out

@@ -74,8 +74,9 @@ SENSOR_DEPTH = 100
 SENSOR_LOG_S = 5.0  # one line per kind of ignored sample at most this often, with its count
 # An effort publish call longer than this is counted and logged (at most every
 # SLOW_PUBLISH_LOG_S): no new command left for the drive meanwhile. Measured here: now and
-# then one Fast DDS write blocks about 327 ms, with or without load, over shared memory or
-# UDP, synchronous or asynchronous (docs/design/reliability.md, "A publish that blocks").
+# then one Fast DDS write blocks about 330 ms (its shared-memory port health check sleeps
+# 1000/3 ms holding the participant's send mutex), with or without load, synchronous or
+# asynchronous (docs/design/reliability.md, "A publish that blocks").
 SLOW_PUBLISH_S = 0.02
 SLOW_PUBLISH_LOG_S = 1.0
 # Node-level parameters (beside control.config's table): the real-time request.
