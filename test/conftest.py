@@ -275,7 +275,7 @@ def host_stalls():
 
     For a test whose figure is a rate over wall time: a VM pause stops every process at
     once, so its length is lost to any rate and says nothing about the code under test
-    (docs/design/testing.md, "Rates over wall time"). Empty where no probe runs.
+    (docs/design/testing.md, "Load as real processes"). Empty where no probe runs.
     """
 
     def between(t0: float, t1: float) -> list[Stall]:

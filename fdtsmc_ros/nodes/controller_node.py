@@ -72,12 +72,14 @@ NODE_NAME = 'fdtsmc_controller'
 # newest own sample out of the queue between two ticks; each tick takes them all (bounded).
 SENSOR_DEPTH = 100
 SENSOR_LOG_S = 5.0  # one line per kind of ignored sample at most this often, with its count
-# An effort publish call longer than this is counted and logged (at most every
-# SLOW_PUBLISH_LOG_S): no new command left for the drive meanwhile. Measured here: now and
-# then one Fast DDS write blocks about 330 ms (its shared-memory port health check sleeps
+# A tick whose publish calls (effort, then status) take longer than this is counted and
+# logged: no new command left for the drive meanwhile. One over SLOW_PUBLISH_ALWAYS_S is
+# always logged, shorter ones at most every SLOW_PUBLISH_LOG_S. Measured here: now and then
+# one Fast DDS write blocks about 330 ms (its shared-memory port health check sleeps
 # 1000/3 ms holding the participant's send mutex), with or without load, synchronous or
 # asynchronous (docs/design/reliability.md, "A publish that blocks").
 SLOW_PUBLISH_S = 0.02
+SLOW_PUBLISH_ALWAYS_S = 0.1
 SLOW_PUBLISH_LOG_S = 1.0
 # Node-level parameters (beside control.config's table): the real-time request.
 NODE_PARAMS = {
@@ -183,7 +185,7 @@ class ControllerNode(Node):
         # executor's thread while the loop swaps a configuration in
         self._config_lock = threading.Lock()
         self.faults = 0  # ticks whose computation failed (zero effort each)
-        self.slow_publishes = 0  # effort publish calls over SLOW_PUBLISH_S
+        self.slow_publishes = 0  # ticks whose publish calls took over SLOW_PUBLISH_S
         self.publish_max_s = 0.0
         self._slow_publish_logged = -math.inf
         self.armed = False  # swing-up: the operator's ~/swing_up_start (default off)
@@ -504,7 +506,6 @@ class ControllerNode(Node):
         stamp = time.time()
         sent = time.perf_counter()
         self.effort_pub.publish(effort)
-        self._note_publish(time.perf_counter() - sent)
         self.status_pub.publish(
             self._status_cdr(
                 stamp,
@@ -525,19 +526,20 @@ class ControllerNode(Node):
                 d.get('energy', math.nan),
             )
         )
+        self._note_publish(time.perf_counter() - sent)
 
     def _note_publish(self, took: float) -> None:
-        """Count and log an effort publish call that blocked (the drive waited for it)."""
+        """Count and log a tick's publish calls that blocked (the drive waited for them)."""
         self.publish_max_s = max(self.publish_max_s, took)
         if took <= SLOW_PUBLISH_S:
             return
         self.slow_publishes += 1
         now = time.monotonic()
-        if now - self._slow_publish_logged >= SLOW_PUBLISH_LOG_S:
+        if took > SLOW_PUBLISH_ALWAYS_S or now - self._slow_publish_logged >= SLOW_PUBLISH_LOG_S:
             self._slow_publish_logged = now
             self._say(
-                f'effort publish call took {took * 1e3:.0f} ms (the DDS write blocked: no new'
-                f' command meanwhile; {self.slow_publishes} over {SLOW_PUBLISH_S * 1e3:.0f} ms'
+                f'publish calls took {took * 1e3:.0f} ms (a DDS write blocked: no new command'
+                f' meanwhile; {self.slow_publishes} ticks over {SLOW_PUBLISH_S * 1e3:.0f} ms'
                 ' so far)',
                 LoggingSeverity.WARN,
             )
@@ -636,8 +638,8 @@ class ControllerNode(Node):
             'period_err_max_us': f'{timing["max_us"]:.1f}',
             'overruns': str(timing.get('overruns', 0)),
             'compute_us': f'{self._compute * 1e6:.1f}',
-            'effort_publish_max_ms': f'{self.publish_max_s * 1e3:.1f}',
-            'effort_publish_slow': str(self.slow_publishes),
+            'publish_max_ms': f'{self.publish_max_s * 1e3:.1f}',
+            'publish_slow': str(self.slow_publishes),
             'tick_faults': str(self.faults),
             **{f'ignored_{k}': str(v) for k, v in self.ignored.items()},
             'observer_restarts': str(self.observer_restarts),
