@@ -73,13 +73,16 @@ class _StallPolicy:
         if self.out is not None:
             self.out.unlink(missing_ok=True)
 
+    def stalls_within(self, t0: float, t1: float) -> list[Stall]:
+        """The measured stalls overlapping [t0, t1] (none where no probe runs)."""
+        if self.out is None:
+            return []
+        time.sleep(2 * THRESHOLD_S)  # a stall still in progress at t1 is written when it ends
+        return [s for s in read_stalls(self.out) if s.overlaps(t0, t1)]
+
     def stall_within(self, t0: float, t1: float) -> Stall | None:
         """The longest measured stall overlapping [t0, t1], if any."""
-        if self.out is None:
-            return None
-        time.sleep(2 * THRESHOLD_S)  # a stall still in progress at t1 is written when it ends
-        hits = [s for s in read_stalls(self.out) if s.overlaps(t0, t1)]
-        return max(hits, key=lambda s: s.length) if hits else None
+        return max(self.stalls_within(t0, t1), key=lambda s: s.length, default=None)
 
 
 _POLICY = _StallPolicy()
@@ -277,14 +280,7 @@ def host_stalls():
     once, so its length is lost to any rate and says nothing about the code under test
     (docs/design/testing.md, "Load as real processes"). Empty where no probe runs.
     """
-
-    def between(t0: float, t1: float) -> list[Stall]:
-        if _POLICY.out is None:
-            return []
-        time.sleep(2 * THRESHOLD_S)  # a stall still in progress at t1 is written when it ends
-        return [s for s in read_stalls(_POLICY.out) if s.overlaps(t0, t1)]
-
-    return between
+    return _POLICY.stalls_within
 
 
 @pytest.fixture

@@ -158,10 +158,11 @@ def test_flood_and_storm_move_neither_the_tick_rate_nor_the_publish_time(
     realtime = served_all.get('realtime', '').startswith('realtime granted')
     blocks = slow_publishes(ctl, BLOCK_MIN_MS)
     rows = {'quiet': quiet, 'flood': flooded, 'storm': stormed}
+    measured = host_stalls(0.0, time.monotonic()) if realtime else []
     figs = {}
     for (name, r), offset in zip(rows.items(), watch.wall_minus_mono):
-        stalls = [(x.start + offset, x.end + offset) for x in host_stalls(0, 1e12)]
-        figs[name] = figures(r, blocks, stalls if realtime else [])
+        stalls = [(x.start + offset, x.end + offset) for x in measured]
+        figs[name] = figures(r, blocks, stalls)
     # the controller counts each slow tick it logs (some are rate-limited: at least as many)
     logged = [p for p in slow_publishes(ctl) if p[1] < counted_until]
     assert int(served_all.get('publish_slow', -1)) >= len(logged), (served_all, logged)
