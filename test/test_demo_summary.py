@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+import math
 from pathlib import Path
 
 import numpy as np
@@ -118,3 +119,33 @@ def test_runs_passes_every_other_option_on_to_each_run() -> None:
         line = demo.passed_on(args)
         assert flag in line, (flag, line)
         assert all(v in line for v in value), (flag, line)
+
+
+def test_demo_and_hil_read_the_swing_up_modes_alike() -> None:
+    """Wait 0.5 s, swing 2 s, catch 1 s, balance, a fall-back at 6 s: one reading of the modes."""
+    from fdtsmc_ros.cli.demo import swing_up_figures
+    from fdtsmc_ros.runs import hil_analysis
+
+    status, truth, rows, events = [], [], [], []
+    for k in range(2001):  # 10 s at 200 Hz
+        t = k * DT
+        mode = 1 if t < 0.5 else 2 if t < 2.5 else 3 if t < 3.5 else 4
+        mode = 2 if 6.0 <= t < 6.5 else 3 if 6.5 <= t < 7.0 else mode
+        pole = math.pi * math.cos(2 * math.pi * (t - 0.5)) if 0.5 <= t < 2.5 else 0.0
+        row = [0.0] * len(STATUS_FIELDS)
+        row[F['stamp']] = row[F['sample_stamp']] = t
+        row[F['mode']] = mode
+        status.append(row)
+        truth.append((t, 0.01, math.remainder(pole, 2 * math.pi)))
+        rows.append((100.0 + t, float(mode), 0.0))
+        plant = {'t': 100.0 + t, 'pole': pole, 'cart': 0.01, 'state': 'CLOSED_LOOP_CONTROL'}
+        events.append({'event': 'plant', **plant})
+    d = swing_up_figures(np.array(status), np.array(truth), tight=True)
+    h = hil_analysis.swing_up(rows, events, [], 100.0, 110.0)
+    assert d['first_push_s'] == h['first_push_s'] == pytest.approx(0.5)
+    assert d['time_to_upright_s'] == h['time_to_upright_s'] == pytest.approx(2.0)
+    assert d['handover_s'] == h['handover_s'] == pytest.approx(3.5)
+    assert d['fall_backs'] == h['fall_backs'] == 1
+    assert d['catches'] == h['catches'] == 2
+    assert d['final_mode'] == h['final_mode'] == 'balance'
+    assert not d['swing_up_goal'] and not h['swing_up_goal']  # the fall-back

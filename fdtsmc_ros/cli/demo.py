@@ -29,7 +29,7 @@ import time
 
 import numpy as np
 
-from fdtsmc_ros.control.swing_up_modes import BALANCE, CATCH, MODE_CODE, MODES, SWING_UP
+from fdtsmc_ros.control.swing_up_modes import BALANCE, MODE_CODE
 from fdtsmc_ros.model.joints import STATUS_INDEX as F
 from fdtsmc_ros.model.names import CONTROLLER_NODE, service
 from fdtsmc_ros.nodes.realtime import normal_scheduling_here
@@ -43,13 +43,15 @@ from fdtsmc_ros.runs.demo_cases import (
     pole_step,
     rig_case,
 )
+from fdtsmc_ros.runs.hil_analysis import (
+    SWING_UP_CART_M,
+    SWING_UP_CATCH_BY_S,
+    mode_name,
+    mode_timeline,
+)
 from fdtsmc_ros.runs.procs import raise_priority, start_node
 from fdtsmc_ros.sim.metrics import RIG_GOAL, settle_time
 
-#: The swing-up goal (docs/guides/swing_up.md): caught within this of the first push, s ...
-SWING_UP_CATCH_BY_S = 10.0
-#: ... and the cart never beyond this, m.
-SWING_UP_CART_M = 0.30
 SWING_UP_DURATION_S = 30.0
 SERVICE_START = service(CONTROLLER_NODE, 'swing_up_start')
 #: The controller asks for real time (SCHED_FIFO, mlockall, nodes.realtime); the summary
@@ -411,10 +413,6 @@ def _start_swing_up(monitor, children, timeout: float = 30.0) -> str | None:
     return None
 
 
-def _mode_name(code: float) -> str:
-    return MODES[int(code)] if code == code and 0 <= code < len(MODES) else '-'
-
-
 def _watch(monitor, children, duration: float, swing_up: bool = False) -> int:
 
     start = None
@@ -458,7 +456,7 @@ def _watch(monitor, children, duration: float, swing_up: bool = False) -> int:
             x = monitor.truth[-1]
             state = 'engaged' if s[F['engaged']] else 'idle'
             if swing_up:
-                state = f'{_mode_name(s[F["mode"]])} e {s[F["energy"]]:+.2f}'
+                state = f'{mode_name(s[F["mode"]])} e {s[F["energy"]]:+.2f}'
                 x = (x[0], math.remainder(x[1], 2.0 * math.pi))
             print(
                 f'\r t {t:5.1f}/{duration:g} s  pole {x[1]:+.3f} rad  cart {x[0]:+.3f} m  '
@@ -538,30 +536,23 @@ def swing_up_figures(status: np.ndarray, truth: np.ndarray, tight: bool) -> dict
     pole's rate while the swing-up acts; fall-backs are changes from catch or balance back to
     swing-up; the balance figures (``_tight``) are taken after the hand-over only.
     """
-    mode = status[:, F['mode']]
-    t = status[:, F['sample_stamp']]
-    code = MODE_CODE
+    modes = mode_timeline(status[:, F['sample_stamp']], status[:, F['mode']])
+    push, catch, handover = modes.push, modes.catch, modes.handover
     out: dict = {}
-    push = np.flatnonzero(mode == code[SWING_UP])
-    catch = np.flatnonzero((mode == code[CATCH]) | (mode == code[BALANCE]))
-    handover = np.flatnonzero(mode == code[BALANCE])
-    out['first_push_s'] = float(t[push[0]] - truth[0, 0]) if push.size and truth.size else None
-    if push.size and catch.size:
-        out['time_to_upright_s'] = float(t[catch[0]] - t[push[0]])
+    out['first_push_s'] = float(push - truth[0, 0]) if push is not None and truth.size else None
+    if push is not None and catch is not None:
+        out['time_to_upright_s'] = float(catch - push)
     out['handover_s'] = (
-        float(t[handover[0]] - truth[0, 0]) if handover.size and truth.size else None
+        float(handover - truth[0, 0]) if handover is not None and truth.size else None
     )
-    prev, new = mode[:-1], mode[1:]
-    out['fall_backs'] = int(
-        np.sum(((prev == code[CATCH]) | (prev == code[BALANCE])) & (new == code[SWING_UP]))
-    )
-    out['catches'] = int(np.sum((prev != code[CATCH]) & (new == code[CATCH])))
-    out['final_mode'] = _mode_name(mode[-1]) if mode.size else '-'
+    out['fall_backs'] = modes.fall_backs
+    out['catches'] = modes.catches
+    out['final_mode'] = modes.final_mode
     if truth.size:
         out['peak_cart_m'] = float(np.max(np.abs(truth[:, 1])))
-        if push.size:
-            last = t[catch[0]] if catch.size else truth[-1, 0]
-            swing = truth[(truth[:, 0] >= t[push[0]]) & (truth[:, 0] <= last)]
+        if push is not None:
+            last = catch if catch is not None else truth[-1, 0]
+            swing = truth[(truth[:, 0] >= push) & (truth[:, 0] <= last)]
             rate = np.diff(np.unwrap(swing[:, 2]))
             rate = rate[np.abs(rate) > 1e-9]
             out['swings'] = float(np.sum(np.diff(np.sign(rate)) != 0)) / 2.0

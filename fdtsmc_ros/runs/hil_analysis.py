@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import math
 from typing import Any
 
+from fdtsmc_ros.control.swing_up_modes import BALANCE, CATCH, MODE_CODE, MODES, SWING_UP
 from fdtsmc_ros.model.encoder import TWO_PI, wrap_angle
 from fdtsmc_ros.sim.metrics import RIG_GOAL
 
@@ -175,17 +176,52 @@ def passed(summary: dict[str, Any], injected: bool) -> bool:
     return bool(ok) and summary.get('drive_final_state') == 'IDLE'
 
 
-#: core.swing_up_modes.MODE_CODE, as the controller's status carries it.
-SWING_UP_CODE, CATCH_CODE, BALANCE_CODE = 2, 3, 4
-MODE_NAMES = ('disarmed', 'wait_rest', 'swing_up', 'catch', 'balance')
 #: The swing-up goal (docs/guides/swing_up.md): caught within this of the first push, s ...
 SWING_UP_CATCH_BY_S = 10.0
 #: ... the cart never beyond this, m.
 SWING_UP_CART_M = 0.30
+_SWING_UP, _CATCH, _BALANCE = (MODE_CODE[m] for m in (SWING_UP, CATCH, BALANCE))
 
 
 def mode_name(code: float) -> str:
-    return MODE_NAMES[int(code)] if code == code and 0 <= code < len(MODE_NAMES) else '-'
+    """The name of a status row's mode code ('-' for NaN or a code out of range)."""
+    return MODES[int(code)] if code == code and 0 <= code < len(MODES) else '-'
+
+
+@dataclass(frozen=True)
+class ModeTimeline:
+    """What the controller's modes did over a run (the status rows' times and mode codes)."""
+
+    #: Time of the first swing-up row (the first push), None if none.
+    push: float | None
+    #: Time of the first catch or balance row, None if none.
+    catch: float | None
+    #: Time of the first balance row (the hand-over to the law), None if none.
+    handover: float | None
+    #: Changes from catch or balance back to swing-up.
+    fall_backs: int
+    #: Changes into catch.
+    catches: int
+    #: The last row's mode name ('-' without rows).
+    final_mode: str
+
+
+def mode_timeline(times: Sequence[float], modes: Sequence[float]) -> ModeTimeline:
+    """The swing-up's mode figures, read the same way by ``fdtsmc hil`` and ``fdtsmc demo``."""
+    codes = list(modes)
+    rows = list(zip(times, codes))
+    pairs = list(zip(codes, codes[1:]))
+    push = next((float(t) for t, m in rows if m == _SWING_UP), None)
+    catch = next((float(t) for t, m in rows if m in (_CATCH, _BALANCE)), None)
+    handover = next((float(t) for t, m in rows if m == _BALANCE), None)
+    return ModeTimeline(
+        push=push,
+        catch=catch,
+        handover=handover,
+        fall_backs=int(sum(a in (_CATCH, _BALANCE) and b == _SWING_UP for a, b in pairs)),
+        catches=int(sum(a != _CATCH and b == _CATCH for a, b in pairs)),
+        final_mode=mode_name(codes[-1]) if codes else '-',
+    )
 
 
 def swing_up(
@@ -206,19 +242,16 @@ def swing_up(
     """
     rows = [r for r in rows if t_arm <= r[0] <= upto]
     s: dict[str, Any] = {}
-    modes = [m for _, m, _ in rows]
-    t_push = next((t for t, m, _ in rows if m == SWING_UP_CODE), None)
-    t_catch = next((t for t, m, _ in rows if m in (CATCH_CODE, BALANCE_CODE)), None)
-    t_hand = next((t for t, m, _ in rows if m == BALANCE_CODE), None)
+    timeline = mode_timeline([t for t, _, _ in rows], [m for _, m, _ in rows])
+    t_push, t_catch, t_hand = timeline.push, timeline.catch, timeline.handover
     s['first_push_s'] = None if t_push is None else t_push - t_arm
     s['time_to_upright_s'] = (
         None if t_push is None or t_catch is None or t_catch < t_push else t_catch - t_push
     )
     s['handover_s'] = None if t_hand is None else t_hand - t_arm
-    pairs = list(zip(modes, modes[1:]))
-    s['fall_backs'] = sum(a in (CATCH_CODE, BALANCE_CODE) and b == SWING_UP_CODE for a, b in pairs)
-    s['catches'] = sum(a != CATCH_CODE and b == CATCH_CODE for a, b in pairs)
-    s['final_mode'] = mode_name(modes[-1]) if modes else '-'
+    s['fall_backs'] = timeline.fall_backs
+    s['catches'] = timeline.catches
+    s['final_mode'] = timeline.final_mode
     truth = plant_samples(events, t_arm, upto)
     s['peak_cart_m'] = max((abs(x) for _, x, _ in truth), default=math.nan)
     if t_push is not None:
