@@ -57,6 +57,19 @@ BALANCE_COULOMB_FRACTION = 0.9
 # (docs/guides/swing_up.md, 144 rigs) 1.0 left 8 outside the tight criteria, 0.3 4, 0.5 2, 0.6 2,
 # 0.7 1: the middle of the plateau.
 IDENTIFIED_OBSERVER_FORCE = 0.6
+# The controller's parameters identify writes: {parameter: (fit parameter, scale, decimals)}:
+# the law's model as the sim section has it, the balancing law's friction compensation
+# (Coulomb at BALANCE_COULOMB_FRACTION) and the swing-up's (the whole identified friction).
+# params_yaml, --apply (applied_values) and the interval comments read this one table.
+CONTROLLER_NAMES = {
+    'm_c': ('m_c', 1.0, 6),
+    'm_p': ('m_p', 1.0, 6),
+    'L': ('L', 1.0, 6),
+    'friction_coulomb': ('cart_coulomb', BALANCE_COULOMB_FRACTION, 4),
+    'friction_viscous': ('cart_viscous', 1.0, 4),
+    'swing_up_friction_coulomb': ('cart_coulomb', 1.0, 4),
+    'swing_up_friction_viscous': ('cart_viscous', 1.0, 4),
+}
 
 
 # A ROS params file as a mapping of node sections; ValueError (one line) if it is not. The
@@ -149,15 +162,19 @@ def params_yaml(
                 f'{k} written as estimated, {v[k]:g}, but its 95 % interval is wider than '
                 'the goal (the notes above say why and what would pin it)'
             )
+
+    def write(*names: str) -> None:
+        for name in names:
+            k, scale, decimals = CONTROLLER_NAMES[name]
+            ctl[name] = round(scale * v[k], decimals)
+
     ctl.setdefault('system', 'cartpole')
-    for k in ('m_c', 'm_p', 'L'):
-        ctl[k] = round(v[k], 6)  # as the sim section has them
+    write('m_c', 'm_p', 'L')
     uses = any(
         float(ctl.get(n, 0.0) or 0.0) > 0.0 for n in ('friction_coulomb', 'friction_viscous')
     )
     if (compensation or uses) and 'friction_coulomb' in PARAM_NAMES:
-        ctl['friction_coulomb'] = round(BALANCE_COULOMB_FRACTION * v['cart_coulomb'], 4)
-        ctl['friction_viscous'] = round(v['cart_viscous'], 4)
+        write('friction_coulomb', 'friction_viscous')
         notes.append(
             f'friction compensation set to the identified cart friction (Coulomb '
             f'{BALANCE_COULOMB_FRACTION:.0%} of it)'
@@ -180,8 +197,7 @@ def params_yaml(
     if 'swing_up_friction_coulomb' in PARAM_NAMES:
         # The swing-up always compensates friction (its default is the family's middle), and
         # its catch prediction runs the friction it compensates: both want this rig's own.
-        ctl['swing_up_friction_coulomb'] = round(v['cart_coulomb'], 4)
-        ctl['swing_up_friction_viscous'] = round(v['cart_viscous'], 4)
+        write('swing_up_friction_coulomb', 'swing_up_friction_viscous')
         notes.append('swing-up friction compensation set to the identified cart friction')
     known = {p.name for p in SIM_PARAMS}
     sim.setdefault('system', 'cartpole')
@@ -218,13 +234,10 @@ def _yaml_intervals(res: FitResult) -> dict[str, dict[str, str]]:
         wide = '' if res.identified[k] else ', WIDER THAN GOAL'
         return f'95 % [{scale * lo:.5g}, {scale * hi:.5g}]{wide}'
 
-    ctl = {k: ci(k) for k in ('m_c', 'm_p', 'L')}
-    ctl['friction_coulomb'] = ci('cart_coulomb', BALANCE_COULOMB_FRACTION) + (
+    ctl = {name: ci(k, scale) for name, (k, scale, _) in CONTROLLER_NAMES.items()}
+    ctl['friction_coulomb'] += (
         f' ({BALANCE_COULOMB_FRACTION:.0%} of the identified Coulomb friction)'
     )
-    ctl['friction_viscous'] = ci('cart_viscous')
-    ctl['swing_up_friction_coulomb'] = ci('cart_coulomb')
-    ctl['swing_up_friction_viscous'] = ci('cart_viscous')
     sim = {name: ci(k) for k, name in SIM_NAMES.items()}
     return {CONTROLLER: ctl, SIM: sim}
 
@@ -319,12 +332,8 @@ def applied_values(res: FitResult) -> tuple[dict[tuple[str, str], tuple[float, s
         out[(node, name)] = (round(max(0.0, scale * res.values[k]), digits), ci(k, scale))
 
     ctl = 'fdtsmc_controller'
-    for k in ('m_c', 'm_p', 'L'):
-        put(ctl, k, k)
-    put(ctl, 'friction_coulomb', 'cart_coulomb', BALANCE_COULOMB_FRACTION, 4)
-    put(ctl, 'friction_viscous', 'cart_viscous', 1.0, 4)
-    put(ctl, 'swing_up_friction_coulomb', 'cart_coulomb', 1.0, 4)
-    put(ctl, 'swing_up_friction_viscous', 'cart_viscous', 1.0, 4)
+    for name, (k, scale, decimals) in CONTROLLER_NAMES.items():
+        put(ctl, name, k, scale, decimals)
     for k, name in SIM_NAMES.items():
         put('cartpole_sim', name, k, 1.0, 6)
     if ('cartpole_sim', 'actuation_delay') in out and 'actuation_lag' in sim_known:
