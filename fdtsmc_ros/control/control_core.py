@@ -34,6 +34,7 @@ from fdtsmc_ros.control.laws import LQR, stack_laws
 from fdtsmc_ros.control.observer import StateObserver
 from fdtsmc_ros.control.swing_up import EnergySwingUp, PoleUnwrap
 from fdtsmc_ros.control.swing_up_catch import CatchPredictor
+from fdtsmc_ros.control.swing_up_friction import FrictionEstimator
 from fdtsmc_ros.control.swing_up_modes import BALANCE, CATCH, MODE_CODE, SWING_UP, SwingUpModes
 from fdtsmc_ros.control.swing_up_params import SwingUpConfig
 from fdtsmc_ros.model.encoder import wrap_angle
@@ -72,6 +73,26 @@ def catch_predictor(config: ControllerConfig, catcher: LQR) -> CatchPredictor:
         su.rate_tau,
         su.friction_coulomb,
         su.friction_viscous,
+    )
+
+
+def friction_estimator(
+    config: SwingUpConfig, plant: CartPole, start: tuple[float, float] | None = None
+) -> FrictionEstimator | None:
+    """The swing-up's on-line friction estimate (None with swing_up_friction_adapt 0).
+
+    It starts from ``start`` (an estimate carried over) or the fixed compensation.
+    """
+    if config.friction_adapt <= 0.0:
+        return None
+    c, b = start if start is not None else (config.friction_coulomb, config.friction_viscous)
+    return FrictionEstimator(
+        plant,
+        config.friction_adapt,
+        c,
+        b,
+        config.friction_coulomb_max,
+        config.friction_viscous_max,
     )
 
 
@@ -133,6 +154,7 @@ class ControlCore:
         self.rejected = {'non_finite': 0, 'stale_stamp': 0}
         self.modes: SwingUpModes | None = None
         self.swing_state = self.state
+        self.friction_est: FrictionEstimator | None = None  # the swing-up's, when on
         if config.swing_up.enabled:
             self._start_swing_up(config)
 
@@ -226,10 +248,28 @@ class ControlCore:
         self.predictor = catch_predictor(config, self.catcher)
         self.modes = SwingUpModes(su, self._catch_keeps)
         self.swing_state = self.state
+        self.friction_est = friction_estimator(su, plant)
 
     def _catch_keeps(self, x: Sequence[float]) -> bool:
         """The predictor's verdict; the effort applied last acts for the first period."""
+        if self.friction_est is not None:  # the catch law compensates the estimate
+            self.predictor.set_friction(self.swing.coulomb, self.swing.viscous)
         return self.predictor.keeps(x, self._u)
+
+    def _estimate_friction(self, applied: Any, dt: float) -> None:
+        """One step of the swing-up's friction estimate, while the swing-up or catch acted.
+
+        The force is the one reported applied over the interval (else the one commanded);
+        in any other mode the filters restart (nothing of ours was applied, or the
+        balancing law's own compensation acts) and the estimate holds.
+        """
+        est = cast(FrictionEstimator, self.friction_est)
+        if cast(SwingUpModes, self.modes).mode not in (SWING_UP, CATCH):
+            est.restart()
+            return
+        u = applied if applied is not None and math.isfinite(applied) else self._u
+        est.update(self.swing_state, u, dt)
+        self.swing.coulomb, self.swing.viscous = est.coulomb, est.viscous
 
     @property
     def mode(self) -> str | None:
@@ -297,9 +337,20 @@ class ControlCore:
             return
         u_max = config.gains.u_max
         plant = cast(CartPole, config.plant)  # swing-up is the cart-pole's only
+        # The estimate carries over while it stays on from the same start; else it restarts.
+        est = self.friction_est
+        same = (old.friction_coulomb, old.friction_viscous) == (
+            new.friction_coulomb,
+            new.friction_viscous,
+        )
+        start = (est.coulomb, est.viscous) if est is not None and same else None
+        self.friction_est = friction_estimator(new, plant, start)
         self.swing = EnergySwingUp(plant, new, u_max)
         self.catcher = catch_law(plant, new, u_max)
         self.predictor = catch_predictor(config, self.catcher)
+        if self.friction_est is not None:
+            self.swing.coulomb = self.friction_est.coulomb
+            self.swing.viscous = self.friction_est.viscous
         cast(SwingUpModes, self.modes).reconfigure(new)  # swing-up was on: modes exist
         rates = _swing_rates(new)
         for r_new, r_old in zip(rates, self._swing_rates):
@@ -401,6 +452,8 @@ class ControlCore:
             sdt = 0.0 if self._stamp is None else stamp - self._stamp
             a = wrap_angle(p1)
             self.swing_state = (a, r1.update(p1, sdt), p3, r3.update(p3, sdt))
+            if self.friction_est is not None:
+                self._estimate_friction(applied, sdt)
             s = self.state
             self.state = (a, s[1], s[2], s[3])
         if self.batch:
@@ -505,6 +558,10 @@ class ControlCore:
             gap=gap and not engaged and armed,
         )
         energy = self.swing.energy(xs[0], xs[1])
+        if mode == BALANCE and modes.changed and self._adapt_on and self.friction_est is not None:
+            # The hand-over: the balancing law's own adaptive Coulomb estimate starts from
+            # the swing-up's (it is the same cart), inside its own bound.
+            self._f_coul = min(max(self.friction_est.coulomb, 0.0), self.config.friction_adapt_max)
         if mode == BALANCE:
             u, diag = self._act_law(x, True)
             return u, {

@@ -64,6 +64,9 @@ class EnergySwingUp:
         self._w0sq = 3.0 * plant.g / (4.0 * plant.L)
         m_p, L, g = plant.m_p, plant.L, plant.g
         self._model = (4.0 * plant.m_t, 3.0 * m_p, 3.0 * m_p * g, 4.0 * m_p * L)
+        # The compensation in use: the fixed swing_up_friction_*, or the on-line estimate
+        # (core.swing_up_friction) the core writes here; reset() keeps it (same rig).
+        self.coulomb, self.viscous = config.friction_coulomb, config.friction_viscous
         self.reset()
 
     def reset(self) -> None:
@@ -146,9 +149,8 @@ class EnergySwingUp:
         return (a * (m4 - m3 * co * co) - s * (e * co - f * x2 * x2)) / 4.0
 
     def friction(self, x4: float) -> float:
-        """The friction force the cart must overcome at rate x4 (tanh width as in core.plants)."""
-        c = self.config
-        return friction_compensation(c.friction_coulomb, c.friction_viscous, x4)
+        """The friction force the cart must overcome at rate x4 (FRICTION_VELOCITY's tanh)."""
+        return friction_compensation(self.coulomb, self.viscous, x4)
 
     def step(self, x: Sequence[float], dt: float) -> tuple[float, dict[str, float]]:
         a, e, brake = self.accel(x, dt)

@@ -63,6 +63,11 @@ class CatchPredictor:
         self.peak = 0.0
         self.why = ''
 
+    def set_friction(self, coulomb: float, viscous: float) -> None:
+        """The catch law's compensation changed (the on-line estimate): the model follows."""
+        if (coulomb, viscous) != (self.plant.cart_coulomb, self.plant.cart_viscous):
+            self.plant = replace(self.plant, cart_coulomb=coulomb, cart_viscous=viscous)
+
     def keeps(self, x: Sequence[float], u_last: float = 0.0) -> bool:
         """Run the catch law on the nominal model from x (u_last acts for the first period)."""
         k0, k1, k2, k3 = self.k

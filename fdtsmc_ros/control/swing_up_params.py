@@ -124,6 +124,35 @@ SWING_UP_PARAMS: tuple[Param, ...] = (
         rule=NON_NEGATIVE,
     ),
     Param(
+        'swing_up_friction_adapt',
+        0.0,
+        'on-line friction estimate while the swing-up and the catch law act (>= 0; 0: off, '
+        'the fixed swing_up_friction_* above): the rate, 1/s, of a normalised gradient on the '
+        "cart row's force residual that starts from swing_up_friction_coulomb and _viscous "
+        'and moves both compensations',
+        0.0,
+        1000.0,
+        rule=NON_NEGATIVE,
+    ),
+    Param(
+        'swing_up_friction_coulomb_max',
+        2.0,
+        "the on-line estimate's bound on the Coulomb friction, N (> 0; at least "
+        'swing_up_friction_coulomb when the estimate is on)',
+        0.0,
+        20.0,
+        rule=POSITIVE,
+    ),
+    Param(
+        'swing_up_friction_viscous_max',
+        4.0,
+        "the on-line estimate's bound on the viscous friction, N s/m (> 0; at least "
+        'swing_up_friction_viscous when the estimate is on)',
+        0.0,
+        50.0,
+        rule=POSITIVE,
+    ),
+    Param(
         'swing_up_track_limit',
         0.25,
         'swing-up track: the cart is braked so that it stops '
@@ -340,6 +369,9 @@ class SwingUpConfig:
     cart_damping: float = SWING_UP_DEFAULTS['swing_up_cart_damping']
     friction_coulomb: float = SWING_UP_DEFAULTS['swing_up_friction_coulomb']
     friction_viscous: float = SWING_UP_DEFAULTS['swing_up_friction_viscous']
+    friction_adapt: float = SWING_UP_DEFAULTS['swing_up_friction_adapt']
+    friction_coulomb_max: float = SWING_UP_DEFAULTS['swing_up_friction_coulomb_max']
+    friction_viscous_max: float = SWING_UP_DEFAULTS['swing_up_friction_viscous_max']
     track_limit: float = SWING_UP_DEFAULTS['swing_up_track_limit']
     brake_accel: float = SWING_UP_DEFAULTS['swing_up_brake_accel']
     brake_delay: float = SWING_UP_DEFAULTS['swing_up_brake_delay']
@@ -400,6 +432,16 @@ def swing_up_config(values: dict[str, Any], track_limit: float | None = None) ->
             f'<= swing_up_catch_angle ({checked["swing_up_catch_angle"]:g})',
             v['swing_up_balance_angle'],
         )
+    if checked['swing_up_friction_adapt'] > 0.0:
+        # the estimate starts from the fixed compensation: it must lie inside the bound
+        for kind in ('coulomb', 'viscous'):
+            start, bound = f'swing_up_friction_{kind}', f'swing_up_friction_{kind}_max'
+            if checked[start] > checked[bound]:
+                raise ParameterError(
+                    start,
+                    f'at most {bound} ({checked[bound]:g}) while swing_up_friction_adapt > 0',
+                    v[start],
+                )
     if track_limit is not None and checked['swing_up_track_limit'] >= track_limit:
         raise ParameterError(
             'swing_up_track_limit', f'< track_limit ({track_limit:g})', v['swing_up_track_limit']
