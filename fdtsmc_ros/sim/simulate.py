@@ -54,6 +54,18 @@ def rig_sensing(
     )
 
 
+def control_steps(rate: float, physics_dt: float, duration: float) -> tuple[float, int, float, int]:
+    """(control period, physics steps a period, physics step, control ticks) of a run.
+
+    The physics step is shortened so that a whole number of steps fits one control period;
+    the ticks are t = 0 to ``duration``. The scalar runs here and the batch engine
+    (studies.batch) take them from this one place, so that they step the plant alike.
+    """
+    period = 1.0 / rate
+    substeps = max(1, round(period / physics_dt))
+    return period, substeps, period / substeps, int(round(duration * rate)) + 1
+
+
 @dataclass
 class Run:
     """Samples at the control instants: true state, what the law saw, its output and surfaces."""
@@ -88,10 +100,7 @@ def simulate(
     """
     sensing = sensing or Sensing()
     disturbance = disturbance or Disturbance()
-    period = 1.0 / control_rate
-    substeps = max(1, round(period / physics_dt))
-    h = period / substeps
-    n = int(round(duration * control_rate)) + 1
+    period, substeps, h, n = control_steps(control_rate, physics_dt, duration)
     d_of_t = disturbance.sampler()
     rates = plant.rates
     u_max = law.gains.u_max
@@ -183,10 +192,7 @@ def simulate_rig(
         zero_phase=case.cart_zero_offset,
     )
     act = case.actuator()
-    period = 1.0 / config.rate_hz
-    substeps = max(1, round(period / physics_dt))
-    h = period / substeps
-    n = int(round(duration * config.rate_hz)) + 1
+    period, substeps, h, n = control_steps(config.rate_hz, physics_dt, duration)
     rates = plant.rates
     x = tuple(float(v) for v in case.x0)
     engaged = True

@@ -22,6 +22,7 @@ from fdtsmc_ros.model.integrate import rk4_scalar
 from fdtsmc_ros.model.plants import Plant
 from fdtsmc_ros.sim.applied import AppliedForce
 from fdtsmc_ros.sim.metrics import SETTLE_BAND
+from fdtsmc_ros.sim.simulate import control_steps
 
 
 @dataclass
@@ -54,10 +55,7 @@ def rollout(
     n = len(gains)
     g = stack_gains(gains)
     core = make_core(NUMPY_OPS, plant, law, g)
-    period = 1.0 / control_rate
-    substeps = max(1, round(period / physics_dt))
-    h = period / substeps
-    steps = int(round(duration * control_rate)) + 1
+    period, substeps, h, steps = control_steps(control_rate, physics_dt, duration)
     d_of_t = batch_sampler(disturbance, n)
     u_max = g.u_max
     x0 = np.broadcast_to(np.asarray(x0, dtype=float), (n, 4))  # one x0, or one per run
@@ -171,10 +169,7 @@ def rig_rollout(
     core = ControlCore.stacked(configs)  # the node's measure/act, on arrays (N,)
     c0 = configs[0]
     rate = c0.rate_hz
-    period = 1.0 / rate
-    substeps = max(1, round(period / physics_dt))
-    h = period / substeps
-    steps = int(round(duration * rate)) + 1
+    period, substeps, h, steps = control_steps(rate, physics_dt, duration)
     qp, qc = c0.pole_encoder.step, c0.cart_encoder.step
     fp = np.array([cs.pole_zero_offset for cs in cases])
     fc = np.array([cs.cart_zero_offset for cs in cases])
