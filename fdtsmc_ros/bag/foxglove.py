@@ -17,7 +17,7 @@ from pathlib import Path
 import sys
 from typing import Any
 
-from fdtsmc_ros.model.joints import CART_JOINT, POLE_JOINT, PUBLISHED_JOINTS, STATUS_FIELDS
+from fdtsmc_ros.model.joints import CART_JOINT, POLE_JOINT, PUBLISHED_JOINTS, STATUS_INDEX
 from fdtsmc_ros.model.names import (
     EFFORT_TOPIC,
     JOINT_STATES_TOPIC,
@@ -32,8 +32,8 @@ LAYOUT_FILE = Path(__file__).resolve().parents[1] / 'config' / 'foxglove_layout.
 
 
 def status(field: str) -> str:
-    """Message path of one status field (``STATUS_FIELDS`` order)."""
-    return f'{absolute(STATUS_TOPIC)}.data[{STATUS_FIELDS.index(field)}]'
+    """Message path of one status field (its column, ``STATUS_INDEX``)."""
+    return f'{absolute(STATUS_TOPIC)}.data[{STATUS_INDEX[field]}]'
 
 
 def joint(name: str) -> str:

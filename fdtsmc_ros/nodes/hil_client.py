@@ -32,7 +32,7 @@ class HilClient:
         from std_msgs.msg import Float64MultiArray
         from std_srvs.srv import Trigger
 
-        from fdtsmc_ros.model.joints import STATUS_FIELDS
+        from fdtsmc_ros.model.joints import STATUS_INDEX
         from fdtsmc_ros.model.names import (
             BRIDGE_NODE,
             CONTROLLER_NODE,
@@ -56,8 +56,7 @@ class HilClient:
         # With swing-up: (t, mode, energy) of every status row, and the newest row.
         self.modes: list[tuple[float, float, float]] = []
         self.last_status: list[float] | None = None
-        i_eng = STATUS_FIELDS.index('engaged')
-        i_mode, i_energy = STATUS_FIELDS.index('mode'), STATUS_FIELDS.index('energy')
+        i_eng, i_mode, i_energy = (STATUS_INDEX[k] for k in ('engaged', 'mode', 'energy'))
 
         def on_status(msg: Float64MultiArray) -> None:
             now = time.monotonic()
