@@ -454,12 +454,7 @@ class BagWriter(ClosedOnExit):
         """Close the open chunk now, so a crash loses nothing older."""
         with self._lock:
             self._check_usable()
-            assert self._file is not None
-            try:
-                self._file.close_chunk()
-            except BagError as exc:
-                self._fail(exc)
-                raise
+            self._close_chunk()
 
     def close_stale_chunk(self, now_ns: int) -> bool:
         """Close the open chunk if it started ``chunk_duration_ns`` or more before ``now_ns``.
@@ -472,12 +467,17 @@ class BagWriter(ClosedOnExit):
                 return False
             if self._file.chunk_age_ns(now_ns) < self.chunk_duration_ns:
                 return False
-            try:
-                self._file.close_chunk()
-            except BagError as exc:
-                self._fail(exc)
-                raise
+            self._close_chunk()
             return True
+
+    def _close_chunk(self) -> None:
+        """Close the open chunk (the lock held); a write error stops the bag (``_fail``)."""
+        assert self._file is not None
+        try:
+            self._file.close_chunk()
+        except BagError as exc:
+            self._fail(exc)
+            raise
 
     @property
     def pending_messages(self) -> int:
