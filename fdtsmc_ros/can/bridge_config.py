@@ -204,6 +204,13 @@ def _int(name: str, value: object, low: int, high: int) -> int:
     return value
 
 
+def _number(name: str, value: object, low: float, high: float, rule: str) -> float:
+    """``value`` as a float if it is a number (not a bool) in [low, high], else ParameterError."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not low <= value <= high:
+        raise ParameterError(name, rule, value)
+    return float(value)
+
+
 def _sign(name: str, value: object) -> int:
     if isinstance(value, bool) or value not in (1, -1):
         raise ParameterError(name, '+1 or -1', value)
@@ -230,17 +237,20 @@ def bridge_config(values: dict[str, Any]) -> BridgeConfig:
             'auto or one this bridge drives (' + ', '.join(WIRED_PROTOCOLS) + ')',
             v['protocol'],
         )
-    wd = v['drive_watchdog_timeout']
-    if isinstance(wd, bool) or not isinstance(wd, (int, float)) or not 0.0 <= wd <= 10.0:
-        raise ParameterError('drive_watchdog_timeout', 'a number of seconds in [0, 10]', wd)
+    wd = _number(
+        'drive_watchdog_timeout',
+        v['drive_watchdog_timeout'],
+        0.0,
+        10.0,
+        'a number of seconds in [0, 10]',
+    )
     if 0.0 < wd <= 0.05:
         raise ParameterError(
             'drive_watchdog_timeout', '0 (off) or above 0.05 s (a few bridge periods)', wd
         )
-    if not isinstance(v['autostart'], bool):
-        raise ParameterError('autostart', 'true or false', v['autostart'])
-    if not isinstance(v['realtime'], bool):
-        raise ParameterError('realtime', 'true or false', v['realtime'])
+    for name in ('autostart', 'realtime'):
+        if not isinstance(v[name], bool):
+            raise ParameterError(name, 'true or false', v[name])
     rt_priority = _int('rt_priority', v['rt_priority'], 0, 99)
     configure_timeout = POSITIVE.check('configure_timeout', v['configure_timeout'])
     if configure_timeout <= 0.1:
@@ -284,16 +294,12 @@ def bridge_config(values: dict[str, Any]) -> BridgeConfig:
             'track_half_length',
         )
     }
-    marker_rate = v['marker_rate_hz']
-    if (
-        isinstance(marker_rate, bool)
-        or not isinstance(marker_rate, (int, float))
-        or not 0.0 <= marker_rate <= 100.0
-    ):
-        raise ParameterError('marker_rate_hz', 'a rate in [0, 100] Hz (0: off)', marker_rate)
-    ride = v['stall_ride_through']
-    if isinstance(ride, bool) or not isinstance(ride, (int, float)) or not 0.0 <= ride <= 1.0:
-        raise ParameterError('stall_ride_through', 'a number of seconds in [0, 1]', ride)
+    marker_rate = _number(
+        'marker_rate_hz', v['marker_rate_hz'], 0.0, 100.0, 'a rate in [0, 100] Hz (0: off)'
+    )
+    ride = _number(
+        'stall_ride_through', v['stall_ride_through'], 0.0, 1.0, 'a number of seconds in [0, 1]'
+    )
     if timeouts['heartbeat_timeout'] <= 0.1:
         raise ParameterError(
             'heartbeat_timeout', '> 0.1 (the drive beats every 100 ms)', v['heartbeat_timeout']
@@ -303,7 +309,7 @@ def bridge_config(values: dict[str, Any]) -> BridgeConfig:
         channel=v['channel'],
         protocol=v['protocol'],
         endpoints_file=v['endpoints_file'],
-        drive_watchdog_timeout=float(wd),
+        drive_watchdog_timeout=wd,
         autostart=v['autostart'],
         configure_timeout=configure_timeout,
         bitrate=bitrate,
@@ -312,22 +318,11 @@ def bridge_config(values: dict[str, Any]) -> BridgeConfig:
         rate_hz=rate,
         cart=cart,
         pole=pole_geo,
-        torque_limit=timeouts['torque_limit'],
-        kt=timeouts['kt'],
-        current_limit=timeouts['current_limit'],
-        vel_limit=timeouts['vel_limit'],
         effort_timeout=effort_periods / rate,
-        encoder_timeout=timeouts['encoder_timeout'],
-        heartbeat_timeout=timeouts['heartbeat_timeout'],
-        confirm_timeout=timeouts['confirm_timeout'],
-        stall_ride_through=float(ride),
-        track_limit=timeouts['track_limit'],
-        reconnect_period=timeouts['reconnect_period'],
+        **timeouts,  # each by its own name
+        stall_ride_through=ride,
         can_log=v['can_log'],
-        diagnostics_period=timeouts['diagnostics_period'],
-        marker_rate_hz=float(marker_rate),
-        pole_half_length=timeouts['pole_half_length'],
-        track_half_length=timeouts['track_half_length'],
+        marker_rate_hz=marker_rate,
         realtime=v['realtime'],
         rt_priority=rt_priority,
         realtime_cpus=str(v['realtime_cpus']),
