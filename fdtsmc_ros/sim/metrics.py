@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from typing import Any, cast
 
@@ -77,6 +78,22 @@ RIG_GOAL = {
     'fell_rad': 0.5,
     'track_m': 0.35,
 }
+
+
+def rig_goal_ratio(res: Mapping[str, np.ndarray], goal: dict[str, float] = RIG_GOAL) -> np.ndarray:
+    """Per run: the worst of rig_verdict's pole, cart and TV figures, each over its limit.
+
+    One number for how far a run is from tight, comparable across runs and laws; whether
+    the run survived is the caller's (the comparison counts a fall as inf, the family
+    tuner as a cost of its own).
+    """
+    return np.maximum.reduce(
+        [
+            res['pole_counts'] / goal['pole_counts'],
+            res['cart_m'] / goal['cart_m'],
+            res['tv_per_s'] / goal['tv_per_s'],
+        ]
+    )
 
 
 def rig_verdict(

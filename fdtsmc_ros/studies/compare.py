@@ -47,7 +47,7 @@ import numpy as np
 from fdtsmc_ros.control.config import controller_config
 from fdtsmc_ros.model.family import Family, RigCase, load_family
 from fdtsmc_ros.params.rules import ParameterError
-from fdtsmc_ros.sim.metrics import RIG_GOAL
+from fdtsmc_ros.sim.metrics import RIG_GOAL, rig_goal_ratio
 from fdtsmc_ros.studies.tune_family import (
     STUDY_SEED,
     Evaluator,
@@ -444,14 +444,7 @@ def catch_task(full: dict, law_params: dict, case: RigCase, duration: float) -> 
 
 def goal_ratio(res: dict[str, np.ndarray]) -> np.ndarray:
     """Per rig: the worst of pole / 2 counts, cart / 3 cm, TV / 50 N/s (inf if it fell)."""
-    r = np.maximum.reduce(
-        [
-            res['pole_counts'] / RIG_GOAL['pole_counts'],
-            res['cart_m'] / RIG_GOAL['cart_m'],
-            res['tv_per_s'] / RIG_GOAL['tv_per_s'],
-        ]
-    )
-    return np.where(res['survived'], r, np.inf)
+    return np.where(res['survived'], rig_goal_ratio(res), np.inf)
 
 
 def _submit(executor: Executor | None, fn: Any, *a: Any) -> Any:

@@ -33,7 +33,7 @@ from fdtsmc_ros.control.gains import LAWS
 from fdtsmc_ros.model.family import Family, RigCase, load_family
 from fdtsmc_ros.params.rules import ParameterError
 from fdtsmc_ros.runs.progress import Progress
-from fdtsmc_ros.sim.metrics import RIG_GOAL
+from fdtsmc_ros.sim.metrics import RIG_GOAL, rig_goal_ratio
 from fdtsmc_ros.studies.batch import rig_rollout
 from fdtsmc_ros.studies.tune import de_generation
 
@@ -231,13 +231,7 @@ def cost(res: dict[str, np.ndarray], duration: float) -> np.ndarray:
 
     A fall costs 30 plus up to 10 for falling early, so that sets which all fall still rank.
     """
-    r = np.maximum.reduce(
-        [
-            res['pole_counts'] / RIG_GOAL['pole_counts'],
-            res['cart_m'] / RIG_GOAL['cart_m'],
-            res['tv_per_s'] / RIG_GOAL['tv_per_s'],
-        ]
-    )
+    r = rig_goal_ratio(res)
     r = np.where(r <= 1.0, r, 1.0 + 4.0 * (r - 1.0))
     early = 10.0 * (1.0 - np.minimum(res['fell_at'], duration) / duration)
     r = np.where(res['survived'] & np.isfinite(r), np.minimum(r, FAIL_COST), FAIL_COST + early)
