@@ -81,6 +81,7 @@ setup(
             'recorder_node = fdtsmc_ros.nodes.recorder_node:main',
             'player_node = fdtsmc_ros.nodes.player_node:main',
             'can_bridge_node = fdtsmc_ros.nodes.can_bridge_node:main',
+            'rig_node = fdtsmc_ros.nodes.rig_node:main',
         ],
     },
 )

@@ -4,7 +4,8 @@ Processes, each its own: the pty hub (the bus), the emulated two-axis ODrive wit
 the family behind it (``--rig``, default the realistic rig ``model.family.realistic_rig``:
 friction, actuator delay and lag, off-centre encoder zeros; its watchdog on, the pole held
 inside the engage window by "a hand" until the drive is armed), ``can_bridge_node`` and
-``controller_node`` with config/rig.yaml, and ``recorder_node`` with ``--bag``. This process
+``controller_node`` with config/rig.yaml (or, with ``--composed``, the two in one
+``rig_node`` process: nodes.rig_node), and ``recorder_node`` with ``--bag``. This process
 (``hil_client``) arms the bridge through ``can_bridge/arm``, watches the controller's
 status and /diagnostics, injects the fault, disarms at the end and prints a summary
 (``hil_analysis``) that names the plant it ran. Children get their own sessions, so Ctrl-C
@@ -13,7 +14,12 @@ drive, hub).
 
 Faults (``--inject FAULT@T``, T in seconds after arming):
 
-- ``controller-crash``: SIGKILL to the controller; the bridge's stale-effort watchdog.
+- ``controller-crash``: SIGKILL to the controller; the bridge's stale-effort watchdog. With
+  ``--composed``, SIGUSR1 to the rig process instead (its fault drill: the next tick raises,
+  as a bug in the law would); the bus thread's fail-safe sends zero torque and IDLE.
+- ``rig-kill``: SIGKILL to the bridge (with ``--composed``, the one rig process): nothing on
+  the host is left to stop the motor, so the drive's own watchdog (``--drive-watchdog``)
+  puts it IDLE; judged against that timeout, not the bridge's 100 ms.
 - ``encoder-stall``: the drive stops answering Get_Encoder_Count; the bridge's count watchdog.
 - ``drive-error``: the drive raises MOTOR_FAILED (and goes IDLE itself); seen in the heartbeat.
 - ``bus-off``: the drive goes deaf and silent; the bridge sees a silent drive, and the
@@ -39,6 +45,7 @@ import math
 import os
 from pathlib import Path
 import re
+import signal
 import sys
 import tempfile
 import threading
@@ -51,13 +58,15 @@ from fdtsmc_ros.runs import hil_analysis as analysis
 from fdtsmc_ros.runs.entry import standalone
 from fdtsmc_ros.runs.procs import Child, raise_priority, start, start_node, start_pty_hub
 
-FAULTS = ('controller-crash', 'encoder-stall', 'drive-error', 'bus-off')
+FAULTS = ('controller-crash', 'encoder-stall', 'drive-error', 'bus-off', 'rig-kill')
 LIMIT_S = analysis.DEFAULT.fault_to_idle_s
 ROOT = Path(__file__).resolve().parents[2]  # the folder holding the package
 RIG_PARAMS = {name: flag for flag, name, _ in RIG_FLAGS}
 #: Where the hand holds the pole for ``--rig ideal`` (the others: their case's start).
 IDEAL_START = 0.05
 SWING_UP_DURATION_S = 30.0
+#: rig-kill: the drive's watchdog timeout, plus one heartbeat period and the emulator's step
+DRIVE_MARGIN_S = 0.05
 
 
 def _config_path() -> Path:
@@ -123,6 +132,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action='store_true',
         help='start with the pole hanging; the controller swings it up, catches '
         'it and hands over to the rig law (docs/guides/swing_up.md)',
+    )
+    parser.add_argument(
+        '--composed',
+        action='store_true',
+        help='the bridge and the controller in one rig_node process: the count reply calls '
+        'the tick, no DDS in the loop (docs/design/composed.md)',
     )
     parser.add_argument('--can-log', metavar='FILE', help='candump -L log of every frame')
     parser.add_argument('--bag', metavar='DIR', help='record a rosbag2 MCAP bag to DIR')
@@ -295,11 +310,15 @@ class Hil:
         ]
         if a.can_log:
             bridge.append(f'can_log:={Path(a.can_log).resolve()}')
-        self._start('bridge', 'can_bridge_node', 'can_bridge', bridge)
         # spin_us 0: no busy-wait before each deadline; under SCHED_FIFO the wake-up is
         # prompt anyway, and the CPU is needed by the other four loop processes.
         controller = ['spin_us:=0'] + (['swing_up:=true'] if a.swing_up else [])
-        self._start('controller', 'controller_node', 'controller', controller)
+        if getattr(a, 'composed', False):  # one process: each -p reaches the node that has it
+            self._start('bridge', 'rig_node', 'rig', bridge + controller)
+            self.children['controller'] = self.children['bridge']
+        else:
+            self._start('bridge', 'can_bridge_node', 'can_bridge', bridge)
+            self._start('controller', 'controller_node', 'controller', controller)
         if a.bag:  # not part of the loop: normal priority
             out = f'output:={Path(a.bag).resolve()}'
             self._start('recorder', 'recorder_node', 'recorder', [out], loop=False)
@@ -319,9 +338,11 @@ class Hil:
         )
 
     def stop_all(self) -> None:
+        stopped: list[Child] = []
         for key in ('recorder', 'controller', 'bridge', 'emulator', 'hub'):
             child = self.children.get(key)
-            if child is not None:
+            if child is not None and not any(child is c for c in stopped):  # composed: once
+                stopped.append(child)
                 if key == 'emulator':
                     time.sleep(0.1)  # let the last IDLE frames and heartbeat arrive
                 child.stop()
@@ -413,10 +434,17 @@ class Hil:
         print(flush=True)
 
     def _inject(self, fault: str) -> float:
-        if fault == 'controller-crash':
-            self._expected_dead.add('controller')
+        composed = self.children['controller'] is self.children['bridge']
+        if fault == 'rig-kill' or (fault == 'controller-crash' and not composed):
+            kind = 'bridge' if fault == 'rig-kill' else 'controller'
+            self._expected_dead |= {kind, 'controller'} if composed else {kind}
             t = time.monotonic()
-            self.children['controller'].proc.kill()
+            self.children[kind].proc.kill()
+            return t
+        if fault == 'controller-crash':  # composed: the rig process's fault drill
+            self._expected_dead |= {'controller', 'bridge'}
+            t = time.monotonic()
+            self.children['controller'].proc.send_signal(signal.SIGUSR1)
             return t
         emu = self.children['emulator'].proc
         emu.stdin.write(fault + '\n')
@@ -446,8 +474,15 @@ class Hil:
         if fault_wall is None:
             self.summary['faults_seen'] = analysis.faults_seen(diags, t_arm)
             return
-        self.summary['fault'] = self.args.inject[0]
-        self.summary.update(analysis.fault_handling(events, diags, fault_wall))
+        fault = self.summary['fault'] = self.args.inject[0]
+        handled = analysis.fault_handling(events, diags, fault_wall)
+        if fault == 'rig-kill':  # nobody on the host is left to report: the drive's watchdog
+            limit_ms = (self.args.drive_watchdog + DRIVE_MARGIN_S) * 1e3
+            handled['fault_handled'] = (
+                handled['fault_to_idle_ms'] < limit_ms and handled.get('idle_torque_nm') == 0.0
+            )
+            handled['fault_limit_ms'] = limit_ms
+        self.summary.update(handled)
 
 
 def _print(summary: dict[str, Any]) -> None:

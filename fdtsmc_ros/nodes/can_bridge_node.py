@@ -44,6 +44,7 @@ the usual shutdown (nodes.common.run) follows.
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Callable
 import math
 import os
 import select
@@ -106,9 +107,20 @@ class CanBridgeNode(LifecycleNode):
     configure starts from a fresh core: nothing latched survives a cleanup.
     """
 
-    def __init__(self, **node_kwargs: object) -> None:
-        """``node_kwargs`` go to rclpy's Node (``context``, ``cli_args``: in-process tests)."""
+    def __init__(
+        self,
+        composed_tick: Callable[[float, float, float, float], None] | None = None,
+        **node_kwargs: object,
+    ) -> None:
+        """``node_kwargs`` go to rclpy's Node (``context``, ``cli_args``: in-process tests).
+
+        ``composed_tick(stamp, pole, cart, force)``: the controller composed into this process
+        (nodes.rig_node), called with each joint sample on the bus thread before it is
+        published; it sends its effort back through `command_effort`, and effort messages
+        on the topic are then checked by the gate but never forwarded.
+        """
         super().__init__(NODE_NAME, **node_kwargs)
+        self._composed_tick = composed_tick
         values = declare_table(self, BRIDGE_PARAMS, read_only=True)
         try:
             self.config = c = bridge_config({n: values[n] for n in BRIDGE_PARAM_NAMES})
@@ -360,6 +372,8 @@ class CanBridgeNode(LifecycleNode):
         if verdict.fault is not None:
             runner.act('fault', verdict.fault)
             return
+        if self._composed_tick is not None:  # the composed controller commands directly
+            return
         if not msg.data or not runner.set_effort(float(msg.data[0])):
             self._log.warning(
                 f'ignored effort command {list(msg.data)!r}', throttle_duration_sec=2.0
@@ -439,7 +453,10 @@ class CanBridgeNode(LifecycleNode):
         if not self._active:
             return
         js = self._js
-        js.header.stamp = self.get_clock().now().to_msg()
+        now = self.get_clock().now()
+        if self._composed_tick is not None:  # the tick and its torque frame, then the topic
+            self._composed_tick(now.nanoseconds * 1e-9, s.pole_rad, s.cart_m, s.force_n)
+        js.header.stamp = now.to_msg()
         js.position = [s.cart_m, s.pole_rad]
         js.velocity = (
             [s.cart_vel, s.pole_vel]
@@ -449,6 +466,12 @@ class CanBridgeNode(LifecycleNode):
         js.effort = [s.force_n, 0.0]
         self.js_pub.publish(js)
         self._last_sample = (s, js.header.stamp)
+
+    def command_effort(self, force: float) -> None:
+        """Composed: the controller's effort for this period, as a torque frame at once."""
+        runner = self.runner
+        if runner is not None and not runner.set_effort(force):
+            self._log.warning(f'ignored effort command {force!r}', throttle_duration_sec=2.0)
 
     def publish_markers(self) -> None:
         """The rig as RViz/Foxglove markers, from the newest joint sample (main thread)."""

@@ -36,7 +36,12 @@ from fdtsmc_ros.model.names import (  # noqa: F401 - re-exported: nodes import t
     MARKERS_TOPIC,
     STATUS_TOPIC,
 )
-from fdtsmc_ros.nodes.param_sources import GivenParameters, given_parameters, node_fqn
+from fdtsmc_ros.nodes.param_sources import (
+    P_SOURCE,
+    GivenParameters,
+    given_parameters,
+    node_fqn,
+)
 from fdtsmc_ros.params.files import ROS_OWN_PARAMS  # noqa: F401 - accepted on every node
 from fdtsmc_ros.params.files import unknown_message as _unknown_message
 from fdtsmc_ros.params.table import Param
@@ -162,8 +167,9 @@ def _kind(default: Any) -> str:
     return f'of type {type(default).__name__}'
 
 
-_KNOWN: set[str] = set()  # the parameter table node_main was given (``--help`` lines)
-_NODE_NAME: list[str] = []  # and the node's name (the default, before ``-r __node:=``)
+# The nodes node_main runs in this process: each one's default name (before ``-r __node:=``)
+# and its parameter table's names (its ``--help`` lines). One entry but for a composed process.
+_NODES: list[tuple[str, set[str]]] = []
 
 
 def unknown_message(
@@ -174,28 +180,43 @@ def unknown_message(
 
 
 def check_given_names(argv: list[str]) -> GivenParameters | None:
-    """The names given to the node (nodes.param_sources); StartupError for one it lacks.
+    """The names given to the (first) node (nodes.param_sources); see `check_all_given_names`."""
+    given = check_all_given_names(argv)
+    return None if given is None else given[0]
 
-    Before the node is built, from its ``--help`` table: nothing is opened or declared
-    with a misspelt configuration. A params file with no section for the node (a misspelt
+
+def check_all_given_names(argv: list[str]) -> list[GivenParameters] | None:
+    """The names given to each node of the process; StartupError for one no node has.
+
+    Before the nodes are built, from their ``--help`` tables: nothing is opened or declared
+    with a misspelt configuration. A params file with no section for a node (a misspelt
     section, a renamed node) is refused too, naming the file, its sections and the nearest
-    name: the node would otherwise start on its defaults without a word. None when not
-    started through node_main.
+    name: the node would otherwise start on its defaults without a word. A ``-p`` name
+    reaches every node of the process (as in ROS 2), so it need only be one node's; a
+    section's names must be its node's. None when not started through node_main.
     """
-    if not _NODE_NAME:
+    if not _NODES:
         return None
-    fqn = node_fqn(argv, _NODE_NAME[0])
-    try:
-        given = given_parameters(argv, fqn)
-    except ValueError as exc:
-        raise StartupError(str(exc)) from exc
-    if given.unmatched:
-        raise StartupError(given.unmatched[0])
-    known = _KNOWN | set(ROS_OWN_PARAMS)
-    unknown = sorted(set(given.own) - known)
-    if unknown:
-        raise StartupError(unknown_message(fqn.rsplit('/', 1)[-1], unknown, _KNOWN, given.own))
-    return given
+    everyone = set().union(*(known for _, known in _NODES)) | set(ROS_OWN_PARAMS)
+    out = []
+    for default_name, table in _NODES:
+        fqn = node_fqn(argv, default_name)
+        try:
+            given = given_parameters(argv, fqn)
+        except ValueError as exc:
+            raise StartupError(str(exc)) from exc
+        if given.unmatched:
+            raise StartupError(given.unmatched[0])
+        known = table | set(ROS_OWN_PARAMS)
+        unknown = sorted(
+            n
+            for n, where in given.own.items()
+            if n not in (everyone if where == P_SOURCE else known)
+        )
+        if unknown:
+            raise StartupError(unknown_message(fqn.rsplit('/', 1)[-1], unknown, table, given.own))
+        out.append(given)
+    return out
 
 
 def log_sources(node: Node, given: GivenParameters | None) -> str:
@@ -423,13 +444,15 @@ def accept() -> SetParametersResult:
     return SetParametersResult(successful=True)
 
 
-def run(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
-    """rclpy.init, build the node, spin until SIGINT/SIGTERM, then the node's ``close()``.
+def run(make_node: Callable[[], Node | tuple[Node, ...]], args: list[str] | None = None) -> int:
+    """rclpy.init, build the node(s), spin until SIGINT/SIGTERM, then each node's ``close()``.
 
     rclpy's own signal handlers are off: they would invalidate the context before
     ``close()`` could publish its last zero command. A bad params file, a refused
     parameter or a parameter name the node does not have (params file or ``-p``) ends the
-    process with one clear line and exit code 2, not a traceback.
+    process with one clear line and exit code 2, not a traceback. ``make_node`` may build
+    several nodes (a composed process, nodes.rig_node): one executor spins them all, each
+    has its parameter services, and they are closed in the order built.
     """
     argv = sys.argv if args is None else args
     stop = threading.Event()
@@ -440,36 +463,33 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
     except Exception as exc:  # rcl raises RCLError for an unparsable params file
         print(f'error: could not start ROS 2: {exc}', file=sys.stderr)
         return 2
-    node = None
-    params: ParameterServer | None = None
+    nodes: tuple[Node, ...] = ()
+    servers: list[ParameterServer] = []
     code = 0
     executor = SingleThreadedExecutor()
     try:
-        given = check_given_names(argv)
-        node = make_node()
-        log_sources(node, given)
-        others = sorted(
-            (n, where)
-            for n, where in (given.shared if given else {}).items()
-            if n not in node._parameters
-        )
-        if others:
-            node.get_logger().info(
-                'left to the nodes that have them (wildcard sections): '
-                + ', '.join(f'{n} from {where}' for n, where in others)
-            )
-        params = ParameterServer(node)
-        node.parameter_server = params  # type: ignore[attr-defined] - the node's diagnostics
-        executor.add_node(node)
+        givens = check_all_given_names(argv)
+        built = make_node()
+        nodes = built if isinstance(built, tuple) else (built,)
+        for i, node in enumerate(nodes):
+            given = givens[i] if givens is not None and i < len(givens) else None
+            _log_start(node, given)
+            params = ParameterServer(node)
+            node.parameter_server = params  # type: ignore[attr-defined] - its diagnostics
+            servers.append(params)
+            executor.add_node(node)
+        node = nodes[0]
+        params = servers[0]
         loop = getattr(node, 'loop', None)
-        if not hasattr(loop, 'run_here'):
-            params.start()
+        for server in servers[0 if not hasattr(loop, 'run_here') else 1 :]:
+            server.start()
 
         def stopped() -> bool:
-            failed = getattr(node, 'failed', None)
-            if failed:
-                print(f'error: {failed}', file=sys.stderr)
-                return True
+            for n in nodes:
+                failed = getattr(n, 'failed', None)
+                if failed:
+                    print(f'error: {failed}', file=sys.stderr)
+                    return True
             return stop.is_set() or not rclpy.ok()
 
         if hasattr(loop, 'run_here'):
@@ -490,7 +510,7 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
         else:
             while not stopped():
                 executor.spin_once(timeout_sec=0.05)
-        if getattr(node, 'failed', None):
+        if any(getattr(n, 'failed', None) for n in nodes):
             code = 1
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -501,9 +521,9 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
         print(f'error: {type(exc).__name__}: {exc}', file=sys.stderr)
         code = 1
     finally:
-        if params is not None:
-            params.stop()
-        if node is not None:
+        for server in servers:
+            server.stop()
+        for node in nodes:
             close = getattr(node, 'close', None)
             if close is not None:
                 close()
@@ -512,6 +532,21 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
         if rclpy.ok():
             rclpy.shutdown()
     return code
+
+
+def _log_start(node: Node, given: GivenParameters | None) -> None:
+    """Where each parameter came from, and the wildcard names left to other nodes."""
+    log_sources(node, given)
+    others = sorted(
+        (n, where)
+        for n, where in (given.shared if given else {}).items()
+        if n not in node._parameters
+    )
+    if others:
+        node.get_logger().info(
+            'left to the nodes that have them (wildcard sections): '
+            + ', '.join(f'{n} from {where}' for n, where in others)
+        )
 
 
 class StartupError(RuntimeError):
@@ -538,13 +573,27 @@ def node_main(
     args: list[str] | None = None,
 ) -> int:
     """A node's console script: ``--help`` lists its parameters, else ``start(argv)``."""
+    return nodes_main(executable, doc, [(node_name, help_lines)], start, args)
+
+
+def nodes_main(
+    executable: str,
+    doc: str,
+    tables: list[tuple[str, dict[str, str]]],
+    start: Callable[[list[str]], int],
+    args: list[str] | None = None,
+) -> int:
+    """A console script for one node or several composed (each: its name, its help lines)."""
     argv = sys.argv if args is None else args
     if wants_help(argv):
+        node_name, help_lines = tables[0]
         print_help(executable, node_name, doc, help_lines)
+        for other, lines in tables[1:]:
+            print(f'\nnode name: {other}\nparameters:')
+            for key, text in lines.items():
+                print(f'  {key:22s} {text}')
         return 0
-    _KNOWN.clear()
-    _KNOWN.update(help_lines)
-    _NODE_NAME[:] = [node_name]
+    _NODES[:] = [(name, set(lines)) for name, lines in tables]
     return start(argv)
 
 

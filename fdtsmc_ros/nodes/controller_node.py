@@ -17,6 +17,7 @@ that back; each mode change is logged, the status carries ``mode`` and ``energy`
 
 from __future__ import annotations
 
+from collections.abc import Callable
 import math
 import os
 import struct
@@ -149,6 +150,50 @@ class RclpyTimerLoop:
         self._timer.cancel()
 
 
+class BridgeClockedLoop:
+    """The composed rig's loop (nodes.rig_node): the bridge's joint samples clock each tick.
+
+    No thread and no deadline of its own: ticks are owed at control instants ``1/rate_hz``
+    apart, and each is served on the bridge's receive path by the first sample after it
+    (every sample is kept, the newest acted on), so its torque frame leaves from the same
+    call. At a bridge rate above the control rate the period error is bounded by the
+    bridge's period, as in ``timer: sample``. It keeps the period statistics the
+    diagnostics report, as the other loops do.
+    """
+
+    def __init__(self, rate_hz: float) -> None:
+        self.period = 1.0 / rate_hz
+        self.stats = PeriodStats()
+        self._last: float | None = None
+        self._instant: float | None = None
+        self._stopped = False
+
+    def set_rate(self, rate_hz: float) -> None:
+        """From the next instant."""
+        self.period = 1.0 / rate_hz
+
+    def due(self, now: float) -> bool:
+        """True if a tick is owed at ``now`` (then the next instant is a period on)."""
+        if self._stopped:
+            return False
+        if self._instant is None:
+            self._instant = now
+        if now < self._instant:
+            return False
+        if self._last is not None:
+            self.stats.add(now - self._last)
+        self._last = now
+        self._instant += self.period
+        if (behind := now - self._instant) > self.period:  # overrun: skip missed instants
+            missed = int(behind / self.period)
+            self.stats.overruns += missed
+            self._instant += missed * self.period
+        return True
+
+    def stop(self, timeout: float = 1.0) -> None:
+        self._stopped = True
+
+
 class ControllerNode(Node):
     """The law at a fixed rate on this node's joints' samples; a thin shell on ControlCore.
 
@@ -158,8 +203,12 @@ class ControllerNode(Node):
     traffic nor a parameter storm decides when a tick runs.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, clocked_by_bridge: bool = False) -> None:
+        """``clocked_by_bridge``: composed with the bridge (nodes.rig_node); see `tick_on`."""
         super().__init__(NODE_NAME)
+        self.composed = clocked_by_bridge
+        # composed: where each tick's effort goes at once (the bridge's torque frame)
+        self.command: Callable[[float], object] | None = None
         if self.get_parameter(USE_SIM_TIME).value:
             raise StartupError(f'{self.get_name()}: {SIM_TIME_REFUSED}')
         declare_table(self, CONTROLLER_PARAMS)
@@ -230,9 +279,13 @@ class ControllerNode(Node):
         self.create_timer(1.0, self._publish_diagnostics)
         self.create_service(Trigger, '~/swing_up_start', self._on_swing_up_start)
         self.create_service(Trigger, '~/swing_up_stop', self._on_swing_up_stop)
-        if self.realtime_on or self.config.rt_priority:
+        if self.composed:  # the bridge's thread runs the tick, at the bridge's scheduling
+            self.realtime_line = 'composed: the bridge thread runs the loop (its realtime)'
+        elif self.realtime_on or self.config.rt_priority:
             self._realtime(self.config.rt_priority or realtime.DEFAULT_PRIORITY)
-        if self.config.timer == 'rclpy':
+        if self.composed:
+            self.loop = BridgeClockedLoop(self.config.rate_hz)
+        elif self.config.timer == 'rclpy':
             self.loop = RclpyTimerLoop(self, self.config.rate_hz, self._tick)
         elif self.config.timer == 'sample':
             self.loop = SampleClockedLoop(
@@ -250,8 +303,9 @@ class ControllerNode(Node):
             )
         c = self.config
         self._warn_prediction_cost(c)
+        clock = 'clocked by the bridge' if self.composed else f'{c.timer} timer'
         self.get_logger().info(
-            f'{c.law_name} on {c.system} at {c.rate_hz:g} Hz ({c.timer} timer), estimator '
+            f'{c.law_name} on {c.system} at {c.rate_hz:g} Hz ({clock}), estimator '
             f'{c.estimator}, engage within +-{c.safety.engage_angle:g} rad, '
             f'u_max {c.gains.u_max:g}'
             + (
@@ -447,6 +501,20 @@ class ControllerNode(Node):
         return False
 
     # --- the loop -----------------------------------------------------------------------
+    def tick_on(self, stamp: float, pole: float, cart: float, applied: float) -> None:
+        """Composed: the bridge's joint sample, in its receive thread; a tick if one is owed.
+
+        The sample is the bridge's own (these joints, one each), so no layout check; the
+        tick's effort goes to ``command`` (the torque frame) before anything is published.
+        """
+        received = time.perf_counter()
+        c = self.config
+        use_applied = c.system == 'cartpole' and c.observer_input == 'applied'
+        self._sample = (received, stamp, pole, cart, applied if use_applied else None)
+        self._new_sample = True
+        if self.loop.due(received):
+            self._step(received)
+
     def _take_samples(self) -> None:
         """Take what the sensor subscription holds (depth 1: the newest) without an executor."""
         handle = self._sensor_sub.handle
@@ -492,6 +560,8 @@ class ControllerNode(Node):
                 f'restarted ({self.faults} so far)',
                 LoggingSeverity.ERROR,
             )
+        if self.command is not None:  # composed: the torque frame first, then the topics
+            self.command(u)
         if state != self._last_state:
             self._say(f'state {self._last_state} -> {state}: {self.supervisor.reason}')
             self._last_state = state

@@ -20,6 +20,7 @@ NODE_MODULES = {
     'controller_node': 'fdtsmc_ros.nodes.controller_node',
     'recorder_node': 'fdtsmc_ros.nodes.recorder_node',
     'can_bridge_node': 'fdtsmc_ros.nodes.can_bridge_node',
+    'rig_node': 'fdtsmc_ros.nodes.rig_node',
     'player_node': 'fdtsmc_ros.nodes.player_node',
 }
 

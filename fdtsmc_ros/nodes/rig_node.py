@@ -1,0 +1,81 @@
+"""``rig_node``: the CAN bridge and the controller composed in one process, no DDS in the loop.
+
+On the rig the two-process loop is: count reply on CAN, the bridge publishes JointState, DDS,
+the controller's tick, DDS, the bridge sends the torque frame; nearly all of that chain's
+latency and all of its tail are the two middleware hops and executors
+(docs/design/composed.md). Here the bridge's bus thread calls the controller's tick as soon
+as a period's second count reply is in, and the tick's torque frame goes out from the same
+call. Everything else is as with the two nodes: the same node names (``can_bridge``,
+``fdtsmc_controller``), topics (joint_states, effort, status, diagnostics, still published
+for recording and monitoring, after the torque frame), parameters (both tables; a params
+file needs a section for each node; a ``-p`` reaches both, as in any ROS 2 process),
+services (``~/arm``, ``~/disarm``, ``~/estop``, the lifecycle ones, ``~/swing_up_start``)
+and safety behaviour: the bridge's watchdogs judge the effort the tick commands, a second
+effort publisher on the topic still faults the drive, and an exception in the controller's
+code ends the bus thread, which sends zero torque and IDLE (the process then exits 1).
+Live tuning is applied at the start of a tick. The law keeps its own ``rate_hz``: each
+control instant is served by the first joint sample after it (the bridge polls the counts
+at its ``rate_hz``, 500 Hz in config/rig.yaml against the law's 200), as ``timer: sample``
+does. SIGUSR1 is a fault drill: the
+next tick raises inside the bus thread, as a bug in the law would, and the drive must end
+at zero torque and IDLE.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import threading
+
+from fdtsmc_ros.can.bridge_config import BRIDGE_PARAMS
+from fdtsmc_ros.control.config import CONTROLLER_PARAMS
+from fdtsmc_ros.nodes import controller_node
+from fdtsmc_ros.nodes.can_bridge_node import NODE_NAME as BRIDGE_NAME
+from fdtsmc_ros.nodes.can_bridge_node import CanBridgeNode
+from fdtsmc_ros.nodes.common import nodes_main, param_help, run
+from fdtsmc_ros.nodes.controller_node import ControllerNode
+
+EXECUTABLE = 'rig_node'
+
+
+class FaultDrill(RuntimeError):
+    """SIGUSR1's drill: the next tick raises, as a bug in the law would (``fdtsmc hil``)."""
+
+
+def make_nodes() -> tuple[CanBridgeNode, ControllerNode]:
+    """The controller, then the bridge calling it; closed bridge first (zero torque, IDLE)."""
+    controller = ControllerNode(clocked_by_bridge=True)
+    drill = threading.Event()
+
+    def tick(stamp: float, pole: float, cart: float, force: float) -> None:
+        if drill.is_set():
+            raise FaultDrill('fault drill (SIGUSR1): the controller raised in the bus thread')
+        controller.tick_on(stamp, pole, cart, force)
+
+    signal.signal(signal.SIGUSR1, lambda *_: drill.set())
+    try:
+        bridge = CanBridgeNode(composed_tick=tick)
+    except BaseException:
+        controller.close()
+        controller.destroy_node()
+        raise
+    controller.command = bridge.command_effort
+    return bridge, controller
+
+
+def main(args: list[str] | None = None) -> int:
+    controller_help = {
+        **param_help(CONTROLLER_PARAMS),
+        **{n: f'{d} [default {v!r}]' for n, (v, d) in controller_node.NODE_PARAMS.items()},
+    }
+    return nodes_main(
+        EXECUTABLE,
+        __doc__,
+        [(BRIDGE_NAME, param_help(BRIDGE_PARAMS)), (controller_node.NODE_NAME, controller_help)],
+        lambda argv: run(make_nodes, argv),
+        args,
+    )
+
+
+if __name__ == '__main__':
+    sys.exit(main())
