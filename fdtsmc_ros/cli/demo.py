@@ -50,7 +50,7 @@ from fdtsmc_ros.runs.hil_analysis import (
     mode_timeline,
 )
 from fdtsmc_ros.runs.procs import raise_priority, start_node
-from fdtsmc_ros.sim.metrics import RIG_GOAL, settle_time
+from fdtsmc_ros.sim.metrics import RIG_GOAL, settle_time, within_rig_goal
 
 SWING_UP_DURATION_S = 30.0
 SERVICE_START = service(CONTROLLER_NODE, 'swing_up_start')
@@ -600,10 +600,8 @@ def _tight(monitor, truth: np.ndarray, case: DemoCase) -> dict:
             else math.nan
         ),
     }
-    out['tight'] = (
-        out['window_pole_max_counts'] <= RIG_GOAL['pole_counts']
-        and out['window_cart_max_m'] <= RIG_GOAL['cart_m']
-        and out['window_effort_tv_per_s'] <= RIG_GOAL['tv_per_s']
+    out['tight'] = within_rig_goal(
+        out['window_pole_max_counts'], out['window_cart_max_m'], out['window_effort_tv_per_s']
     )
     return out
 

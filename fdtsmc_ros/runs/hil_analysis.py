@@ -15,7 +15,7 @@ from typing import Any
 
 from fdtsmc_ros.control.swing_up_modes import BALANCE, CATCH, MODE_CODE, MODES, SWING_UP
 from fdtsmc_ros.model.encoder import TWO_PI, wrap_angle
-from fdtsmc_ros.sim.metrics import RIG_GOAL
+from fdtsmc_ros.sim.metrics import RIG_GOAL, within_rig_goal
 
 ERROR = 2  # diagnostic_msgs/DiagnosticStatus.ERROR
 
@@ -41,6 +41,14 @@ class Thresholds:
     tight_effort_tv_n_per_s: float = RIG_GOAL['tv_per_s']
     #: Encoder counts per revolution of the pole (what a count is).
     pole_cpr: int = 500
+
+    def goal(self) -> dict[str, float]:
+        """The tight limits in RIG_GOAL's keys (sim.metrics.within_rig_goal judges them)."""
+        return {
+            'pole_counts': self.tight_pole_counts,
+            'cart_m': self.tight_cart_m,
+            'tv_per_s': self.tight_effort_tv_n_per_s,
+        }
 
 
 DEFAULT = Thresholds()
@@ -106,10 +114,11 @@ def balance(
             s['tail_effort_tv_n_per_s'] = (
                 (tv[-1][1] - tv[0][1]) / (tv[-1][0] - tv[0][0]) if len(tv) > 1 else math.nan
             )
-            s['tight'] = (
-                s['tail_pole_max_counts'] <= th.tight_pole_counts
-                and s['tail_cart_max_abs_m'] <= th.tight_cart_m
-                and s['tail_effort_tv_n_per_s'] <= th.tight_effort_tv_n_per_s
+            s['tight'] = within_rig_goal(
+                s['tail_pole_max_counts'],
+                s['tail_cart_max_abs_m'],
+                s['tail_effort_tv_n_per_s'],
+                th.goal(),
             )
     s['balanced_s'] = upto - t_arm
     s['balanced'] = (

@@ -80,6 +80,20 @@ RIG_GOAL = {
 }
 
 
+def within_rig_goal(
+    pole_counts: Any, cart_m: Any, tv_per_s: Any, goal: dict[str, float] = RIG_GOAL
+) -> Any:
+    """Tight (rig_verdict's test, survival aside): each figure within its limit.
+
+    Floats give a bool, arrays (the batch engine's, one per run) an array of them.
+    """
+    return (
+        (pole_counts <= goal['pole_counts'])
+        & (cart_m <= goal['cart_m'])
+        & (tv_per_s <= goal['tv_per_s'])
+    )
+
+
 def rig_goal_ratio(res: Mapping[str, np.ndarray], goal: dict[str, float] = RIG_GOAL) -> np.ndarray:
     """Per run: the worst of rig_verdict's pole, cart and TV figures, each over its limit.
 
@@ -115,12 +129,7 @@ def rig_verdict(
     cart = float(np.max(np.abs(x[tail, 2])))
     ut = u[tail]
     tv = float(np.sum(np.abs(np.diff(ut)))) / window
-    tight = (
-        survived
-        and pole <= goal['pole_counts']
-        and cart <= goal['cart_m']
-        and tv <= goal['tv_per_s']
-    )
+    tight = survived and within_rig_goal(pole, cart, tv, goal)
     return {
         'survived': survived,
         'tight': bool(tight),

@@ -161,7 +161,7 @@ def rig_rollout(
     from fdtsmc_ros.control.control_core import ControlCore
     from fdtsmc_ros.model.actuator import Actuator
     from fdtsmc_ros.model.plants import CartPole
-    from fdtsmc_ros.sim.metrics import RIG_GOAL
+    from fdtsmc_ros.sim.metrics import RIG_GOAL, within_rig_goal
 
     n = len(cases)
     if len(configs) != n:
@@ -235,12 +235,7 @@ def rig_rollout(
                 x = [np.where(np.isfinite(v), v, 1e3) for v in x]
     pole = pole / qp
     tv = tv / window
-    tight = (
-        survived
-        & (pole <= RIG_GOAL['pole_counts'])
-        & (cart <= RIG_GOAL['cart_m'])
-        & (tv <= RIG_GOAL['tv_per_s'])
-    )
+    tight = survived & within_rig_goal(pole, cart, tv)
     res = {
         'survived': survived,
         'tight': tight,
