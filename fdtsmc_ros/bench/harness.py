@@ -41,6 +41,8 @@ GOALS = {
     'rig_latency_us.p99': ('<', 1500.0),
     'bag_writer.bag_writer_msgs_per_s': ('>=', 20000.0),
 }
+# The composed chain against the CAN round trip of the same run (machines differ by 2x).
+COMPOSED_GOALS = {'p50': ('<=', 1.5), 'p99': ('<=', 2.0)}
 
 
 def controller_step_us(quick: bool) -> tuple[dict[str, float], dict[str, float]]:
@@ -413,10 +415,12 @@ def effort_publish(quick: bool, work: Path) -> dict:
         node.destroy_node()
 
 
-def rig_latency(quick: bool, work: Path) -> dict:
-    """``fdtsmc hil --can-log``, then encoder reply to torque frame from the candump log.
+def rig_latency(quick: bool, work: Path, composed: bool = False) -> dict:
+    """``fdtsmc hil --can-log`` (``--composed``: one rig_node), then reply to torque frame.
 
-    Needs fdtsmc_ros.bench.rig_latency (from_candump); null with the reason otherwise.
+    Needs fdtsmc_ros.bench.rig_latency (from_candump); null with the reason otherwise. A
+    rehearsal that exits non-zero raises (the section's error, and the bench's exit 1):
+    a figure from a run that failed part-way is not the loop's.
     """
     try:
         from fdtsmc_ros.bench.rig_latency import from_candump
@@ -430,7 +434,7 @@ def rig_latency(quick: bool, work: Path) -> dict:
         }
     import subprocess
 
-    log = work / 'hil.candump'
+    log = work / ('hil_composed.candump' if composed else 'hil.candump')
     cmd = [
         sys.executable,
         '-m',
@@ -440,10 +444,16 @@ def rig_latency(quick: bool, work: Path) -> dict:
         '3' if quick else '10',
         '--can-log',
         str(log),
-    ]
+    ] + (['--composed'] if composed else [])
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    said = (res.stderr or res.stdout).strip().splitlines()
+    if res.returncode != 0:
+        seen = from_candump(log)['n'] if log.is_file() and log.stat().st_size else 0
+        raise RuntimeError(
+            f'{" ".join(cmd[3:5])}{" --composed" if composed else ""} exited {res.returncode}'
+            f' after {seen} armed torque frames: ' + (said[-1] if said else 'no output')
+        )
     if not log.is_file() or log.stat().st_size == 0:
-        said = (res.stderr or res.stdout).strip().splitlines()
         return {
             'p50': None,
             'p99': None,
@@ -599,6 +609,8 @@ def can(quick: bool) -> dict:
         'frames': decoded,
         'rtt_p50_ms': hub['rtt_median_ms'],
         'rtt_p99_ms': hub['rtt_p99_ms'],
+        'rtt_p50_us': hub['rtt_median_ms'] * 1e3,
+        'rtt_p99_us': hub['rtt_p99_ms'] * 1e3,
         'cross_process_rx_frames_per_s': hub['rx_frames_per_s'],
         'rig_bus_load_500hz_1mbit': p.bridge_bus_load(500.0, 1_000_000),
         'bus_load_1khz_1mbit': p.bridge_bus_load(1000.0, 1_000_000),
@@ -689,6 +701,9 @@ def ros_figures(quick: bool, rt: int) -> dict:
     finally:
         rclpy.shutdown()
     out['rig_latency_us'] = _section('rig latency (fdtsmc hil)', rig_latency, quick, work)
+    out['rig_latency_composed_us'] = _section(
+        'rig latency, composed (fdtsmc hil --composed)', rig_latency, quick, work, True
+    )
     return out
 
 
@@ -845,6 +860,17 @@ def table(r: dict) -> str:
     if 'rig_latency_us' in r:
         add('rig_latency_us.p50', _get(r, 'rig_latency_us.p50'), '{:.0f}')
         add('rig_latency_us.p99', _get(r, 'rig_latency_us.p99'), '{:.0f}')
+    if 'rig_latency_composed_us' in r:
+        add('rig_latency_composed_us.p50', _get(r, 'rig_latency_composed_us.p50'), '{:.0f}')
+        add('rig_latency_composed_us.p99', _get(r, 'rig_latency_composed_us.p99'), '{:.0f}')
+        add('rig_latency_composed_us.max', _get(r, 'rig_latency_composed_us.max'), '{:.0f}')
+        for q in ('p50', 'p99'):  # against the floor measured in the same run (issue 24)
+            add(
+                f'rig_latency_composed_us.{q} / can.rtt_{q}',
+                _ratio(r, f'rig_latency_composed_us.{q}', f'can.rtt_{q}_us'),
+                '{:.2f}',
+                COMPOSED_GOALS[q],
+            )
     add('bag_writer.mcap_writer_msgs_per_s', _get(r, 'bag_writer.mcap_writer_msgs_per_s'), '{:.0f}')
     add('bag_writer.bag_writer_msgs_per_s', _get(r, 'bag_writer.bag_writer_msgs_per_s'), '{:.0f}')
     add('can.frames_per_s', _get(r, 'can.frames_per_s'), '{:.0f}')
@@ -876,4 +902,8 @@ def main(quick: bool = False, json_path: str | None = None, ros: bool = True, rt
         Path(json_path).parent.mkdir(parents=True, exist_ok=True)
         Path(json_path).write_text(json.dumps(_nulls(r), indent=2, default=float, allow_nan=False))
         print(f'wrote {json_path}')
-    return 0 if all(math.isfinite(v) for v in r['controller_step_us'].values()) else 1
+    failed = [k for k in ('rig_latency_us', 'rig_latency_composed_us') if 'error' in r.get(k, {})]
+    for k in failed:
+        print(f'fdtsmc bench: {k}: {r[k]["error"]}', file=sys.stderr)
+    ok = all(math.isfinite(v) for v in r['controller_step_us'].values()) and not failed
+    return 0 if ok else 1
