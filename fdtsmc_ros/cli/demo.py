@@ -50,7 +50,7 @@ from fdtsmc_ros.runs.hil_analysis import (
     mode_timeline,
 )
 from fdtsmc_ros.runs.procs import raise_priority, start_node
-from fdtsmc_ros.sim.metrics import RIG_GOAL, settle_time, within_rig_goal
+from fdtsmc_ros.sim.metrics import RIG_GOAL, judged_window, settle_time, within_rig_goal
 
 SWING_UP_DURATION_S = 30.0
 SERVICE_START = service(CONTROLLER_NODE, 'swing_up_start')
@@ -496,7 +496,7 @@ def summarise(monitor, case: DemoCase) -> dict:
         out['last5s_pole_max_rad'] = float(np.max(np.abs(tail[:, 2])))
         out['last5s_cart_max_m'] = float(np.max(np.abs(tail[:, 1])))
         out.update(_tight(monitor, truth, case))
-        window = min(PAPER_WINDOW_S, 0.5 * float(t[-1]))
+        window = judged_window(float(t[-1]), PAPER_WINDOW_S)
         out['upright_window_s'] = window
         out['upright_pole_max_rad'] = float(np.max(np.abs(truth[t >= t[-1] - window, 2])))
     u = status[:, F['u']]
@@ -577,7 +577,7 @@ def _tight(monitor, truth: np.ndarray, case: DemoCase) -> dict:
     The true pole in counts, the cart, and sum |du| / s of the efforts the controller sent.
     """
     t_end = truth[-1, 0]
-    window = min(RIG_GOAL['window_s'], 0.5 * (t_end - truth[0, 0]))
+    window = judged_window(t_end - truth[0, 0])
     if case.goal == 'swing_up':
         # The second half of the balance after the hand-over, as hil_analysis.balance and
         # rig_verdict judge a short run: the balance the swing-up delivers, not the catch's
@@ -586,7 +586,7 @@ def _tight(monitor, truth: np.ndarray, case: DemoCase) -> dict:
         mode = status[:, F['mode']]
         balance = np.flatnonzero(mode == MODE_CODE[BALANCE])
         since = t_end - status[balance[0], F['sample_stamp']] if balance.size else 0.0
-        window = max(0.0, min(window, 0.5 * since))
+        window = max(0.0, judged_window(since, window))
     tail = truth[truth[:, 0] >= t_end - window]
     efforts = np.array(monitor.efforts) if monitor.efforts else np.zeros((0, 2))
     recent = efforts[efforts[:, 0] >= efforts[-1, 0] - window, 1] if len(efforts) else efforts

@@ -15,7 +15,7 @@ from typing import Any
 
 from fdtsmc_ros.control.swing_up_modes import BALANCE, CATCH, MODE_CODE, MODES, SWING_UP
 from fdtsmc_ros.model.encoder import TWO_PI, wrap_angle
-from fdtsmc_ros.sim.metrics import RIG_GOAL, within_rig_goal
+from fdtsmc_ros.sim.metrics import RIG_GOAL, judged_window, within_rig_goal
 
 ERROR = 2  # diagnostic_msgs/DiagnosticStatus.ERROR
 
@@ -97,7 +97,7 @@ def balance(
         s['cart_max_abs_m'] = max(abs(x) for _, x, _ in armed)
         last = [a for t, _, a in armed if t >= upto - 1.0]
         s['pole_last_s_max_abs_rad'] = max(abs(a) for a in last) if last else math.nan
-        window = min(th.tail_s, 0.5 * (upto - t_arm))
+        window = judged_window(upto - t_arm, th.tail_s)
         tail = [(x, a) for t, x, a in armed if t >= upto - window]
         if tail:
             count = TWO_PI / th.pole_cpr

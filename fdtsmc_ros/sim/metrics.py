@@ -80,6 +80,11 @@ RIG_GOAL = {
 }
 
 
+def judged_window(length_s: float, window_s: float = RIG_GOAL['window_s']) -> float:
+    """The tail a run is judged over: the goal's window, or the second half of a shorter run."""
+    return min(window_s, 0.5 * length_s)
+
+
 def within_rig_goal(
     pole_counts: Any, cart_m: Any, tv_per_s: Any, goal: dict[str, float] = RIG_GOAL
 ) -> Any:
@@ -120,7 +125,7 @@ def rig_verdict(
     judged over its second half.
     """
     t, x, u = run.t, run.x, run.u
-    window = min(goal['window_s'], 0.5 * float(t[-1] - t[0]))
+    window = judged_window(float(t[-1] - t[0]), goal['window_s'])
     survived = bool(
         np.all(np.abs(x[:, 0]) <= goal['fell_rad']) and np.all(np.abs(x[:, 2]) <= goal['track_m'])
     )

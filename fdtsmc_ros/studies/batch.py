@@ -161,7 +161,7 @@ def rig_rollout(
     from fdtsmc_ros.control.control_core import ControlCore
     from fdtsmc_ros.model.actuator import Actuator
     from fdtsmc_ros.model.plants import CartPole
-    from fdtsmc_ros.sim.metrics import RIG_GOAL, within_rig_goal
+    from fdtsmc_ros.sim.metrics import RIG_GOAL, judged_window, within_rig_goal
 
     n = len(cases)
     if len(configs) != n:
@@ -179,7 +179,7 @@ def rig_rollout(
     x = [np.array([cs.x0[i] for cs in cases], dtype=float) for i in range(4)]
     xs: list = []
     us: list = []
-    window = min(RIG_GOAL['window_s'] if window is None else window, 0.5 * (steps - 1) * period)
+    window = judged_window((steps - 1) * period, RIG_GOAL['window_s'] if window is None else window)
     t_end = (steps - 1) * period
     engaged = np.ones(n, dtype=bool)
     survived = np.ones(n, dtype=bool)

@@ -47,7 +47,7 @@ import numpy as np
 from fdtsmc_ros.control.config import controller_config
 from fdtsmc_ros.model.family import Family, RigCase, load_family
 from fdtsmc_ros.params.rules import ParameterError
-from fdtsmc_ros.sim.metrics import RIG_GOAL, rig_goal_ratio
+from fdtsmc_ros.sim.metrics import RIG_GOAL, judged_window, rig_goal_ratio
 from fdtsmc_ros.studies.tune_family import (
     STUDY_SEED,
     Evaluator,
@@ -879,7 +879,7 @@ def analyse(
         'seeds': {'heldout': HELDOUT_SEED, 'package': PACKAGE_SEED, 'train': [args.train_seed]},
         'plants': args.plants,
         'duration_s': args.duration,
-        'window_s': min(RIG_GOAL['window_s'], args.duration / 2.0),
+        'window_s': judged_window(args.duration),
         'knocks': sorted(args.knocks),
         'knock_first_s': KNOCK_FIRST,
         'knock_gap_s': KNOCK_GAP,
