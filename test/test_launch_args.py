@@ -64,7 +64,7 @@ def test_every_node_is_namespaced_and_the_loop_ends_the_launch(path: Path) -> No
     assert 'namespace' in _args(root)
     for node in _nodes(root):
         assert node.get('namespace') == '$(var namespace)', (path.name, node.get('exec'))
-        if node.get('exec') in ('can_bridge_node', 'controller_node', 'sim_node'):
+        if node.get('exec') in ('can_bridge_node', 'controller_node', 'sim_node', 'rig_node'):
             assert node.get('on_exit') == 'shutdown', (path.name, node.get('exec'))
 
 
@@ -97,6 +97,24 @@ def test_the_rig_launch_has_swing_up_bag_dir_namespace_and_a_managed_bridge() ->
     for node in [*bridges, *controllers]:
         rt = [p for p in node.iter('param') if p.get('name') == 'realtime']
         assert [p.get('value') for p in rt] == ['$(var realtime)'], node.get('exec')
+
+
+def test_the_rig_launch_composes_bridge_and_controller_by_default() -> None:
+    """composed:=true (default): one rig_node, self-configuring, as the two nodes are set."""
+    root = ET.parse(LAUNCH_DIR / 'rig.launch.xml').getroot()
+    assert _args(root)['composed'].get('default') == 'true'
+    (one,) = [g for g in root.iter('group') if g.get('if') == '$(var composed)']
+    (two,) = [g for g in root.iter('group') if g.get('unless') == '$(var composed)']
+    composed = _nodes(one)
+    assert [n.get('exec') for n in composed] == ['rig_node', 'rig_node']
+    assert {n.get('exec') for n in _nodes(two)} == {'can_bridge_node', 'controller_node'}
+    for node in composed:
+        params = {p.get('name'): p.get('value') for p in node.iter('param') if p.get('name')}
+        assert params['autostart'] == 'true' and params['realtime'] == '$(var realtime)'
+        assert next(node.iter('param')).get('from') == '$(var params)'
+        assert node.get('name') is None  # a name would rename both nodes of the process
+    on = [n for n in composed if n.get('if') == '$(var swing_up)']
+    assert len(on) == 1 and list(on[0].iter('param'))[-1].get('name') == 'swing_up'
 
 
 def _readme_launches() -> list[tuple[str, list[str]]]:

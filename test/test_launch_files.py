@@ -25,6 +25,18 @@ NODE_NAMES = {
     'can_bridge_node': 'can_bridge',
     'player_node': 'bag_player',
 }
+# A process of several nodes takes no name (a name would rename every node in it).
+COMPOSED = {'rig_node': ('can_bridge', 'fdtsmc_controller')}
+
+
+def node_names(node: ET.Element) -> tuple[str, ...]:
+    """The nodes a launch element starts, as rcl names them."""
+    exe = node.get('exec')
+    if exe in COMPOSED:
+        assert node.get('name') is None, f'{exe} holds several nodes: a name renames them all'
+        return COMPOSED[exe]
+    assert node.get('name') == NODE_NAMES[exe]
+    return (node.get('name'),)
 
 
 def console_scripts() -> dict[str, str]:
@@ -50,7 +62,7 @@ def test_launch_nodes_exist_and_params_resolve(path: Path):
         assert exe in scripts, f'{path.name}: {exe} is not a console script'
         module = scripts[exe].split(':')[0]
         assert (ROOT / (module.replace('.', '/') + '.py')).exists()
-        assert node.get('name') == NODE_NAMES[exe]
+        names = node_names(node)
         for param in node.iter('param'):
             source = param.get('from')
             if source is None:  # one parameter set by a launch argument (e.g. swing_up)
@@ -64,8 +76,9 @@ def test_launch_nodes_exist_and_params_resolve(path: Path):
             cfg = ROOT / m.group(1)
             assert cfg.exists(), cfg
             # the node's own block, as rcl finds it (plain, /**/ or /ns/ keys alike)
-            own = files.node_params(cfg, node.get('name'), required=False).own
-            assert own, f'{cfg.name} has no section for {node.get("name")}'
+            for name in names:
+                own = files.node_params(cfg, name, required=False).own
+                assert own, f'{cfg.name} has no section for {name}'
 
 
 def test_setup_installs_launch_and_config():
@@ -80,7 +93,7 @@ def test_setup_installs_launch_and_config():
 
 def _rig_launch_nodes() -> list[str]:
     root = ET.parse(ROOT / 'launch' / 'rig.launch.xml').getroot()
-    names = {e.get('name') for e in root.iter() if e.tag in ('node', 'lifecycle_node')}
+    names = {n for e in root.iter() if e.tag in ('node', 'lifecycle_node') for n in node_names(e)}
     assert names == {'can_bridge', 'fdtsmc_controller', 'mcap_recorder'}
     return sorted(names)
 

@@ -55,6 +55,7 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 import rclpy
+from rclpy.duration import Duration
 from rclpy.executors import (
     ExternalShutdownException,
     ShutdownException,
@@ -97,6 +98,7 @@ from fdtsmc_ros.params.rules import ParameterError
 
 NODE_NAME = BRIDGE_NODE
 GRAPH_CHECK_PERIOD = 0.02  # s: a second publisher that never matches is still found
+LAST_REPORT_WAIT_S = 0.2  # at most, for the readers to acknowledge the last diagnostics
 
 
 class CanBridgeNode(LifecycleNode):
@@ -623,6 +625,9 @@ class CanBridgeNode(LifecycleNode):
             return
         self.runner = runner  # for the last diagnostics
         self.publish_diagnostics()
+        # The last report (the fault that ended the process, say) reaches its readers
+        # before the node goes: a reliable writer destroyed at once can drop it.
+        self.diag_pub.wait_for_all_acked(Duration(seconds=LAST_REPORT_WAIT_S))
         self.runner = None
         self._closed = True
         lat = self._latency_values()

@@ -197,7 +197,7 @@ def check_all_given_names(argv: list[str]) -> list[GivenParameters] | None:
     """
     if not _NODES:
         return None
-    everyone = set().union(*(known for _, known in _NODES)) | set(ROS_OWN_PARAMS)
+    tables = set().union(*(known for _, known in _NODES))
     out = []
     for default_name, table in _NODES:
         fqn = node_fqn(argv, default_name)
@@ -207,14 +207,17 @@ def check_all_given_names(argv: list[str]) -> list[GivenParameters] | None:
             raise StartupError(str(exc)) from exc
         if given.unmatched:
             raise StartupError(given.unmatched[0])
-        known = table | set(ROS_OWN_PARAMS)
-        unknown = sorted(
-            n
-            for n, where in given.own.items()
-            if n not in (everyone if where == P_SOURCE else known)
-        )
-        if unknown:
-            raise StartupError(unknown_message(fqn.rsplit('/', 1)[-1], unknown, table, given.own))
+        for label, known, names in (
+            (fqn.rsplit('/', 1)[-1], table, [n for n, w in given.own.items() if w != P_SOURCE]),
+            (
+                ', '.join(name for name, _ in _NODES),
+                tables,
+                [n for n, w in given.own.items() if w == P_SOURCE],
+            ),
+        ):
+            unknown = sorted(set(names) - known - set(ROS_OWN_PARAMS))
+            if unknown:
+                raise StartupError(unknown_message(label, unknown, known, given.own))
         out.append(given)
     return out
 

@@ -150,14 +150,19 @@ class RclpyTimerLoop:
         self._timer.cancel()
 
 
+INSTANT_LEAD = 0.25  # of a period: how early a sample may serve its control instant
+
+
 class BridgeClockedLoop:
     """The composed rig's loop (nodes.rig_node): the bridge's joint samples clock each tick.
 
     No thread and no deadline of its own: ticks are owed at control instants ``1/rate_hz``
     apart, and each is served on the bridge's receive path by the first sample after it
     (every sample is kept, the newest acted on), so its torque frame leaves from the same
-    call. At a bridge rate above the control rate the period error is bounded by the
-    bridge's period, as in ``timer: sample``. It keeps the period statistics the
+    call. A sample up to ``INSTANT_LEAD`` of a period early serves the instant, so at equal
+    rates an arrival's jitter does not push its tick to the next sample. At a bridge rate
+    above the control rate the period error is bounded by the bridge's period, as in
+    ``timer: sample``. It keeps the period statistics the
     diagnostics report, as the other loops do.
     """
 
@@ -178,14 +183,14 @@ class BridgeClockedLoop:
             return False
         if self._instant is None:
             self._instant = now
-        if now < self._instant:
+        if now < self._instant - INSTANT_LEAD * self.period:
             return False
         if self._last is not None:
             self.stats.add(now - self._last)
         self._last = now
         self._instant += self.period
-        if (behind := now - self._instant) > self.period:  # overrun: skip missed instants
-            missed = int(behind / self.period)
+        if (behind := now - self._instant) >= 0.0:  # a silence: skip the missed instants
+            missed = int(behind / self.period) + 1
             self.stats.overruns += missed
             self._instant += missed * self.period
         return True
