@@ -34,6 +34,7 @@ nav:
       - Safety: design/safety.md
       - Linearisation near upright: design/linearisation.md
       - Reliability: design/reliability.md
+      - The rig loop in one process: design/composed.md
       - Testing: design/testing.md
       - Decisions: design/decisions.md
       - The paper and its errata: design/paper.md
