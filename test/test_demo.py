@@ -53,6 +53,22 @@ def read_bag(bag: Path) -> tuple[dict[str, int], list[float], list[float]]:
     return counts, sensed, truth
 
 
+def truth_while_controlled(bag: Path) -> list[float]:
+    """The true pole angles recorded up to the controller's last status (its last tick).
+
+    The controller stops before the sim: after its last tick the pole leans unopposed, which
+    is no part of the run being judged (docs/results/demo.md, "20 runs in a row").
+    """
+    with AnyReader([bag]) as reader:
+        rows = [(c.topic, t, c, raw) for c, t, raw in reader.messages()]
+        last = max(t for topic, t, _, _ in rows if topic == '/fdtsmc_controller/status')
+        return [
+            reader.deserialize(raw, c.msgtype).position[1]
+            for topic, t, c, raw in rows
+            if topic == '/cartpole_sim/ground_truth' and t <= last
+        ]
+
+
 @pytest.mark.parametrize('which, make', [('realistic', realistic_rig), ('worst', worst_corner)])
 def test_rig_case_sim_is_the_family_case(which, make) -> None:
     """The sim the demo starts has the case's plant, and its encoders count as the case's."""
@@ -193,7 +209,8 @@ def test_demo_swing_up_from_hanging_and_its_bag_replays_bit_exact(tmp_path: Path
     assert abs(abs(sensed[0]) - math.pi) < 0.05  # started hanging
     # up at the end, by the goal's own bound (true pole within RIG_GOAL's counts of 500/rev)
     up = RIG_GOAL['pole_counts'] * 2 * math.pi / 500
-    assert max(abs(math.remainder(a, 2 * math.pi)) for a in truth[-2000:]) <= up
+    judged = truth_while_controlled(bag)[-2000:]
+    assert len(judged) == 2000 and max(abs(math.remainder(a, 2 * math.pi)) for a in judged) <= up
     # Recorded on this machine in this run: bit-exact is the claim here.
     params = run_out / 'demo_swing_up_realistic.yaml'
     result = replay(bag, make_config(load_params(params)))
