@@ -435,6 +435,7 @@ def rig_latency(quick: bool, work: Path, composed: bool = False) -> dict:
     import subprocess
 
     log = work / ('hil_composed.candump' if composed else 'hil.candump')
+    summary = log.with_suffix('.json')
     cmd = [
         sys.executable,
         '-m',
@@ -444,6 +445,8 @@ def rig_latency(quick: bool, work: Path, composed: bool = False) -> dict:
         '3' if quick else '10',
         '--can-log',
         str(log),
+        '--json',
+        str(summary),
     ] + (['--composed'] if composed else [])
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     said = (res.stderr or res.stdout).strip().splitlines()
@@ -463,6 +466,7 @@ def rig_latency(quick: bool, work: Path, composed: bool = False) -> dict:
             + (said[-1] if said else 'no output'),
         }
     d = from_candump(log)
+    age = json.loads(summary.read_text()).get('sample_age_us', {}) if summary.is_file() else {}
     return {
         'p50': d['p50_us'],
         'p99': d['p99_us'],
@@ -470,6 +474,9 @@ def rig_latency(quick: bool, work: Path, composed: bool = False) -> dict:
         'n': d['n'],
         'hil_exit': res.returncode,
         'duration_s': 3.0 if quick else 10.0,
+        # how old the sample each tick acted on was (the controller's diagnostics)
+        'sample_age_p50': age.get('p50'),
+        'sample_age_p99': age.get('p99'),
     }
 
 
@@ -864,6 +871,8 @@ def table(r: dict) -> str:
         add('rig_latency_composed_us.p50', _get(r, 'rig_latency_composed_us.p50'), '{:.0f}')
         add('rig_latency_composed_us.p99', _get(r, 'rig_latency_composed_us.p99'), '{:.0f}')
         add('rig_latency_composed_us.max', _get(r, 'rig_latency_composed_us.max'), '{:.0f}')
+        for k in ('rig_latency_us', 'rig_latency_composed_us'):
+            add(f'{k}.sample_age_p99', _get(r, f'{k}.sample_age_p99'), '{:.0f}')
         for q in ('p50', 'p99'):  # against the floor measured in the same run (issue 24)
             add(
                 f'rig_latency_composed_us.{q} / can.rtt_{q}',

@@ -386,6 +386,10 @@ class Hil:
                 fault_wall = self._inject(a.inject[0])
             self._spin_until(t_arm + a.duration, t_arm)
             t_end = time.monotonic()
+            self.summary['sample_age_us'] = {  # the controller's, from its last diagnostics
+                q: float(client.controller_values.get(f'sample_age_us_{q}', 'nan'))
+                for q in ('p50', 'p99')
+            }
             ok, msg = client.call('disarm') if self.children['bridge'].alive() else (False, '')
             self.summary['disarm'] = msg
             client.spin(0.3)

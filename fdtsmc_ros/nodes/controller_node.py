@@ -17,6 +17,7 @@ that back; each mode change is logged, the status carries ``mode`` and ``energy`
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Callable
 import math
 import os
@@ -27,6 +28,7 @@ import time
 from typing import NamedTuple
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.logging import LoggingSeverity
 from rclpy.node import Node
@@ -44,7 +46,7 @@ from fdtsmc_ros.control.config import (
 from fdtsmc_ros.control.control_core import OBSERVER_RESTART_GAP, ZERO_DIAG, ControlCore
 from fdtsmc_ros.control.supervisor import ENGAGED, STALE, Supervisor
 from fdtsmc_ros.control.swing_up_modes import BALANCE
-from fdtsmc_ros.control.timing import FixedRateLoop, PeriodStats
+from fdtsmc_ros.control.timing import FixedRateLoop, PeriodStats, percentile_summary
 from fdtsmc_ros.model.joints import STATE_JOINTS, STATUS_FIELDS
 from fdtsmc_ros.nodes import realtime
 from fdtsmc_ros.nodes.common import (
@@ -252,6 +254,9 @@ class ControllerNode(Node):
         self.observer_restarts = 0  # sample spacings above OBSERVER_RESTART_GAP
         self._last_tick = None
         self._compute = 0.0
+        # how old each tick's sample was, from its stamp (the sensor's read) to the tick, s:
+        # the DDS hop's share of the loop's delay (diagnostics sample_age_us)
+        self._ages: deque[float] = deque(maxlen=2000)
         self.effort_pub = self.create_publisher(Float64MultiArray, EFFORT_TOPIC, reliable_qos())
         self.status_pub = self.create_publisher(Float64MultiArray, STATUS_TOPIC, sensor_qos())
         self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, reliable_qos())
@@ -544,6 +549,7 @@ class ControllerNode(Node):
         """
         self._swap_config()
         t0 = time.perf_counter()
+        wall = time.time()  # when this tick starts acting (the sample's age is from here)
         period = now - self._last_tick if self._last_tick is not None else 0.0
         self._last_tick = now
         sample = self._sample
@@ -567,6 +573,8 @@ class ControllerNode(Node):
             )
         if self.command is not None:  # composed: the torque frame first, then the topics
             self.command(u)
+        if sample_stamp == sample_stamp:  # a sample: its age from the sensor's stamp (wall)
+            self._ages.append(wall - sample_stamp)
         if state != self._last_state:
             self._say(f'state {self._last_state} -> {state}: {self.supervisor.reason}')
             self._last_state = state
@@ -713,6 +721,11 @@ class ControllerNode(Node):
             'period_err_max_us': f'{timing["max_us"]:.1f}',
             'overruns': str(timing.get('overruns', 0)),
             'compute_us': f'{self._compute * 1e6:.1f}',
+            **{
+                f'sample_age_us_{q}': f'{v:.0f}'
+                for q, v in percentile_summary(np.asarray(self._ages) * 1e6).items()
+                if q in ('p50', 'p99')
+            },
             'publish_max_ms': f'{self.publish_max_s * 1e3:.1f}',
             'publish_slow': str(self.slow_publishes),
             'tick_faults': str(self.faults),

@@ -53,6 +53,7 @@ class HilClient:
         self.node = rclpy.create_node(f'fdtsmc_hil_{os.getpid()}')
         self.engaged: list[tuple[float, float]] = []
         self.diags: list[tuple[float, int, str]] = []
+        self.controller_values: dict[str, str] = {}  # the controller's newest diagnostics
         # With swing-up: (t, mode, energy) of every status row, and the newest row.
         self.modes: list[tuple[float, float, float]] = []
         self.last_status: list[float] | None = None
@@ -67,6 +68,8 @@ class HilClient:
 
         def on_diag(msg: DiagnosticArray) -> None:
             for st in msg.status:
+                if st.name.startswith(CONTROLLER_NODE):
+                    self.controller_values = {kv.key: kv.value for kv in st.values}
                 if st.name.startswith(BRIDGE_NODE):
                     self.diags.append(
                         (

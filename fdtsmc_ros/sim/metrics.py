@@ -106,13 +106,14 @@ def rig_goal_ratio(res: Mapping[str, np.ndarray], goal: dict[str, float] = RIG_G
     the run survived is the caller's (the comparison counts a fall as inf, the family
     tuner as a cost of its own).
     """
-    return np.maximum.reduce(
+    worst: np.ndarray = np.maximum.reduce(
         [
             res['pole_counts'] / goal['pole_counts'],
             res['cart_m'] / goal['cart_m'],
             res['tv_per_s'] / goal['tv_per_s'],
         ]
     )
+    return worst
 
 
 def rig_verdict(
