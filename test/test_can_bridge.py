@@ -50,6 +50,7 @@ def level(st) -> int:
 
 
 BRIDGE = 'fdtsmc_ros.nodes.can_bridge_node'
+COMPOSED = 'fdtsmc_ros.nodes.rig_node'
 
 
 class Rig:
@@ -60,9 +61,15 @@ class Rig:
         drive_watchdog: float = 0.06,
         bridge_params: tuple[str, ...] = (),
         firmware: str = '0.5',
+        composed: bool = False,
     ) -> None:
+        """``composed``: rig_node (bridge and controller in one process), not can_bridge_node.
+
+        The controller in it is then the effort's one writer, and this process publishes none.
+        """
         self.env = env
         self.firmware = firmware
+        self.composed = composed
         self.logdir = logdir
         self.bridge_params = bridge_params
         self.hub, self.paths = start_pty_hub(logdir, 3, env=env, cwd=ROOT)
@@ -99,8 +106,12 @@ class Rig:
         self.last_effort_at = 0.0
         self.joint_states: list[tuple[float, JointState]] = []
         self.diags: list[tuple[float, object]] = []
-        self.pub = self.node.create_publisher(
-            Float64MultiArray, '/effort_controller/commands', reliable_qos()
+        self.pub = (
+            None
+            if composed
+            else self.node.create_publisher(
+                Float64MultiArray, '/effort_controller/commands', reliable_qos()
+            )
         )
         self.node.create_subscription(JointState, '/joint_states', self._on_js, sensor_qos(50))
         self.node.create_subscription(
@@ -127,7 +138,7 @@ class Rig:
             [
                 sys.executable,
                 '-m',
-                BRIDGE,
+                COMPOSED if self.composed else BRIDGE,
                 '--ros-args',
                 '--params-file',
                 str(CONFIG / 'rig.yaml'),
@@ -168,7 +179,7 @@ class Rig:
         next_t = time.monotonic()
         while not self._stop.is_set():
             value = self.effort
-            if value is not None:
+            if value is not None and self.pub is not None:
                 msg.data = [value]
                 self.pub.publish(msg)
                 self.last_effort_at = time.monotonic()

@@ -74,13 +74,25 @@ class EffortProcess:
         self.proc.wait(5)
 
 
-@pytest.fixture(scope='module', params=('0.5', '0.6'))
+@pytest.fixture(
+    scope='module',
+    params=(('0.5', False), ('0.6', False), ('0.5', True)),
+    ids=('0.5', '0.6', '0.5-composed'),
+)
 def rig(tmp_path_factory, request):
-    """One rig per firmware generation (the bridge detects it): the suite runs for each."""
+    """One rig per firmware generation (the bridge detects it), and the composed rig_node.
+
+    Composed (issue 24): the bridge and the controller in one process; the controller there
+    (pole hanging, so not engaged: 0 N each tick) is the effort's one writer, and the
+    efforts this process would set are not sent.
+    """
+    firmware, composed = request.param
     logdir = tmp_path_factory.mktemp('can_bridge_safety')
     log = logdir / 'can.log'
     params = (f'can_log:={log}',)
-    with running_rig(logdir, request.param, drive_watchdog=0.2, bridge_params=params) as r:
+    with running_rig(
+        logdir, firmware, drive_watchdog=0.2, bridge_params=params, composed=composed
+    ) as r:
         r.can_log = log
         yield r
 
@@ -105,7 +117,8 @@ def test_rig_latency_from_the_bridges_own_log(rig: Rig) -> None:
     r = analyse(can.CanutilsLogReader(str(rig.can_log)))
     s = r.summary()
     print(f'bridge log: {s}, torques {r.torques}, samples {r.samples}')
-    assert r.torques > 300  # about 500 a second while armed
+    # about 500 a second while armed (this process's effort); 200 composed (the law's rate)
+    assert r.torques > (200 if rig.composed else 300)
     assert s['n'] > 150 and 0.0 < s['p50_us'] < 2000.0  # newest sample: under a poll period
     assert r.samples > r.torques  # polled all along, armed only part of the time
 
@@ -251,6 +264,8 @@ def test_a_78ms_stall_of_the_bridge_rides_through(rig: Rig) -> None:
     )
     assert len(trips) <= 2, trips
     assert int(values['host_stalls']) >= 5 and float(values['host_stall_max_ms']) > 70
+    if rig.composed:  # no separate controller to silence: test_rig_node's drill and kill
+        return
     # the policy does not blind the watchdogs: the controller gone still trips at 50 ms
     if rig.motor_state() != 'CLOSED_LOOP_CONTROL':
         rig.arm_steadily(effort=0.05)
@@ -275,6 +290,8 @@ def test_a_stall_beyond_the_ride_through_trips_on_resume(rig: Rig) -> None:
 
 def test_controller_crash_while_a_rogue_starts_ends_idle_within_100ms(rig: Rig) -> None:
     """The issue's probe: a 0 N stream from another process kept a crashed controller armed."""
+    if rig.composed:
+        pytest.skip('composed: no controller process to kill (test_rig_node: drill and kill)')
     rig.effort = None
     time.sleep(0.02)
     rig.node.destroy_publisher(rig.pub)

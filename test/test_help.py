@@ -18,6 +18,8 @@ NODE_PARAMS = {
     'recorder_node': ['topics', 'output', 'max_bag_size'],
     'can_bridge_node': ['interface', 'channel', 'pulley_radius'],
     'player_node': ['path', 'rate', 'loop'],
+    # the bridge's table, then the controller's (test_rig_node: both node names)
+    'rig_node': ['interface', 'channel', 'lambda1', 'rate_hz', 'timer'],
 }
 
 
