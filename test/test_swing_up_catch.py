@@ -153,6 +153,10 @@ def test_control_core_predicts_with_its_catch_law_and_last_effort():
 
 
 OLD_PUMPING = {'swing_up_energy_gain': 5.0, 'swing_up_energy_target': 0.0}
+# These rigs pin the features they were written for on the fixed friction compensation of
+# the time: with the on-line estimate (the default since) seed 0 #20 is caught, but late
+# (15.5 s: docs/results/swing_up.md), and #11/#21 under the old pumping differ.
+FIXED_FRICTION = {'swing_up_friction_adapt': 0.0}
 
 
 @pytest.mark.parametrize('index', [11, 21])
@@ -165,7 +169,9 @@ def test_family_catches_the_old_window_lost_stay_on_the_track(index):
     case = load_family().sample(22, seed=0)[index]
     runs = {}
     for predict in (0.0, 2.0):
-        ctrl, su, _ = st.controller_from(None, {**OLD_PUMPING, 'swing_up_catch_predict': predict})
+        ctrl, su, _ = st.controller_from(
+            None, {**OLD_PUMPING, **FIXED_FRICTION, 'swing_up_catch_predict': predict}
+        )
         runs[predict] = st.verdict(st.run_case(case, ctrl, su, 20.0), window=5.0)
     old, new = runs[0.0], runs[2.0]
     assert old['peak_cart_m'] > 0.35 and not old['held'], old
@@ -183,9 +189,9 @@ def test_energy_shaping_brings_up_rigs_the_bang_bang_pumping_never_did(index):
     target) has them caught within 10 s and held.
     """
     case = load_family().sample(48, seed=0)[index]
-    ctrl, su, _ = st.controller_from(None, OLD_PUMPING)
+    ctrl, su, _ = st.controller_from(None, {**OLD_PUMPING, **FIXED_FRICTION})
     old = st.verdict(st.run_case(case, ctrl, su, 20.0), window=5.0)
-    ctrl, su, _ = st.controller_from(None)
+    ctrl, su, _ = st.controller_from(None, FIXED_FRICTION)
     new = st.verdict(st.run_case(case, ctrl, su, 20.0), window=5.0)
     assert old['catch_s'] is None, old
     assert new['caught_in_time'] and new['held'] and new['falls'] == 0, new

@@ -155,7 +155,49 @@ def test_bad_parameters_are_refused_with_a_reason() -> None:
             }
         )
     with pytest.raises(ParameterError, match=r'swing_up_friction_viscous must be at most'):
-        swing_up_config({'swing_up_friction_adapt': 10.0, 'swing_up_friction_viscous_max': 1.0})
+        swing_up_config(
+            {
+                'swing_up_friction_adapt': 10.0,
+                'swing_up_friction_viscous': 1.5,
+                'swing_up_friction_viscous_max': 1.0,
+            }
+        )
     # off, the bound does not apply: the fixed compensation is all there is
-    su = swing_up_config({'swing_up_friction_coulomb': 1.0, 'swing_up_friction_coulomb_max': 0.5})
+    su = swing_up_config(
+        {
+            'swing_up_friction_adapt': 0.0,
+            'swing_up_friction_coulomb': 1.0,
+            'swing_up_friction_coulomb_max': 0.5,
+        }
+    )
     assert su.friction_adapt == 0.0 and su.friction_coulomb == 1.0
+    with pytest.raises(ParameterError, match=r'swing_up_friction_handover must be true or false'):
+        swing_up_config({'swing_up_friction_handover': 1})
+
+
+@pytest.mark.parametrize('handover', [False, True])
+def test_hand_over_to_the_balancing_law(handover: bool) -> None:
+    """At BALANCE the law compensates the swing-up's Coulomb estimate, or keeps its own 1 N."""
+    from fdtsmc_ros.control.control_core import ControlCore
+
+    seen: list[tuple[float, float, bool]] = []
+    real = ControlCore._hand_over_friction
+
+    def spy(self: ControlCore) -> None:
+        real(self)
+        est = self.friction_est
+        assert est is not None
+        seen.append((self.friction_estimate, est.coulomb, self._shift_on))
+
+    ControlCore._hand_over_friction = spy  # type: ignore[method-assign]
+    try:
+        run, _ = _run(swing_up_friction_adapt=20.0, swing_up_friction_handover=handover)
+    finally:
+        ControlCore._hand_over_friction = real  # type: ignore[method-assign]
+    assert len(seen) == 1 and run['falls'] == 0
+    law, est, shift = seen[0]
+    assert abs(est - 0.5) < 0.2  # the realistic rig's 0.5 N
+    if handover:
+        assert law == est and shift
+    else:
+        assert law == 1.0 and not shift  # config/rig.yaml's friction_coulomb

@@ -14,7 +14,11 @@ keeps the swing-up's own rates (``swing_state``: first differences of the same c
 a low-pass of ``swing_up_rate_tau``; the balancing law's observer is tuned for a pole near
 upright). ``act`` asks the mode logic (core.swing_up_modes) which law acts: the energy
 swing-up, the catch law, or the params file's law in BALANCE (its friction compensation and
-cart integral with it). ``engaged`` is then the supervisor's verdict on sensing and the
+cart integral with it). While the swing-up or the catch acts, ``measure`` also steps the
+swing-up's on-line friction estimate (core.swing_up_friction, ``swing_up_friction_adapt``) on
+``swing_state`` and the force applied, which both compensate; at BALANCE its Coulomb estimate
+is handed to the law (``swing_up_friction_handover``). ``engaged`` is then the supervisor's
+verdict on sensing and the
 track, ``armed`` the operator's: effort is zero unless both hold. With swing-up off none of
 this runs and every result is what it was before swing-up existed.
 """
@@ -230,6 +234,9 @@ class ControlCore:
         # the Coulomb compensation in use: friction_coulomb, or its adapted estimate
         self._f_coul = self._f_coul0
         self._friction_on = bool(np.any(self._f_coul0) or np.any(self._f_visc) or self._adapt_on)
+        # the observer is fed the compensation's excess over its model's friction when the
+        # Coulomb in use can differ from friction_coulomb (adapted, or handed over)
+        self._shift_on = self._adapt_on
         p = configs[0].plant
         # the cart's effective mass near upright (1 / b2 at x1 = 0): force over cart rate
         self._m_eff = float(getattr(p, 'm_c', 0.0)) + 0.25 * float(getattr(p, 'm_p', 0.0))
@@ -441,7 +448,7 @@ class ControlCore:
                 u_in = self._u if fed is None else fed
                 correction = 0.0
                 for _ in range(n):
-                    u_obs = u_in - self._friction_shift(obs.x[3]) if self._adapt_on else u_in
+                    u_obs = u_in - self._friction_shift(obs.x[3]) if self._shift_on else u_in
                     x = obs.update(p1, p3, u_obs, dt / n)
                     correction += obs.cart_rate_correction
                 if self._adapt_on:
@@ -558,10 +565,8 @@ class ControlCore:
             gap=gap and not engaged and armed,
         )
         energy = self.swing.energy(xs[0], xs[1])
-        if mode == BALANCE and modes.changed and self._adapt_on and self.friction_est is not None:
-            # The hand-over: the balancing law's own adaptive Coulomb estimate starts from
-            # the swing-up's (it is the same cart), inside its own bound.
-            self._f_coul = min(max(self.friction_est.coulomb, 0.0), self.config.friction_adapt_max)
+        if mode == BALANCE and modes.changed and self.friction_est is not None:
+            self._hand_over_friction()
         if mode == BALANCE:
             u, diag = self._act_law(x, True)
             return u, {
@@ -596,6 +601,21 @@ class ControlCore:
         # The observer predicts with the effort last applied: the swing-up's or the catch's.
         self._u = u
         return u, {**diag, 'mode': MODE_CODE[mode], 'energy': energy}
+
+    def _hand_over_friction(self) -> None:
+        """At BALANCE: the swing-up's Coulomb estimate to the balancing law (the same cart).
+
+        With the law's own ``friction_adapt`` on, its estimate starts from the swing-up's,
+        inside friction_adapt_max; else, with ``swing_up_friction_handover``, it replaces
+        friction_coulomb as the law's compensation. The viscous estimate is not handed over
+        (the law's model has its own friction_viscous).
+        """
+        c = cast(FrictionEstimator, self.friction_est).coulomb
+        if self._adapt_on:
+            self._f_coul = min(max(c, 0.0), self.config.friction_adapt_max)
+        elif self.config.swing_up.friction_handover:
+            self._f_coul = c
+            self._friction_on = self._shift_on = True
 
     def _act_law(self, x: Any, engaged: Any) -> tuple[Any, dict[str, Any]]:
         """The params file's law (with its remedies) when engaged, else 0 and a reset."""

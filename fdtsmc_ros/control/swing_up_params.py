@@ -125,7 +125,7 @@ SWING_UP_PARAMS: tuple[Param, ...] = (
     ),
     Param(
         'swing_up_friction_adapt',
-        0.0,
+        10.0,
         'on-line friction estimate while the swing-up and the catch law act (>= 0; 0: off, '
         'the fixed swing_up_friction_* above): the rate, 1/s, of a normalised gradient on the '
         "cart row's force residual that starts from swing_up_friction_coulomb and _viscous "
@@ -133,6 +133,13 @@ SWING_UP_PARAMS: tuple[Param, ...] = (
         0.0,
         1000.0,
         rule=NON_NEGATIVE,
+    ),
+    Param(
+        'swing_up_friction_handover',
+        True,
+        "at the hand-over to BALANCE the on-line Coulomb estimate becomes the balancing law's "
+        'Coulomb compensation in place of friction_coulomb (with friction_adapt > 0 it is '
+        "that adaptation's start either way)",
     ),
     Param(
         'swing_up_friction_coulomb_max',
@@ -370,6 +377,7 @@ class SwingUpConfig:
     friction_coulomb: float = SWING_UP_DEFAULTS['swing_up_friction_coulomb']
     friction_viscous: float = SWING_UP_DEFAULTS['swing_up_friction_viscous']
     friction_adapt: float = SWING_UP_DEFAULTS['swing_up_friction_adapt']
+    friction_handover: bool = SWING_UP_DEFAULTS['swing_up_friction_handover']
     friction_coulomb_max: float = SWING_UP_DEFAULTS['swing_up_friction_coulomb_max']
     friction_viscous_max: float = SWING_UP_DEFAULTS['swing_up_friction_viscous_max']
     track_limit: float = SWING_UP_DEFAULTS['swing_up_track_limit']
@@ -411,8 +419,9 @@ def swing_up_config(values: dict[str, Any], track_limit: float | None = None) ->
         raise ParameterError(unknown[0], 'a known parameter', values[unknown[0]])
     v = dict(SWING_UP_DEFAULTS)
     v.update({k: values[k] for k in values if k in SWING_UP_NAMES})
-    if not isinstance(v['swing_up'], bool):
-        raise ParameterError('swing_up', 'true or false', v['swing_up'])
+    for flag in ('swing_up', 'swing_up_friction_handover'):
+        if not isinstance(v[flag], bool):
+            raise ParameterError(flag, 'true or false', v[flag])
     checked: dict[str, Any] = {name: rule.check(name, v[name]) for name, rule in _RULES.items()}
     q = v['swing_up_catch_q']
     # rclpy hands a double array over as array('d') (a parameter set, ros2 param load)
@@ -450,6 +459,7 @@ def swing_up_config(values: dict[str, Any], track_limit: float | None = None) ->
         raise ParameterError(
             'swing_up_catch_track', f'< track_limit ({track_limit:g})', v['swing_up_catch_track']
         )
+    checked['swing_up_friction_handover'] = v['swing_up_friction_handover']
     return SwingUpConfig(
         enabled=v['swing_up'],
         **{n.removeprefix('swing_up_'): checked[n] for n in SWING_UP_NAMES[1:]},

@@ -143,6 +143,10 @@ def run_case(
         'events': [(e.t - period, e.old, e.new, e.reason) for e in core.modes.events],
         'falls': core.modes.falls,
         'catches': core.modes.catches,
+        # the swing-up's on-line friction estimate at the end (None with it off)
+        'friction_estimate': None
+        if core.friction_est is None
+        else (core.friction_est.coulomb, core.friction_est.viscous),
         'pole_step': ctrl.pole_encoder.step,
     }
 
@@ -293,8 +297,11 @@ def _one(args: tuple) -> dict[str, Any]:
     if ident_seed is not None:
         params, ident = identified_params(case, params, ident_seed)
     ctrl, su, _ = controller_from(params, overrides)
-    r = verdict(run_case(case, ctrl, su, duration), window=min(WINDOW, duration / 2.0))
+    out = run_case(case, ctrl, su, duration)
+    r = verdict(out, window=min(WINDOW, duration / 2.0))
     r['rig'] = case.describe()
+    r['friction_estimate'] = out['friction_estimate']
+    r['friction_truth'] = (case.plant.cart_coulomb, case.plant.cart_viscous)
     r['pivot_accel'] = pivot_accel(case)
     if ident is not None:
         r['identified'] = ident
