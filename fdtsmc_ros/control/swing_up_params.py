@@ -125,7 +125,7 @@ SWING_UP_PARAMS: tuple[Param, ...] = (
     ),
     Param(
         'swing_up_friction_adapt',
-        10.0,
+        0.0,
         'on-line friction estimate while the swing-up and the catch law act (>= 0; 0: off, '
         'the fixed swing_up_friction_* above): the rate, 1/s, of a normalised gradient on the '
         "cart row's force residual that starts from swing_up_friction_coulomb and _viscous "
