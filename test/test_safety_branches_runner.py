@@ -377,6 +377,32 @@ def test_a_bug_in_the_loop_still_sends_zero_torque_and_idle() -> None:
     assert sim.emu.cart.state == p.AxisState.IDLE
 
 
+@pytest.mark.parametrize('took, faults', [(0.03, False), (0.08, True)])
+def test_a_composed_tick_slower_than_the_effort_timeout_faults_the_drive(took, faults) -> None:
+    """Composed: the tick runs in the bus thread, so its slowness is no host stall to excuse."""
+    sim = Sim()
+    sim.runner.sample_budget = sim.runner.config.effort_timeout  # 50 ms at the rig defaults
+    sim.runner.open()
+    sim.arm()
+    slow = [took]
+
+    def tick(sample: JointSample) -> None:
+        if slow:
+            sim.clock.t += slow.pop()  # this one tick takes `took` of simulated time
+
+    sim.runner.on_sample = tick
+    sim.loop(0.05)
+    if faults:
+        assert sim.faults == [
+            f'the controller tick took {took * 1e3:.0f} ms in the bus thread (limit 50 ms)'
+        ]
+        assert sim.emu.cart.input_torque == 0.0
+        sim.emu.run_to(sim.clock.t + 0.01)
+        assert sim.emu.cart.state == p.AxisState.IDLE
+    else:
+        assert sim.faults == [] and sim.runner.core.arming.armed
+
+
 def test_sample_gaps_over_five_periods_are_counted() -> None:
     sim = Sim()
     sim.runner._count_sample(0.0)

@@ -711,8 +711,16 @@ class BridgeRunner:
         on_fault: Callable[[str], None] = lambda reason: None,
         bus_factory: Callable[[BridgeConfig], can.BusABC] | None = None,
         clock: Callable[[], float] = time.monotonic,
+        sample_budget: float | None = None,
     ) -> None:
+        """``sample_budget``: composed (nodes.rig_node), the controller's tick in ``on_sample``.
+
+        It runs in this thread, so one that takes longer faults the drive (zero torque, IDLE)
+        instead of being excused later as a host stall, as a stalled controller process would
+        trip the stale-effort watchdog.
+        """
         self.config = config
+        self.sample_budget = sample_budget
         self.core = BridgeCore(config)
         self.on_sample, self.on_notice, self.on_fault = on_sample, on_notice, on_fault
         self._factory = bus_factory or (lambda c: open_bus(c.interface, c.channel, c.bitrate))
@@ -993,10 +1001,10 @@ class BridgeRunner:
             self._loop()
         except BaseException as exc:  # a bug here must still leave the drive IDLE
             self.error = exc
-            self.on_notice('error', f'bridge thread died: {exc!r}')
-            with self.lock:
+            with self.lock:  # the frames first: a callback below may fail too
                 self._send(self.core.on_bus_error(self.clock(), f'bridge thread died: {exc!r}'))
                 notices = self._take_notices()
+            self.on_notice('error', f'bridge thread died: {exc!r}')
             self._deliver(notices)
 
     def _loop(self) -> None:
@@ -1093,7 +1101,20 @@ class BridgeRunner:
                 else None
             )
         if sample is not None:
+            started = self.clock()
             self.on_sample(sample)
+            took = self.clock() - started
+            if self.sample_budget is not None and took > self.sample_budget:
+                with self.lock:
+                    self._send(
+                        self.core.external_fault(
+                            self.clock(),
+                            f'the controller tick took {took * 1e3:.0f} ms in the bus thread '
+                            f'(limit {self.sample_budget * 1e3:.0f} ms)',
+                        )
+                    )
+                    late = self._take_notices()
+                self._deliver(late)
         if notices:
             self._deliver(notices)
         return True

@@ -210,6 +210,7 @@ class Hil:
         self.params = _config_path()
         self.logdir = Path(tempfile.mkdtemp(prefix='fdtsmc-hil-'))
         self.env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
+        self.env['FDTSMC_FAULT_DRILL'] = '1'  # rig_node: SIGUSR1 is --inject controller-crash
         self.children: dict[str, Child] = {}
         self.events: list[dict] = []
         self.summary: dict[str, Any] = {'logs': str(self.logdir)}

@@ -231,7 +231,12 @@ class CanBridgeNode(LifecycleNode):
         """Open the bus, start the bus thread, find both axes (Get_Version, heartbeats)."""
         c = self.config
         runner = BridgeRunner(
-            c, on_sample=self._on_sample, on_notice=self._on_notice, on_fault=self._on_fault
+            c,
+            on_sample=self._on_sample,
+            on_notice=self._on_notice,
+            on_fault=self._on_fault,
+            # composed: the tick runs in the bus thread; a slow one is the controller's fault
+            sample_budget=c.effort_timeout if self._composed_tick is not None else None,
         )
         try:
             runner.open()

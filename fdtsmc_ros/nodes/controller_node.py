@@ -518,6 +518,7 @@ class ControllerNode(Node):
         tick's effort goes to ``command`` (the torque frame) before anything is published.
         """
         received = time.perf_counter()
+        self._swap_config()  # a live change applies from this sample on, as in _step
         c = self.config
         use_applied = c.system == 'cartpole' and c.observer_input == 'applied'
         self._sample = (received, stamp, pole, cart, applied if use_applied else None)
@@ -573,8 +574,9 @@ class ControllerNode(Node):
             )
         if self.command is not None:  # composed: the torque frame first, then the topics
             self.command(u)
-        if sample_stamp == sample_stamp:  # a sample: its age from the sensor's stamp (wall)
-            self._ages.append(wall - sample_stamp)
+        age_s = wall - sample_stamp  # a sample's age from the sensor's stamp (wall clock)
+        if 0.0 <= age_s < 1.0:  # NaN without one; a stamp on another clock says nothing
+            self._ages.append(age_s)
         if state != self._last_state:
             self._say(f'state {self._last_state} -> {state}: {self.supervisor.reason}')
             self._last_state = state

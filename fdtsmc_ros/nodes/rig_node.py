@@ -16,13 +16,14 @@ code ends the bus thread, which sends zero torque and IDLE (the process then exi
 Live tuning is applied at the start of a tick. The law keeps its own ``rate_hz``: each
 control instant is served by the first joint sample after it (the bridge polls the counts
 at its ``rate_hz``, 500 Hz in config/rig.yaml against the law's 200), as ``timer: sample``
-does. SIGUSR1 is a fault drill: the
-next tick raises inside the bus thread, as a bug in the law would, and the drive must end
-at zero torque and IDLE.
+does. With FDTSMC_FAULT_DRILL=1 in the environment (``fdtsmc hil`` sets it) SIGUSR1 is a
+fault drill: the next tick raises inside the bus thread, as a bug in the law would, and the
+drive must end at zero torque and IDLE.
 """
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 import threading
@@ -36,6 +37,7 @@ from fdtsmc_ros.nodes.common import nodes_main, param_help, run
 from fdtsmc_ros.nodes.controller_node import ControllerNode
 
 EXECUTABLE = 'rig_node'
+DRILL_ENV = 'FDTSMC_FAULT_DRILL'  # '1': SIGUSR1 is the fault drill
 
 
 class FaultDrill(RuntimeError):
@@ -52,7 +54,8 @@ def make_nodes() -> tuple[CanBridgeNode, ControllerNode]:
             raise FaultDrill('fault drill (SIGUSR1): the controller raised in the bus thread')
         controller.tick_on(stamp, pole, cart, force)
 
-    signal.signal(signal.SIGUSR1, lambda *_: drill.set())
+    if os.environ.get(DRILL_ENV) == '1':  # fdtsmc hil sets it: never armed on a rig by accident
+        signal.signal(signal.SIGUSR1, lambda *_: drill.set())
     try:
         bridge = CanBridgeNode(composed_tick=tick)
     except BaseException:
