@@ -19,12 +19,13 @@ demo: $(STAMP)
 	scripts/netns $(VENV)/bin/fdtsmc demo
 
 # Two runs, so the independent tests share the two cores: the in-process tiers (pure, slow)
-# on two xdist workers, then the tiers that run real processes against the wall clock (ros,
-# hardware) one at a time, beside the stall probe (test/conftest.py). Both always run; the
-# first failure's status is the result.
+# on two xdist workers, a module to a worker (--dist loadfile: a module fixture, such as the
+# wheel test_wheel_install builds in the tree, is made once), then the tiers that run real
+# processes against the wall clock (ros, hardware) one at a time, beside the stall probe
+# (test/conftest.py). Both always run; the first failure's status is the result.
 test: $(STAMP)
 	@rc=0; \
-	scripts/netns $(PY) -m pytest -q -rfER -p no:cacheprovider -n 2 -m "pure or slow" test || rc=$$?; \
+	scripts/netns $(PY) -m pytest -q -rfER -p no:cacheprovider -n 2 --dist loadfile -m "pure or slow" test || rc=$$?; \
 	scripts/netns $(PY) -m pytest -q -rfER -m "ros or hardware" test || { r=$$?; [ $$rc -ne 0 ] || rc=$$r; }; \
 	exit $$rc
 
