@@ -154,8 +154,8 @@ def test_control_core_predicts_with_its_catch_law_and_last_effort():
 
 OLD_PUMPING = {'swing_up_energy_gain': 5.0, 'swing_up_energy_target': 0.0}
 # These rigs pin the features they were written for on the fixed friction compensation of
-# the time: with the on-line estimate (the default since) seed 0 #20 is caught, but late
-# (15.5 s: docs/results/swing_up.md), and #11/#21 under the old pumping differ.
+# the time (the default): with the on-line estimate on (swing_up_friction_adapt 10) seed 0
+# #20 is caught, but late (15.5 s), and #11/#21 under the old pumping differ.
 FIXED_FRICTION = {'swing_up_friction_adapt': 0.0}
 
 
