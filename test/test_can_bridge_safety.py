@@ -180,10 +180,13 @@ def test_a_second_publisher_while_armed_faults_within_100ms(rig: Rig) -> None:
 def test_arming_refused_while_a_publisher_that_cannot_match_is_on_the_graph(rig: Rig) -> None:
     rogue = EffortProcess(rig.env, 0.0, 100.0, '--best-effort')  # never matched (reliable sub)
     try:
+        t0 = time.monotonic()  # the bridge's own view (discovery is pairwise), not ours
         rig.wait(
-            lambda: rig.node.count_publishers('/effort_controller/commands') == 2,
-            5.0,
-            'the rogue on the graph',
+            lambda: any(
+                t > t0 and _value(st, 'effort_writers') == '2' for t, st in list(rig.diags)
+            ),
+            10.0,
+            "the rogue on the bridge's graph",
         )
         rig.effort = 0.0
         time.sleep(0.1)
@@ -280,7 +283,11 @@ def test_a_stall_beyond_the_ride_through_trips_on_resume(rig: Rig) -> None:
     rig.arm_steadily(effort=0.05)
     t_cont = _stop_bridge_for(rig, 0.17)  # 170 ms: > 100 + 50 ms, < the drive's 0.2 s
     ev = rig.motor_idle_after(t_cont - 0.3, timeout=1.0)
-    st = rig.error_diag_after(t_cont - 0.3, 'more than stall_ride_through', timeout=1.0)
+    # composed: a stop that lands inside the controller's tick holds the bus thread there,
+    # and the tick's own budget (50 ms) names it (can.bridge BridgeRunner.sample_budget)
+    st = rig.error_diag_after(t_cont - 0.3, '', timeout=1.0)
+    said = ('more than stall_ride_through',) + (('in the controller tick',) if rig.composed else ())
+    assert any(w in st.message for w in said), st.message
     print(f'170 ms stall: SIGCONT to IDLE {(ev["t"] - t_cont) * 1e3:.1f} ms; {st.message}')
     assert ev['t'] - t_cont < LIMIT
     assert level(st) == 2

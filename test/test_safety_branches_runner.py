@@ -394,7 +394,8 @@ def test_a_composed_tick_slower_than_the_effort_timeout_faults_the_drive(took, f
     sim.loop(0.05)
     if faults:
         assert sim.faults == [
-            f'the controller tick took {took * 1e3:.0f} ms in the bus thread (limit 50 ms)'
+            f'the bus thread was held {took * 1e3:.0f} ms in the controller tick (limit 50 ms: '
+            'a slow tick, or the process stopped meanwhile)'
         ]
         assert sim.emu.cart.input_torque == 0.0
         sim.emu.run_to(sim.clock.t + 0.01)

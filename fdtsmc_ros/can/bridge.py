@@ -717,7 +717,8 @@ class BridgeRunner:
 
         It runs in this thread, so one that takes longer faults the drive (zero torque, IDLE)
         instead of being excused later as a host stall, as a stalled controller process would
-        trip the stale-effort watchdog.
+        trip the stale-effort watchdog. From inside the process a host stall that lands in
+        the tick looks the same, so it faults too (stall_ride_through excuses it elsewhere).
         """
         self.config = config
         self.sample_budget = sample_budget
@@ -1109,8 +1110,9 @@ class BridgeRunner:
                     self._send(
                         self.core.external_fault(
                             self.clock(),
-                            f'the controller tick took {took * 1e3:.0f} ms in the bus thread '
-                            f'(limit {self.sample_budget * 1e3:.0f} ms)',
+                            f'the bus thread was held {took * 1e3:.0f} ms in the controller '
+                            f'tick (limit {self.sample_budget * 1e3:.0f} ms: a slow tick, or '
+                            'the process stopped meanwhile)',
                         )
                     )
                     late = self._take_notices()
