@@ -216,6 +216,11 @@ class Hil:
         self.summary: dict[str, Any] = {'logs': str(self.logdir)}
         self._events_lock = threading.Lock()
         self._expected_dead: set[str] = set()
+        # Ctrl-C, raised as KeyboardInterrupt from _check_children (between two rclpy spins)
+        # rather than wherever SIGINT lands: one raised inside rclpy's executor leaves it
+        # unable to spin again, and the disarm that follows would hang (rclpy#965).
+        self._sigint = threading.Event()
+        self._sigint_raised = False
         self.client = None
 
     # ------------------------------------------------------------ processes
@@ -348,7 +353,15 @@ class Hil:
                     time.sleep(0.1)  # let the last IDLE frames and heartbeat arrive
                 child.stop()
 
+    def _on_sigint(self, signum: int, frame: object) -> None:
+        self._sigint.set()
+        if self.client is None:  # no rclpy executor spins in this thread yet: at once
+            raise KeyboardInterrupt
+
     def _check_children(self) -> None:
+        if self._sigint.is_set() and not self._sigint_raised:
+            self._sigint_raised = True  # once: the disarm after it must spin undisturbed
+            raise KeyboardInterrupt
         for key in ('controller', 'bridge', 'emulator', 'hub'):
             c = self.children.get(key)
             if c is not None and not c.alive() and key not in self._expected_dead:
@@ -361,6 +374,7 @@ class Hil:
 
         a = self.args
         interrupted = False
+        previous = signal.signal(signal.SIGINT, self._on_sigint)
         try:
             raise_priority()  # this process too: a starved service call re-arms late
             self.start_bus_and_drive()
@@ -412,6 +426,7 @@ class Hil:
             self.stop_all()
             if self.client is not None:
                 self.client.close()
+            signal.signal(signal.SIGINT, previous)
         self.summary.update(analysis.final_state(self._snapshot()))
         if interrupted:
             raise KeyboardInterrupt
