@@ -106,3 +106,20 @@ def ask(node, send, timeout: float = 20.0, resend_after: float = 4.0, wait=None)
             return future.result()
         if time.monotonic() >= end:
             raise AssertionError(f'service did not answer within {timeout:g} s')
+
+
+def service_graph(node: Any, service: str) -> str:
+    """What ``node``'s graph holds for ``service``, for a failed wait_for_service.
+
+    rmw_fastrtps calls a server available only when the request readers and the reply
+    writers on the two hidden topics are equal in number: a half-removed server elsewhere
+    keeps every client waiting.
+    """
+    name = node.resolve_service_name(service)
+    lines = [f'{name}: nodes {sorted(n for n, _ in node.get_node_names_and_namespaces())}']
+    for topic in (f'rq{name}Request', f'rr{name}Reply'):
+        pubs = node.get_publishers_info_by_topic(topic, no_mangle=True)
+        subs = node.get_subscriptions_info_by_topic(topic, no_mangle=True)
+        writers, readers = [p.node_name for p in pubs], [s.node_name for s in subs]
+        lines.append(f'  {topic}: writers {writers}, readers {readers}')
+    return '\n'.join(lines)

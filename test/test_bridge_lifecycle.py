@@ -17,7 +17,7 @@ import time
 
 import can
 import pytest
-from rosproc import CONFIG
+from rosproc import CONFIG, service_graph
 
 from fdtsmc_ros.can import protocol as p
 from fdtsmc_ros.emulator.emulator import EmulatorConfig, OdriveEmulator
@@ -168,7 +168,7 @@ class Rig:
             time.sleep(0.002)
 
     def _call(self, client, request, timeout: float = 10.0):
-        assert client.wait_for_service(timeout_sec=20.0), client.srv_name
+        assert client.wait_for_service(timeout_sec=20.0), service_graph(self.node, client.srv_name)
         future = client.call_async(request)
         end = time.monotonic() + timeout
         while not future.done() and time.monotonic() < end:
@@ -494,3 +494,31 @@ def test_two_namespaced_bridges_side_by_side(ros, request) -> None:
     assert '/can_bridge/arm' not in dict(graph.get_service_names_and_types())
     ok, _ = r1.trigger('disarm')
     assert ok and r1.wait(lambda: r1.motor_state() == int(p.AxisState.IDLE), 1.0)
+
+
+def test_a_closed_bridge_leaves_nothing_on_the_graph() -> None:
+    """A bridge closed and destroyed takes its DDS participant with it.
+
+    rclpy's LifecycleNode leaves its state machine (which holds the rcl node) to the
+    garbage collector, and the bridge's signal watcher held the node for good: a closed
+    bridge then stayed on the graph of every later context in the process, and a later
+    bridge's clients (same names) could wait for its services forever.
+    """
+    rclpy.init()
+    try:
+        old = Rig(f'lc_{time.monotonic_ns()}')
+        assert old.transition(Transition.TRANSITION_CONFIGURE)
+        assert old.state() == 'inactive'
+    finally:
+        old.close()
+        rclpy.shutdown()
+    rclpy.init()
+    try:
+        rig = Rig(f'lc_{time.monotonic_ns()}')
+        assert rig.state() == 'unconfigured'
+        time.sleep(1.5)  # discovery of any other participant on loopback
+        names = [n for n, _ in rig.node.get_node_names_and_namespaces()]
+        assert names.count('can_bridge') == 1, names
+    finally:
+        rig.close()
+        rclpy.shutdown()

@@ -52,6 +52,7 @@ import signal
 import sys
 import threading
 import time
+import weakref
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 import rclpy
@@ -99,6 +100,45 @@ from fdtsmc_ros.params.rules import ParameterError
 NODE_NAME = BRIDGE_NODE
 GRAPH_CHECK_PERIOD = 0.02  # s: a second publisher that never matches is still found
 LAST_REPORT_WAIT_S = 0.2  # at most, for the readers to acknowledge the last diagnostics
+
+
+#: The bridges of this process that a SIGINT or SIGTERM disarms. Weak: a bridge closed and
+#: dropped must not be kept alive by the watcher, or its lifecycle state machine (services,
+#: DDS participant) outlives rclpy.shutdown, and a later bridge of the same name in this
+#: process shares the graph with a half-gone one (its clients can wait forever).
+_SIGNALLED: weakref.WeakSet[CanBridgeNode] = weakref.WeakSet()
+_signal_watcher: threading.Thread | None = None
+
+
+def _watch_signals(bridge: CanBridgeNode) -> None:
+    """Disarm ``bridge`` on SIGINT/SIGTERM from the C-level handler (one watcher a process)."""
+    global _signal_watcher
+    if threading.current_thread() is not threading.main_thread():
+        return
+    _SIGNALLED.add(bridge)
+    if _signal_watcher is not None:
+        return
+    r, w = os.pipe()
+    os.set_blocking(w, False)
+    try:
+        signal.set_wakeup_fd(w)
+    except ValueError:
+        os.close(r)
+        os.close(w)
+        return
+    wanted = {int(signal.SIGINT), int(signal.SIGTERM)}
+
+    def watch() -> None:
+        while True:
+            select.select([r], [], [])
+            if wanted & set(os.read(r, 64)):
+                for each in list(_SIGNALLED):
+                    runner = each.runner
+                    if runner is not None:
+                        runner.submit('signal')
+
+    _signal_watcher = threading.Thread(target=watch, daemon=True, name='can-bridge-signals')
+    _signal_watcher.start()
 
 
 class CanBridgeNode(LifecycleNode):
@@ -192,9 +232,10 @@ class CanBridgeNode(LifecycleNode):
             self.marker_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, sensor_qos(2))
             self.create_timer(1.0 / c.marker_rate_hz, self.publish_markers)
         self._closed = False
+        self._machine_destroyed = False
         self._cmd_thread.start()
         self._effort_thread.start()
-        self._watch_signals()
+        _watch_signals(self)
         if c.autostart:
             self._autostart()
         else:
@@ -319,31 +360,9 @@ class CanBridgeNode(LifecycleNode):
 
     def lifecycle_state(self) -> str:
         """The current lifecycle state's label (unconfigured, inactive, active, finalized)."""
+        if self._machine_destroyed:  # reading a destroyed machine would crash the process
+            return 'destroyed'
         return str(self._state_machine.current_state[1])
-
-    def _watch_signals(self) -> None:
-        if threading.current_thread() is not threading.main_thread():
-            return
-        r, w = os.pipe()
-        os.set_blocking(w, False)
-        try:
-            signal.set_wakeup_fd(w)
-        except ValueError:
-            os.close(r)
-            os.close(w)
-            return
-        wanted = {int(signal.SIGINT), int(signal.SIGTERM)}
-
-        def watch() -> None:
-            while True:
-                select.select([r], [], [])
-                if wanted & set(os.read(r, 64)):
-                    runner = self.runner
-                    if runner is not None:
-                        runner.submit('signal')
-                    return
-
-        threading.Thread(target=watch, daemon=True, name='can-bridge-signals').start()
 
     # --- ROS -> bridge -------------------------------------------------------------------
     def _spin_cmd(self) -> None:
@@ -614,6 +633,7 @@ class CanBridgeNode(LifecycleNode):
     def close(self) -> None:
         """Zero torque, then IDLE, then close the bus (SIGINT, SIGTERM, or an error); any state."""
         t0 = time.perf_counter()
+        _SIGNALLED.discard(self)
         runner, self.runner = self.runner, None
         self._active = False
         if runner is not None:
@@ -648,6 +668,17 @@ class CanBridgeNode(LifecycleNode):
             f'{lat["publish_to_torque_us_p99"] or "-"} us; host stalls '
             f'{runner.stalls} (max {runner.stall_max * 1e3:.1f} ms)'
         )
+
+    def destroy_node(self) -> None:
+        """The node, then its lifecycle state machine, which rclpy's LifecycleNode leaves.
+
+        The machine holds the rcl node, and with it the process's DDS participant, until it
+        is garbage collected; destroyed here, a closed bridge leaves nothing on the graph.
+        """
+        super().destroy_node()
+        if not self._machine_destroyed:
+            self._machine_destroyed = True
+            self._state_machine.destroy_when_not_in_use()
 
 
 def main(args: list[str] | None = None) -> int:
