@@ -237,3 +237,44 @@ def test_two_processes_with_slcan_fast() -> None:
     result = bench(pings=100, burst=2000, interface='slcan-fast')
     assert result['burst_received'] == 2000 and result['dropped'] == 0
     assert result['rtt_median_ms'] > 0.0  # speed: fdtsmc bench
+
+
+def test_nothing_a_client_may_be_reading_is_discarded() -> None:
+    """The replies to a client's configuration commands survive its open command.
+
+    The hub used to flush a port's input on its first ``O``: a client that had seen the
+    reply to ``S8`` ready (select) then read nothing, and pyserial raised "device reports
+    readiness to read but returned no data" (a clean-clone CI, on a loaded host).
+    """
+    with PtyHub(2) as hub:
+        fd = os.open(hub.paths[0], os.O_RDWR | os.O_NOCTTY)
+        try:
+            os.write(fd, b'C\rS8\r')
+            time.sleep(0.1)  # the hub's OKs are in the pty, readable
+            os.write(fd, b'O\r')
+            time.sleep(0.1)
+            assert os.read(fd, 100) == b'\r\r\r'  # C, S8 and O each answered
+        finally:
+            os.close(fd)
+
+
+def test_a_new_user_never_reads_frames_queued_for_an_old_one() -> None:
+    with PtyHub(2) as hub:
+        old = os.open(hub.paths[0], os.O_RDWR | os.O_NOCTTY)
+        peer = open_bus('slcan', hub.paths[1], bitrate=1_000_000)
+        try:
+            os.write(old, b'O\r')
+            assert hub.wait_open()
+            peer.send(p.estop(3))  # queued for the old user, never read
+            time.sleep(0.1)
+            os.close(old)  # died without C
+            new = open_bus('slcan', hub.paths[0], bitrate=1_000_000)  # C, S8, O
+            try:
+                time.sleep(0.1)
+                peer.send(p.clear_errors(0))
+                assert [m.arbitration_id for m in recv_all(new, 1)] == [0x018]
+                assert new.recv(0.1) is None
+            finally:
+                new.shutdown()
+        finally:
+            peer.shutdown()

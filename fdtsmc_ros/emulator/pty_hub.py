@@ -13,8 +13,12 @@ bus: a frame line (`t`, `T`, `r`, `R`) written by one port goes to every other o
 Details that matter:
 
 - A port forwards and receives only between the adapter commands `O` (open) and `C`
-  (close), like a real adapter; the first `O` also discards frames queued for a previous
-  user. Frames sent before a port is open do not reach it (`wait_open` helps tests).
+  (close), like a real adapter. A `C` on an open port discards what is still queued for it
+  (its user is closing, or a new user's first command after one that died open), so a new
+  user never reads an old one's frames. Nothing is discarded on `O`: a client may then be
+  reading the replies to its own configuration commands, and pyserial (VMIN 0) raises
+  "readiness to read but returned no data" when they vanish between its select and read.
+  Frames sent before a port is open do not reach it (`wait_open` helps tests).
   Config commands (`S8`, an empty line, ...) get the slcan OK (a CR); a malformed or
   unknown line gets a BEL; both are ignored by python-can's reader.
 - The hub keeps every slave fd open itself, and sets it raw at once: otherwise the pty
@@ -184,11 +188,11 @@ class PtyHub:
             self.stats.forwarded += 1
             return
         if head in (ord('O'), ord('L')):
-            if not port.open:  # python-can sends O twice; flush only once
-                termios.tcflush(port.slave, termios.TCIFLUSH)
-                port.outbuf.clear()
             port.open = True
         elif head == ord('C'):
+            if port.open:  # its user closes, or a new one starts after one that died open
+                termios.tcflush(port.slave, termios.TCIFLUSH)
+                port.outbuf.clear()
             port.open = False
         elif head in _REPLIES:
             self._queue(port, index, _REPLIES[head])
