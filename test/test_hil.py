@@ -196,3 +196,27 @@ def test_hil_swing_up_from_hanging_over_the_cross_process_bus(tmp_path: Path) ->
     assert s['fall_backs'] == 0 and s['peak_cart_m'] <= 0.30, s
     assert s['balanced'] and s['tight'] and s['swing_up_goal'], s
     assert s['drive_final_state'] == 'IDLE' and s['drive_final_input_torque_nm'] == 0.0
+
+
+def test_hil_scheduling_pinned_gives_the_composed_bridge_realtime_on_one_core(
+    tmp_path: Path,
+) -> None:
+    """--scheduling pinned: the bridge's realtime option (FIFO, memory locked, CPU 1).
+
+    The rig process reports what the host granted; a host that refuses says so in the same
+    line, and the run goes on (the figures of docs/design/composed.md were made with it).
+    """
+    code, s, out = hil(tmp_path, '--composed', '--scheduling', 'pinned', '--duration', '2')
+    assert code == 0, out
+    assert s['scheduling'] == 'pinned' and s['armed'] and s['drive_final_state'] == 'IDLE'
+    lines = (Path(s['logs']) / 'rig.log').read_text().splitlines()
+    said = [ln for ln in lines if '[can_bridge]: realtime ' in ln]
+    assert len(said) == 1, lines
+    assert 'realtime granted' in said[0] and 'CPUs 1' in said[0] or 'refused' in said[0]
+    bad = subprocess.run(
+        [sys.executable, '-m', 'fdtsmc_ros.cli.main', 'hil', '--scheduling', 'idle'],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
+    assert bad.returncode == 2 and "invalid choice: 'idle'" in bad.stderr

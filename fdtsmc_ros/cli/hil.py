@@ -120,6 +120,11 @@ def start_angle(rig: str, swing_up: bool = False) -> float:
     return math.pi + 0.2 * angle if swing_up else angle
 
 
+#: --scheduling choices: the loop processes' scheduling.
+SCHEDULING = ('fifo', 'normal', 'pinned')
+PINNED_CPUS = '1'  # pinned: the loop on the second core, the first keeps the rest
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         '--duration',
@@ -138,6 +143,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action='store_true',
         help='the bridge and the controller in one rig_node process: the count reply calls '
         'the tick, no DDS in the loop (docs/design/composed.md)',
+    )
+    parser.add_argument(
+        '--scheduling',
+        choices=SCHEDULING,
+        default='fifo',
+        help='how the loop processes (bridge, controller; rig_node when composed) run: fifo '
+        '(default: SCHED_FIFO 10 where permitted, else nice -10), normal (the default '
+        "scheduler, as an unprivileged user gets), or pinned (fifo, and the bridge's "
+        'realtime option: memory locked, on CPU 1). The emulated drive stays fifo '
+        '(a real drive is hardware). For measuring what each buys (docs/design/composed.md)',
     )
     parser.add_argument('--can-log', metavar='FILE', help='candump -L log of every frame')
     parser.add_argument('--bag', metavar='DIR', help='record a rosbag2 MCAP bag to DIR')
@@ -316,6 +331,8 @@ class Hil:
         ]
         if a.can_log:
             bridge.append(f'can_log:={Path(a.can_log).resolve()}')
+        if getattr(a, 'scheduling', 'fifo') == 'pinned':
+            bridge += ['realtime:=true', f"realtime_cpus:='{PINNED_CPUS}'"]
         # spin_us 0: no busy-wait before each deadline; under SCHED_FIFO the wake-up is
         # prompt anyway, and the CPU is needed by the other four loop processes.
         controller = ['spin_us:=0'] + (['swing_up:=true'] if a.swing_up else [])
@@ -339,7 +356,9 @@ class Hil:
             self.logdir,
             env=self.env,
             name=name,
-            preexec=raise_priority if loop else None,
+            preexec=raise_priority
+            if loop and getattr(self.args, 'scheduling', 'fifo') != 'normal'
+            else None,
             new_session=True,
         )
 
@@ -377,6 +396,7 @@ class Hil:
         previous = signal.signal(signal.SIGINT, self._on_sigint)
         try:
             raise_priority()  # this process too: a starved service call re-arms late
+            self.summary['scheduling'] = getattr(a, 'scheduling', 'fifo')
             self.start_bus_and_drive()
             self.start_nodes()
             self.client = client = HilClient(self._check_children)
