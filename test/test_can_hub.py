@@ -259,6 +259,10 @@ def test_nothing_a_client_may_be_reading_is_discarded() -> None:
 
 
 def test_a_new_user_never_reads_frames_queued_for_an_old_one() -> None:
+    """An old user's unread frames are gone once a new one sends C.
+
+    Raw fds: pyserial's own open would empty the pty's input and hide what the hub does.
+    """
     with PtyHub(2) as hub:
         old = os.open(hub.paths[0], os.O_RDWR | os.O_NOCTTY)
         peer = open_bus('slcan', hub.paths[1], bitrate=1_000_000)
@@ -268,13 +272,15 @@ def test_a_new_user_never_reads_frames_queued_for_an_old_one() -> None:
             peer.send(p.estop(3))  # queued for the old user, never read
             time.sleep(0.1)
             os.close(old)  # died without C
-            new = open_bus('slcan', hub.paths[0], bitrate=1_000_000)  # C, S8, O
+            new = os.open(hub.paths[0], os.O_RDWR | os.O_NOCTTY)
             try:
+                os.write(new, b'C\rS8\rO\r')
                 time.sleep(0.1)
                 peer.send(p.clear_errors(0))
-                assert [m.arbitration_id for m in recv_all(new, 1)] == [0x018]
-                assert new.recv(0.1) is None
+                time.sleep(0.1)
+                got = os.read(new, 1000)
+                assert b't062' not in got and b't018' in got, got  # estop(3) gone
             finally:
-                new.shutdown()
+                os.close(new)
         finally:
             peer.shutdown()

@@ -198,25 +198,34 @@ def test_hil_swing_up_from_hanging_over_the_cross_process_bus(tmp_path: Path) ->
     assert s['drive_final_state'] == 'IDLE' and s['drive_final_input_torque_nm'] == 0.0
 
 
-def test_hil_scheduling_pinned_gives_the_composed_bridge_realtime_on_one_core(
-    tmp_path: Path,
-) -> None:
-    """--scheduling pinned: the bridge's realtime option (FIFO, memory locked, CPU 1).
+@pytest.mark.parametrize('mode', ('normal', 'pinned'))
+def test_hil_scheduling_is_what_the_loop_runs_at(tmp_path: Path, mode: str) -> None:
+    """--scheduling: what the rig process runs at, as granted.
 
-    The rig process reports what the host granted; a host that refuses says so in the same
-    line, and the run goes on (the figures of docs/design/composed.md were made with it).
+    normal is SCHED_OTHER at nice 0 (not the FIFO parent's policy, which a child inherits);
+    pinned is FIFO with the bridge's realtime option (memory locked, CPU 1). A host that
+    refuses FIFO says so in the bridge's line, and the run goes on.
     """
-    code, s, out = hil(tmp_path, '--composed', '--scheduling', 'pinned', '--duration', '2')
+    code, s, out = hil(tmp_path, '--composed', '--scheduling', mode, '--duration', '2')
     assert code == 0, out
-    assert s['scheduling'] == 'pinned' and s['armed'] and s['drive_final_state'] == 'IDLE'
+    assert s['scheduling'] == mode and s['armed'] and s['drive_final_state'] == 'IDLE'
     lines = (Path(s['logs']) / 'rig.log').read_text().splitlines()
     said = [ln for ln in lines if '[can_bridge]: realtime ' in ln]
-    assert len(said) == 1, lines
-    assert 'realtime granted' in said[0] and 'CPUs 1' in said[0] or 'refused' in said[0]
-    bad = subprocess.run(
-        [sys.executable, '-m', 'fdtsmc_ros.cli.main', 'hil', '--scheduling', 'idle'],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-    )
-    assert bad.returncode == 2 and "invalid choice: 'idle'" in bad.stderr
+    granted = s['loop_scheduling']['bridge']
+    if mode == 'normal':
+        assert granted == 'other nice 0', s['loop_scheduling']
+        assert said == [], said  # the bridge's realtime option stays off
+    else:
+        assert len(said) == 1, lines
+        if 'realtime granted' in said[0]:
+            assert 'CPUs 1' in said[0] and granted == 'fifo 10', (said, granted)
+        else:
+            assert 'refused' in said[0]
+    if mode == 'pinned':
+        bad = subprocess.run(
+            [sys.executable, '-m', 'fdtsmc_ros.cli.main', 'hil', '--scheduling', 'idle'],
+            capture_output=True,
+            text=True,
+            cwd=ROOT,
+        )
+        assert bad.returncode == 2 and "invalid choice: 'idle'" in bad.stderr

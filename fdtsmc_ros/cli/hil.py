@@ -125,6 +125,34 @@ SCHEDULING = ('fifo', 'normal', 'pinned')
 PINNED_CPUS = '1'  # pinned: the loop on the second core, the first keeps the rest
 
 
+def default_scheduling() -> None:
+    """SCHED_OTHER at nice 0, for a loop process under ``--scheduling normal``.
+
+    A child inherits this process's policy (``raise_priority`` in ``run``), so the default
+    scheduler has to be asked for, not just left alone.
+    """
+    try:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except (OSError, AttributeError):
+        pass
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, 0)
+    except OSError:
+        pass
+
+
+def scheduling_of(pid: int) -> str:
+    """'fifo 10' or 'other nice 0': what a process runs at (its main thread)."""
+    try:
+        policy = os.sched_getscheduler(pid)
+        if policy == os.SCHED_OTHER:
+            return f'other nice {os.getpriority(os.PRIO_PROCESS, pid)}'
+        name = {os.SCHED_FIFO: 'fifo', os.SCHED_RR: 'rr'}.get(policy, str(policy))
+        return f'{name} {os.sched_getparam(pid).sched_priority}'
+    except OSError as exc:
+        return f'unknown ({exc.strerror})'
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         '--duration',
@@ -149,8 +177,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         choices=SCHEDULING,
         default='fifo',
         help='how the loop processes (bridge, controller; rig_node when composed) run: fifo '
-        '(default: SCHED_FIFO 10 where permitted, else nice -10), normal (the default '
-        "scheduler, as an unprivileged user gets), or pinned (fifo, and the bridge's "
+        '(default: SCHED_FIFO 10 where permitted, else nice -10), normal (SCHED_OTHER at '
+        "nice 0, as an unprivileged user gets), or pinned (fifo, and the bridge's "
         'realtime option: memory locked, on CPU 1). The emulated drive stays fifo '
         '(a real drive is hardware). For measuring what each buys (docs/design/composed.md)',
     )
@@ -356,9 +384,11 @@ class Hil:
             self.logdir,
             env=self.env,
             name=name,
-            preexec=raise_priority
-            if loop and getattr(self.args, 'scheduling', 'fifo') != 'normal'
-            else None,
+            preexec=(
+                default_scheduling
+                if not loop or getattr(self.args, 'scheduling', 'fifo') == 'normal'
+                else raise_priority
+            ),
             new_session=True,
         )
 
@@ -399,6 +429,9 @@ class Hil:
             self.summary['scheduling'] = getattr(a, 'scheduling', 'fifo')
             self.start_bus_and_drive()
             self.start_nodes()
+            self.summary['loop_scheduling'] = {  # as granted, not as asked
+                key: scheduling_of(self.children[key].proc.pid) for key in ('bridge', 'controller')
+            }
             self.client = client = HilClient(self._check_children)
             t_arm = client.arm_when_engaged(keep_status=a.swing_up)
             self.summary['armed'] = True

@@ -13,9 +13,10 @@ bus: a frame line (`t`, `T`, `r`, `R`) written by one port goes to every other o
 Details that matter:
 
 - A port forwards and receives only between the adapter commands `O` (open) and `C`
-  (close), like a real adapter. A `C` on an open port discards what is still queued for it
-  (its user is closing, or a new user's first command after one that died open), so a new
-  user never reads an old one's frames. Nothing is discarded on `O`: a client may then be
+  (close), like a real adapter. A `C` on an open port discards what is still queued for it:
+  its user is closing, or a new user starts after one that died open (python-can sends `C`
+  first when given a bitrate; pyserial also empties the pty's input as it opens), so a new
+  user does not read an old one's frames. Nothing is discarded on `O`: a client may then be
   reading the replies to its own configuration commands, and pyserial (VMIN 0) raises
   "readiness to read but returned no data" when they vanish between its select and read.
   Frames sent before a port is open do not reach it (`wait_open` helps tests).

@@ -107,6 +107,7 @@ LAST_REPORT_WAIT_S = 0.2  # at most, for the readers to acknowledge the last dia
 #: DDS participant) outlives rclpy.shutdown, and a later bridge of the same name in this
 #: process shares the graph with a half-gone one (its clients can wait forever).
 _SIGNALLED: weakref.WeakSet[CanBridgeNode] = weakref.WeakSet()
+_signalled_lock = threading.Lock()
 _signal_watcher: threading.Thread | None = None
 
 
@@ -115,8 +116,9 @@ def _watch_signals(bridge: CanBridgeNode) -> None:
     global _signal_watcher
     if threading.current_thread() is not threading.main_thread():
         return
-    _SIGNALLED.add(bridge)
-    if _signal_watcher is not None:
+    with _signalled_lock:
+        _SIGNALLED.add(bridge)
+    if _signal_watcher is not None and _signal_watcher.is_alive():
         return
     r, w = os.pipe()
     os.set_blocking(w, False)
@@ -131,11 +133,17 @@ def _watch_signals(bridge: CanBridgeNode) -> None:
     def watch() -> None:
         while True:
             select.select([r], [], [])
-            if wanted & set(os.read(r, 64)):
-                for each in list(_SIGNALLED):
+            if not wanted & set(os.read(r, 64)):
+                continue
+            with _signalled_lock:
+                bridges = list(_SIGNALLED)
+            for each in bridges:  # one bridge's failure must not spare the others
+                try:
                     runner = each.runner
                     if runner is not None:
                         runner.submit('signal')
+                except Exception as exc:  # noqa: BLE001 - the next bridge still disarms
+                    print(f'can_bridge: signal disarm failed: {exc!r}', file=sys.stderr)
 
     _signal_watcher = threading.Thread(target=watch, daemon=True, name='can-bridge-signals')
     _signal_watcher.start()
@@ -633,7 +641,8 @@ class CanBridgeNode(LifecycleNode):
     def close(self) -> None:
         """Zero torque, then IDLE, then close the bus (SIGINT, SIGTERM, or an error); any state."""
         t0 = time.perf_counter()
-        _SIGNALLED.discard(self)
+        with _signalled_lock:
+            _SIGNALLED.discard(self)
         runner, self.runner = self.runner, None
         self._active = False
         if runner is not None:
