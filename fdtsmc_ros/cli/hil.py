@@ -54,6 +54,7 @@ from typing import Any
 
 from fdtsmc_ros.emulator.emulator import RIG_FLAGS, process_command
 from fdtsmc_ros.emulator.emulator_config import CASES
+from fdtsmc_ros.nodes.realtime import normal_scheduling_here
 from fdtsmc_ros.runs import hil_analysis as analysis
 from fdtsmc_ros.runs.entry import standalone
 from fdtsmc_ros.runs.procs import Child, raise_priority, start, start_node, start_pty_hub
@@ -131,10 +132,7 @@ def default_scheduling() -> None:
     A child inherits this process's policy (``raise_priority`` in ``run``), so the default
     scheduler has to be asked for, not just left alone.
     """
-    try:
-        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-    except (OSError, AttributeError):
-        pass
+    normal_scheduling_here()
     try:
         os.setpriority(os.PRIO_PROCESS, 0, 0)
     except OSError:
