@@ -507,18 +507,22 @@ def test_a_closed_bridge_leaves_nothing_on_the_graph() -> None:
     rclpy.init()
     try:
         old = Rig(f'lc_{time.monotonic_ns()}')
-        assert old.transition(Transition.TRANSITION_CONFIGURE)
-        assert old.state() == 'inactive'
+        try:
+            assert old.transition(Transition.TRANSITION_CONFIGURE)
+            assert old.state() == 'inactive'
+        finally:
+            old.close()
     finally:
-        old.close()
         rclpy.shutdown()
     rclpy.init()
     try:
         rig = Rig(f'lc_{time.monotonic_ns()}')
-        assert rig.state() == 'unconfigured'
-        time.sleep(1.5)  # discovery of any other participant on loopback
-        names = [n for n, _ in rig.node.get_node_names_and_namespaces()]
-        assert names.count('can_bridge') == 1, names
+        try:
+            assert rig.state() == 'unconfigured'
+            time.sleep(1.5)  # discovery of any other participant on loopback
+            names = [n for n, _ in rig.node.get_node_names_and_namespaces()]
+            assert names.count('can_bridge') == 1, names
+        finally:
+            rig.close()
     finally:
-        rig.close()
         rclpy.shutdown()
