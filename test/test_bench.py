@@ -88,5 +88,15 @@ def test_bench_quick_writes_the_documented_keys(tmp_path: Path):
     assert [b['rate_hz'] for b in r['loop']['by_rate'][:2]] == [1000.0, 500.0]
     if r['rig_latency_us']['p99'] is None:
         assert r['rig_latency_us']['why_null']  # says why
+    for key in ('rig_latency_us', 'rig_latency_composed_us'):
+        rig = r[key]
+        if rig.get('max') is None:
+            continue
+        # the probe beside the run: no stall over its 1 ms threshold reads 0, any one at
+        # least the threshold less its 0.5 ms sleep
+        stalls, worst = rig['stalls_over_threshold'], rig['worst_stall_us']
+        assert isinstance(stalls, int) and stalls >= 0, rig
+        assert worst == 0.0 if stalls == 0 else worst >= 500.0, rig
+        assert f'{key}.worst_stall_us' in res.stdout
     assert 'bag_writer' in r and 'recorder' in r and 'can' in r
     assert 'ratio latency p99 / floor p99' in res.stdout  # the printed table

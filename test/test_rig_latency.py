@@ -54,6 +54,7 @@ def test_known_latencies_are_recovered(tmp_path) -> None:
             if k % 10 == 0:  # a second command on the same sample: a repeat
                 frames.append((sample + lat + 0.0001, p.set_input_torque(0, 0.01), False))
         t += 0.002
+    disarmed_at = t
     frames += [(t, m, False) for m in disarm_frames(0)]
     for _ in range(5):  # after the disarm: nothing counts
         frames += _poll_period(t + 0.002)
@@ -69,6 +70,9 @@ def test_known_latencies_are_recovered(tmp_path) -> None:
     assert s['max_us'] == pytest.approx(max(truth), abs=2.0)
     assert s['p50_us'] == pytest.approx(sorted(truth)[40], abs=10.0)
     assert s['p50_us'] < s['p99_us'] <= s['max_us']
+    # the armed window (the bench judges host stalls inside it): first torque at k = 0
+    assert s['armed_from'] == pytest.approx(100.012 + 0.0005 + 0.0004, abs=2e-6)
+    assert s['armed_from'] + 0.39 < s['armed_to'] < disarmed_at
 
 
 def test_an_empty_or_disarmed_log_gives_nan_and_zero(tmp_path, capsys) -> None:
@@ -76,6 +80,7 @@ def test_an_empty_or_disarmed_log_gives_nan_and_zero(tmp_path, capsys) -> None:
     _write(path, _poll_period(1.0) + _poll_period(1.002))
     s = from_candump(path)
     assert s['n'] == 0 and all(math.isnan(s[k]) for k in ('p50_us', 'p99_us', 'max_us'))
+    assert s['armed_from'] is None and s['armed_to'] is None
     assert main([str(path)]) == 0 and '"n": 0' in capsys.readouterr().out
     assert main([str(tmp_path / 'missing.log')]) == 2
     assert 'cannot read' in capsys.readouterr().err

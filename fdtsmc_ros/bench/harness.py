@@ -18,6 +18,7 @@ import timeit
 
 import numpy as np
 
+from fdtsmc_ros.bench.host_stalls import read_stalls, worst_overrun
 from fdtsmc_ros.control.gains import LAWS
 from fdtsmc_ros.control.laws import NUMPY_OPS, make_core, make_law
 from fdtsmc_ros.control.presets import CARTPOLE_X0, recommended
@@ -27,7 +28,7 @@ from fdtsmc_ros.model.joints import STATUS_FIELDS
 from fdtsmc_ros.model.joints import STATUS_INDEX as F
 from fdtsmc_ros.model.plants import CartPole
 from fdtsmc_ros.params.resources import config_file
-from fdtsmc_ros.runs.procs import start_node
+from fdtsmc_ros.runs.procs import raise_priority, start_node
 from fdtsmc_ros.sim.simulate import rig_sensing, simulate
 
 STATE = (0.05, -0.2, 0.1, 0.05)
@@ -43,6 +44,10 @@ GOALS = {
 }
 # The composed chain against the CAN round trip of the same run (machines differ by 2x).
 COMPOSED_GOALS = {'p50': ('<=', 1.5), 'p99': ('<=', 2.0)}
+# The probe beside each rig rehearsal: a stall of 1 ms is already a third of the chain's
+# largest maxima measured here, so it is counted; 0.5 ms sleeps resolve it.
+STALL_PROBE_PERIOD_S = 0.0005
+STALL_PROBE_THRESHOLD_S = 0.001
 
 
 def controller_step_us(quick: bool) -> tuple[dict[str, float], dict[str, float]]:
@@ -448,7 +453,28 @@ def rig_latency(quick: bool, work: Path, composed: bool = False) -> dict:
         '--json',
         str(summary),
     ] + (['--composed'] if composed else [])
-    res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    probe_out = log.with_suffix('.stalls')
+    probe_out.unlink(missing_ok=True)
+    probe = subprocess.Popen(  # at the loop's priority (hil's fifo), beside the whole run
+        [
+            sys.executable,
+            '-m',
+            'fdtsmc_ros.bench.host_stalls',
+            str(probe_out),
+            '--threshold',
+            str(STALL_PROBE_THRESHOLD_S),
+            '--period',
+            str(STALL_PROBE_PERIOD_S),
+        ],
+        stdin=subprocess.DEVNULL,
+        preexec_fn=raise_priority,
+    )
+    try:
+        res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    finally:
+        probe.terminate()
+        probe.wait(5)
+    wall_minus_mono = time.time() - time.monotonic()  # the probe's clock -> the log's
     said = (res.stderr or res.stdout).strip().splitlines()
     if res.returncode != 0:
         seen = from_candump(log)['n'] if log.is_file() and log.stat().st_size else 0
@@ -467,6 +493,12 @@ def rig_latency(quick: bool, work: Path, composed: bool = False) -> dict:
         }
     d = from_candump(log)
     age = json.loads(summary.read_text()).get('sample_age_us', {}) if summary.is_file() else {}
+    stalls = [  # those inside the armed window the latencies come from
+        st
+        for st in read_stalls(probe_out)
+        if d['armed_from'] is not None
+        and st.overlaps(d['armed_from'] - wall_minus_mono, d['armed_to'] - wall_minus_mono)
+    ]
     return {
         'p50': d['p50_us'],
         'p99': d['p99_us'],
@@ -477,6 +509,10 @@ def rig_latency(quick: bool, work: Path, composed: bool = False) -> dict:
         # how old the sample each tick acted on was (the controller's diagnostics)
         'sample_age_p50': age.get('p50'),
         'sample_age_p99': age.get('p99'),
+        # the host beside it while armed: the longest a probe at the loop's priority was
+        # kept from running beyond its own sleep (0: never over the threshold), how often
+        'worst_stall_us': worst_overrun(stalls, STALL_PROBE_PERIOD_S) * 1e6,
+        'stalls_over_threshold': len(stalls),
     }
 
 
@@ -867,12 +903,15 @@ def table(r: dict) -> str:
     if 'rig_latency_us' in r:
         add('rig_latency_us.p50', _get(r, 'rig_latency_us.p50'), '{:.0f}')
         add('rig_latency_us.p99', _get(r, 'rig_latency_us.p99'), '{:.0f}')
+        add('rig_latency_us.max', _get(r, 'rig_latency_us.max'), '{:.0f}')
     if 'rig_latency_composed_us' in r:
         add('rig_latency_composed_us.p50', _get(r, 'rig_latency_composed_us.p50'), '{:.0f}')
         add('rig_latency_composed_us.p99', _get(r, 'rig_latency_composed_us.p99'), '{:.0f}')
         add('rig_latency_composed_us.max', _get(r, 'rig_latency_composed_us.max'), '{:.0f}')
         for k in ('rig_latency_us', 'rig_latency_composed_us'):
             add(f'{k}.sample_age_p99', _get(r, f'{k}.sample_age_p99'), '{:.0f}')
+            # the max beside the worst host stall a probe saw in the same run
+            add(f'{k}.worst_stall_us', _get(r, f'{k}.worst_stall_us'), '{:.0f}')
         for q in ('p50', 'p99'):  # against the floor measured in the same run (issue 24)
             add(
                 f'rig_latency_composed_us.{q} / can.rtt_{q}',

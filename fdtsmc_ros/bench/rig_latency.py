@@ -52,6 +52,8 @@ class RigLatency:
     torques: int = 0  # armed, forwarded torque frames
     repeats: int = 0  # torques whose newest sample already had one
     late_suspect: int = 0  # attributed latency under floor_us (see module doc)
+    first_at: float | None = None  # wall-clock stamps of the first and last armed torque
+    last_at: float | None = None
 
     def summary(self) -> dict[str, float | int]:
         """p50/p99/max in us and n (NaN figures when the log has no armed torque)."""
@@ -89,6 +91,9 @@ def analyse(
             if split_id(m.arbitration_id) != (motor_node, Cmd.SET_INPUT_TORQUE):
                 continue
             out.torques += 1
+            if out.first_at is None:
+                out.first_at = m.timestamp
+            out.last_at = m.timestamp
             if sample_at is None:
                 continue
             if sample_used:
@@ -125,8 +130,12 @@ def analyse(
 
 
 def from_candump(path: str | Path, motor_node: int = 0, pole_node: int = 1) -> dict:
-    """{p50_us, p99_us, max_us, n}: encoder reply (drive -> host) to the torque from it."""
-    return analyse(can.CanutilsLogReader(str(path)), motor_node, pole_node).summary()
+    """Encoder reply (drive -> host) to the torque from it: {p50_us, p99_us, max_us, n}.
+
+    Also the armed window, first and last torque (wall clock, s; None without one).
+    """
+    r = analyse(can.CanutilsLogReader(str(path)), motor_node, pole_node)
+    return {**r.summary(), 'armed_from': r.first_at, 'armed_to': r.last_at}
 
 
 def add_arguments(ap: argparse.ArgumentParser) -> None:

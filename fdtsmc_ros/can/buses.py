@@ -9,6 +9,13 @@ and replaces only `_read` (read whatever is waiting, split lines in the buffer) 
 `_write` (no drain), and adds `send_many` (several frames in one write: a pty write costs
 ~90 us here, so a bridge period's three frames in one call save two thirds of that). Use it
 with `open_bus('slcan-fast', path)`; `open_bus('slcan', ...)` is the stock interface.
+
+Writes go to the descriptor directly. pyserial's `write` follows every `os.write` with a
+`select` for writability, even when all was written: a second system call, and a second
+release of the GIL, in the composed rig loop between the tick and its torque frame (where
+another thread then holds the interpreter); there it was about half of the frame's send
+time and most of the chain's tail (docs/design/composed.md). `select` is used here only
+when the pty is full, bounded by the port's `write_timeout` as pyserial bounds it.
 """
 
 from __future__ import annotations
@@ -23,6 +30,7 @@ from typing import Any
 import can
 from can.exceptions import error_check
 from can.interfaces.slcan import slcanBus
+from serial import SerialTimeoutException
 
 _LINE_END = re.compile(rb'[\r\a]')
 
@@ -37,8 +45,7 @@ class FastSlcanBus(slcanBus):
         if self._batch is not None:
             self._batch.append(line)
             return
-        with error_check('Could not write to serial device'):
-            self.serialPortOrig.write(line)
+        self._write_all(line)
 
     def send_many(self, msgs: Sequence[can.Message]) -> None:
         """Send `msgs` in order with one write (all or, on an error, an exception)."""
@@ -49,8 +56,29 @@ class FastSlcanBus(slcanBus):
         finally:
             data, self._batch = b''.join(self._batch), None
         if data:
-            with error_check('Could not write to serial device'):
-                self.serialPortOrig.write(data)
+            self._write_all(data)
+
+    def _write_all(self, data: bytes) -> None:
+        """All of `data`; wait for room (up to the port's write_timeout) only when full."""
+        port = self.serialPortOrig
+        fd = port.fileno()
+        timeout = port.write_timeout  # None: wait as long as it takes, as pyserial does
+        deadline = None if timeout is None else time.monotonic() + timeout
+        view = memoryview(data)
+        with error_check('Could not write to serial device'):
+            while True:
+                try:
+                    view = view[os.write(fd, view) :]
+                except BlockingIOError:  # the port is opened non-blocking: full
+                    pass
+                if not view:
+                    return
+                left = None if deadline is None else deadline - time.monotonic()
+                if left is not None and left <= 0.0:
+                    raise SerialTimeoutException('Write timeout')
+                _, ready, _ = select.select([], [fd], [], left)
+                if not ready:
+                    raise SerialTimeoutException('Write timeout')
 
     def _read(self, timeout: float | None) -> str | None:
         buf = self._buffer
