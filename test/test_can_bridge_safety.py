@@ -198,6 +198,27 @@ def test_arming_refused_while_a_publisher_that_cannot_match_is_on_the_graph(rig:
     _quiet_graph(rig)
 
 
+def test_a_publisher_that_cannot_match_appearing_while_armed_faults(rig: Rig) -> None:
+    """Only the periodic graph check can see it: it never delivers a message to the gate.
+
+    Composed, that check runs in the bus thread between samples (nodes.can_bridge_node,
+    `_between_samples`); with two processes, in the command thread's timer.
+    """
+    # its start-up load first; the publisher (never matched: reliable sub) after the go
+    rogue = EffortProcess(rig.env, 0.0, 100.0, '--best-effort', '--wait')
+    rig.arm_steadily(effort=0.0)
+    try:
+        rogue.go()
+        ev = rig.motor_idle_after(rogue.first - 0.05, timeout=10.0)  # discovery, one period
+        st = rig.error_diag_after(rogue.first - 0.05, 'second publisher', timeout=2.0)
+        print(f'unmatched rogue: first publish to IDLE {(ev["t"] - rogue.first) * 1e3:.1f} ms')
+        assert 'while armed (graph: 2, matched: 1' in st.message, st.message
+        assert ev['input_torque'] == 0.0 and ev['torque'] == 0.0
+    finally:
+        rogue.stop()
+    _quiet_graph(rig)
+
+
 @pytest.mark.parametrize('kind', ['disarm', 'estop'])
 def test_disarm_and_estop_act_within_20ms_even_during_arming(rig: Rig, kind: str) -> None:
     client, arm = rig.clients[kind], rig.clients['arm']

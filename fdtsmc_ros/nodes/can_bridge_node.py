@@ -99,6 +99,7 @@ from fdtsmc_ros.params.rules import ParameterError
 
 NODE_NAME = BRIDGE_NODE
 GRAPH_CHECK_PERIOD = 0.02  # s: a second publisher that never matches is still found
+MAX_EFFORT_TAKES = 64  # composed: effort messages taken after one joint sample, at most
 LAST_REPORT_WAIT_S = 0.2  # at most, for the readers to acknowledge the last diagnostics
 
 
@@ -222,7 +223,11 @@ class CanBridgeNode(LifecycleNode):
         base = self.get_fully_qualified_name()
         self._cmd_node.create_service(Trigger, f'{base}/disarm', self._on_disarm)
         self._cmd_node.create_service(Trigger, f'{base}/estop', self._on_estop)
-        self._cmd_node.create_timer(GRAPH_CHECK_PERIOD, self._check_graph)
+        # Composed, the graph check, the effort gate and the markers run in the bus thread
+        # after each joint sample (`_between_samples`) instead of in threads of their own.
+        composed = composed_tick is not None
+        if not composed:
+            self._cmd_node.create_timer(GRAPH_CHECK_PERIOD, self._check_graph)
         self._cmd_exec = SingleThreadedExecutor(context=self.context)
         self._cmd_exec.add_node(self._cmd_node)
         self._cmd_stop = threading.Event()
@@ -236,13 +241,17 @@ class CanBridgeNode(LifecycleNode):
         self.create_timer(c.diagnostics_period, self.publish_diagnostics)
         self._last_sample: tuple[JointSample, object] | None = None
         self._marked: JointSample | None = None
+        self._graph_due = self._markers_due = 0.0  # composed: time.monotonic() of the next
+        self._marker_period = 1.0 / c.marker_rate_hz if c.marker_rate_hz > 0 else 0.0
         if c.marker_rate_hz > 0:
             self.marker_pub = self.create_publisher(MarkerArray, MARKERS_TOPIC, sensor_qos(2))
-            self.create_timer(1.0 / c.marker_rate_hz, self.publish_markers)
+            if not composed:
+                self.create_timer(self._marker_period, self.publish_markers)
         self._closed = False
         self._machine_destroyed = False
         self._cmd_thread.start()
-        self._effort_thread.start()
+        if not composed:
+            self._effort_thread.start()
         _watch_signals(self)
         if c.autostart:
             self._autostart()
@@ -500,6 +509,33 @@ class CanBridgeNode(LifecycleNode):
         js.effort = [s.force_n, 0.0]
         self.js_pub.publish(js)
         self._last_sample = (s, js.header.stamp)
+        if self._composed_tick is not None:
+            self._between_samples()
+
+    def _between_samples(self) -> None:
+        """Composed: the effort gate, the graph check and the markers, in the bus thread.
+
+        In their own threads (as with two processes) they took the GIL at any moment,
+        and a thread holding it while the next count reply was ticked and sent was most of
+        the composed chain's tail (docs/design/composed.md). Here they run in the gap after
+        a sample, where nothing of the loop waits: the gate takes what the effort topic
+        holds (the tick's own message and any other writer's) at the sample rate, the
+        graph check keeps its period.
+        """
+        sub = self._effort_sub
+        with sub.handle:
+            for _ in range(MAX_EFFORT_TAKES):
+                taken = sub.handle.take_message(Float64MultiArray, False)
+                if not taken:
+                    break
+                self._on_effort(*taken)
+        now = time.monotonic()
+        if now >= self._graph_due:
+            self._graph_due = now + GRAPH_CHECK_PERIOD
+            self._check_graph()
+        if self._marker_period and now >= self._markers_due:
+            self._markers_due = now + self._marker_period
+            self.publish_markers()
 
     def command_effort(self, force: float) -> None:
         """Composed: the controller's effort for this period, as a torque frame at once."""
@@ -508,7 +544,10 @@ class CanBridgeNode(LifecycleNode):
             self._log.warning(f'ignored effort command {force!r}', throttle_duration_sec=2.0)
 
     def publish_markers(self) -> None:
-        """The rig as RViz/Foxglove markers, from the newest joint sample (main thread)."""
+        """The rig as RViz/Foxglove markers, from the newest joint sample.
+
+        A timer of the main thread calls it; composed, the bus thread between samples.
+        """
         last = self._last_sample
         if last is None or last[0] is self._marked:
             return
@@ -649,7 +688,8 @@ class CanBridgeNode(LifecycleNode):
             runner.stop()
         self._cmd_stop.set()
         self._cmd_thread.join(1.0)
-        self._effort_thread.join(1.0)
+        if self._effort_thread.ident is not None:  # composed: never started
+            self._effort_thread.join(1.0)
         if self._cmd_node in self._cmd_exec.get_nodes():
             self._cmd_exec.remove_node(self._cmd_node)
             self._cmd_node.destroy_node()
