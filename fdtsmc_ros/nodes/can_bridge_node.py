@@ -99,6 +99,7 @@ from fdtsmc_ros.params.rules import ParameterError
 
 NODE_NAME = BRIDGE_NODE
 GRAPH_CHECK_PERIOD = 0.02  # s: a second publisher that never matches is still found
+CMD_SPIN_TIMEOUT = 0.5  # s: the command thread's idle wait (close() wakes it)
 MAX_EFFORT_TAKES = 64  # composed: effort messages taken after one joint sample, at most
 LAST_REPORT_WAIT_S = 0.2  # at most, for the readers to acknowledge the last diagnostics
 
@@ -384,8 +385,11 @@ class CanBridgeNode(LifecycleNode):
     # --- ROS -> bridge -------------------------------------------------------------------
     def _spin_cmd(self) -> None:
         try:
+            # Woken by a request, the graph timer (two processes), shutdown, or close();
+            # otherwise an idle pass every CMD_SPIN_TIMEOUT costs the GIL for nothing
+            # (composed, it competes with the tick).
             while not self._cmd_stop.is_set() and self.context.ok():
-                self._cmd_exec.spin_once(timeout_sec=0.05)
+                self._cmd_exec.spin_once(timeout_sec=CMD_SPIN_TIMEOUT)
         except (ExternalShutdownException, ShutdownException):
             pass
 
@@ -687,6 +691,7 @@ class CanBridgeNode(LifecycleNode):
         if runner is not None:
             runner.stop()
         self._cmd_stop.set()
+        self._cmd_exec.wake()  # out of its idle wait now
         self._cmd_thread.join(1.0)
         if self._effort_thread.ident is not None:  # composed: never started
             self._effort_thread.join(1.0)
