@@ -92,11 +92,12 @@ def test_bench_quick_writes_the_documented_keys(tmp_path: Path):
         rig = r[key]
         if rig.get('max') is None:
             continue
-        # the probe beside the run: no stall over its 1 ms threshold reads 0, any one at
+        # the probe beside the run: no sleep over its 1 ms threshold reads 0, any one at
         # least the threshold less its 0.5 ms sleep
         stalls, worst = rig['stalls_over_threshold'], rig['worst_stall_us']
-        assert isinstance(stalls, int) and stalls >= 0, rig
-        assert worst == 0.0 if stalls == 0 else worst >= 500.0, rig
+        assert isinstance(stalls, int) and stalls >= 0, rig  # the probe measured the run
+        # the file's stamps have 1 us resolution
+        assert worst == 0.0 if stalls == 0 else worst >= 500.0 - 1.0, rig
         assert f'{key}.worst_stall_us' in res.stdout
     assert 'bag_writer' in r and 'recorder' in r and 'can' in r
     assert 'ratio latency p99 / floor p99' in res.stdout  # the printed table

@@ -82,8 +82,18 @@ def test_the_line_goes_out_in_one_write_call(pty_bus, monkeypatch) -> None:
     assert _drain(master, expected, 2.0) == expected
 
 
-def test_a_full_pty_waits_for_the_reader_and_loses_nothing(pty_bus) -> None:
+def test_a_full_pty_waits_for_the_reader_and_loses_nothing(pty_bus, monkeypatch) -> None:
     bus, master = pty_bus
+    import select as select_module
+
+    waits: list[object] = []
+    real_select = select_module.select
+
+    def counting_select(*args):
+        waits.append(args[3] if len(args) > 3 else None)
+        return real_select(*args)
+
+    monkeypatch.setattr('fdtsmc_ros.can.buses.select.select', counting_select)
     _drain(master, b'O\r', 2.0)
     frames = [p.encoder_count(i % 2, i, 0) for i in range(3000)]  # ~66 kB: fills the pty
     expected = b''.join(_line(m) for m in frames)
@@ -97,7 +107,9 @@ def test_a_full_pty_waits_for_the_reader_and_loses_nothing(pty_bus) -> None:
     reader.start()
     bus.send_many(frames)  # write_timeout None: waits for room, as pyserial did
     reader.join(15.0)
+    monkeypatch.undo()
     assert bytes(got) == expected
+    assert waits and all(w is None for w in waits)  # it waited for room, without a bound
 
 
 def test_a_reader_that_never_comes_ends_in_the_write_timeout(pty_bus) -> None:

@@ -18,7 +18,7 @@ import timeit
 
 import numpy as np
 
-from fdtsmc_ros.bench.host_stalls import read_stalls, worst_overrun
+from fdtsmc_ros.bench.host_stalls import is_ready, read_stalls, worst_overrun
 from fdtsmc_ros.control.gains import LAWS
 from fdtsmc_ros.control.laws import NUMPY_OPS, make_core, make_law
 from fdtsmc_ros.control.presets import CARTPOLE_X0, recommended
@@ -470,10 +470,21 @@ def rig_latency(quick: bool, work: Path, composed: bool = False) -> dict:
         preexec_fn=raise_priority,
     )
     try:
+        probe_deadline = time.monotonic() + 30.0  # a loaded host starts a Python slowly
+        while not is_ready(probe_out) and probe.poll() is None:
+            if time.monotonic() > probe_deadline:
+                break
+            time.sleep(0.01)
+        probe_ready = is_ready(probe_out)
         res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+        probe_alive = probe.poll() is None  # measured all along, not died part-way
     finally:
         probe.terminate()
-        probe.wait(5)
+        try:
+            probe.wait(5)
+        except subprocess.TimeoutExpired:
+            probe.kill()
+            probe.wait()
     wall_minus_mono = time.time() - time.monotonic()  # the probe's clock -> the log's
     said = (res.stderr or res.stdout).strip().splitlines()
     if res.returncode != 0:
@@ -493,6 +504,14 @@ def rig_latency(quick: bool, work: Path, composed: bool = False) -> dict:
         }
     d = from_candump(log)
     age = json.loads(summary.read_text()).get('sample_age_us', {}) if summary.is_file() else {}
+    probe_ok = probe_ready and probe_alive
+    probe_why = (
+        ''
+        if probe_ok
+        else 'stall probe never started'
+        if not probe_ready
+        else 'stall probe died during the run'
+    )
     stalls = [  # those inside the armed window the latencies come from
         st
         for st in read_stalls(probe_out)
@@ -510,9 +529,11 @@ def rig_latency(quick: bool, work: Path, composed: bool = False) -> dict:
         'sample_age_p50': age.get('p50'),
         'sample_age_p99': age.get('p99'),
         # the host beside it while armed: the longest a probe at the loop's priority was
-        # kept from running beyond its own sleep (0: never over the threshold), how often
-        'worst_stall_us': worst_overrun(stalls, STALL_PROBE_PERIOD_S) * 1e6,
-        'stalls_over_threshold': len(stalls),
+        # kept from running beyond its own sleep (0: never over the threshold), how often;
+        # null with the reason when the probe did not measure the whole run
+        'worst_stall_us': worst_overrun(stalls, STALL_PROBE_PERIOD_S) * 1e6 if probe_ok else None,
+        'stalls_over_threshold': len(stalls) if probe_ok else None,
+        **({} if probe_ok else {'stall_probe_why_null': probe_why}),
     }
 
 

@@ -712,6 +712,7 @@ class BridgeRunner:
         bus_factory: Callable[[BridgeConfig], can.BusABC] | None = None,
         clock: Callable[[], float] = time.monotonic,
         sample_budget: float | None = None,
+        after_sample: Callable[[JointSample], None] | None = None,
     ) -> None:
         """``sample_budget``: composed (nodes.rig_node), the controller's tick in ``on_sample``.
 
@@ -719,9 +720,13 @@ class BridgeRunner:
         instead of being excused later as a host stall, as a stalled controller process would
         trip the stale-effort watchdog. From inside the process a host stall that lands in
         the tick looks the same, so it faults too (stall_ride_through excuses it elsewhere).
+        ``after_sample``: composed, the node's other work of the sample (the command gate,
+        the graph check, markers), called after ``on_sample`` and outside its budget, so a
+        slow graph query is never reported as a slow tick.
         """
         self.config = config
         self.sample_budget = sample_budget
+        self.after_sample = after_sample
         self.core = BridgeCore(config)
         self.on_sample, self.on_notice, self.on_fault = on_sample, on_notice, on_fault
         self._factory = bus_factory or (lambda c: open_bus(c.interface, c.channel, c.bitrate))
@@ -1117,6 +1122,8 @@ class BridgeRunner:
                     )
                     late = self._take_notices()
                 self._deliver(late)
+            if self.after_sample is not None:
+                self.after_sample(sample)
         if notices:
             self._deliver(notices)
         return True

@@ -60,12 +60,12 @@ class FastSlcanBus(slcanBus):
 
     def _write_all(self, data: bytes) -> None:
         """All of `data`; wait for room (up to the port's write_timeout) only when full."""
-        port = self.serialPortOrig
-        fd = port.fileno()
-        timeout = port.write_timeout  # None: wait as long as it takes, as pyserial does
-        deadline = None if timeout is None else time.monotonic() + timeout
         view = memoryview(data)
         with error_check('Could not write to serial device'):
+            port = self.serialPortOrig
+            fd = port.fileno()  # a closed port: a CanOperationError like any failed write
+            timeout = port.write_timeout  # None: as long as it takes, as pyserial waits
+            deadline = None if timeout is None else time.monotonic() + timeout
             while True:
                 try:
                     view = view[os.write(fd, view) :]

@@ -33,7 +33,9 @@ Threads: ``~/disarm``, ``~/estop`` and the effort topic's graph checks live on a
 bridge's lock, so a disarm or e-stop never waits behind ``~/arm`` (which blocks the main
 executor, lifecycle services included, until the heartbeat confirms closed loop). Effort
 messages are taken by a thread waiting on that one subscription through rclpy's wait set
-(no executor spin per message) and forwarded as a torque at once.
+(no executor spin per message) and forwarded as a torque at once. Composed (nodes.rig_node)
+the effort messages, the graph check and the markers are the bus thread's instead, after
+each joint sample (`_between_samples`), and only the services keep the helper's thread.
 
 SIGINT and SIGTERM disarm at once: `signal.set_wakeup_fd` makes the C-level handler write
 the signal number to a pipe that a watcher thread waits on, so the drive goes IDLE within a
@@ -100,7 +102,7 @@ from fdtsmc_ros.params.rules import ParameterError
 NODE_NAME = BRIDGE_NODE
 GRAPH_CHECK_PERIOD = 0.02  # s: a second publisher that never matches is still found
 CMD_SPIN_TIMEOUT = 0.5  # s: the command thread's idle wait (close() wakes it)
-MAX_EFFORT_TAKES = 64  # composed: effort messages taken after one joint sample, at most
+MAX_EFFORT_TAKES = 64  # composed: effort messages taken after one joint sample (a bound; depth 10)
 LAST_REPORT_WAIT_S = 0.2  # at most, for the readers to acknowledge the last diagnostics
 
 
@@ -296,6 +298,7 @@ class CanBridgeNode(LifecycleNode):
             on_fault=self._on_fault,
             # composed: the tick runs in the bus thread; a slow one is the controller's fault
             sample_budget=c.effort_timeout if self._composed_tick is not None else None,
+            after_sample=self._between_samples if self._composed_tick is not None else None,
         )
         try:
             runner.open()
@@ -513,10 +516,8 @@ class CanBridgeNode(LifecycleNode):
         js.effort = [s.force_n, 0.0]
         self.js_pub.publish(js)
         self._last_sample = (s, js.header.stamp)
-        if self._composed_tick is not None:
-            self._between_samples()
 
-    def _between_samples(self) -> None:
+    def _between_samples(self, _sample: JointSample | None = None) -> None:
         """Composed: the effort gate, the graph check and the markers, in the bus thread.
 
         In their own threads (as with two processes) they took the GIL at any moment,
@@ -524,8 +525,11 @@ class CanBridgeNode(LifecycleNode):
         the composed chain's tail (docs/design/composed.md). Here they run in the gap after
         a sample, where nothing of the loop waits: the gate takes what the effort topic
         holds (the tick's own message and any other writer's) at the sample rate, the
-        graph check keeps its period.
+        graph check keeps its period. Only while active (the gate is bound only then). The
+        bus thread calls it after the tick's time budget is judged (BridgeRunner.after_sample).
         """
+        if not self._active:
+            return
         sub = self._effort_sub
         with sub.handle:
             for _ in range(MAX_EFFORT_TAKES):
@@ -538,7 +542,8 @@ class CanBridgeNode(LifecycleNode):
             self._graph_due = now + GRAPH_CHECK_PERIOD
             self._check_graph()
         if self._marker_period and now >= self._markers_due:
-            self._markers_due = now + self._marker_period
+            # on a grid, not from the sample's time: the rate stays marker_rate_hz
+            self._markers_due = max(self._markers_due + self._marker_period, now)
             self.publish_markers()
 
     def command_effort(self, force: float) -> None:
