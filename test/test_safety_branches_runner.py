@@ -404,6 +404,35 @@ def test_a_composed_tick_slower_than_the_effort_timeout_faults_the_drive(took, f
         assert sim.faults == [] and sim.runner.core.arming.armed
 
 
+def test_the_work_after_the_tick_is_outside_its_budget() -> None:
+    """Composed: the gate, graph check and markers (after_sample) are not the tick.
+
+    A graph query that takes 80 ms once is a stall the bridge rides through (under 100 ms),
+    not a slow controller tick (the budget, 50 ms, judges on_sample alone); every sample
+    reaches after_sample, after on_sample.
+    """
+    sim = Sim()
+    sim.runner.sample_budget = sim.runner.config.effort_timeout
+    order: list[str] = []
+    slow = [0.08]
+
+    def tick(sample: JointSample) -> None:
+        order.append('tick')
+
+    def after(sample: JointSample) -> None:
+        order.append('after')
+        if slow:
+            sim.clock.t += slow.pop()
+
+    sim.runner.on_sample, sim.runner.after_sample = tick, after
+    sim.runner.open()
+    sim.arm()
+    sim.loop(0.05)
+    assert sim.faults == [] and sim.runner.core.arming.armed
+    assert not slow and order.count('tick') == order.count('after') > 10
+    assert all(a == 'tick' and b == 'after' for a, b in zip(order[::2], order[1::2]))
+
+
 def test_sample_gaps_over_five_periods_are_counted() -> None:
     sim = Sim()
     sim.runner._count_sample(0.0)
