@@ -23,7 +23,7 @@ from hypothesis import strategies as st
 import pytest
 
 from fdtsmc_ros.control.config import PARAM_NAMES, controller_config
-from fdtsmc_ros.control.control_core import OBSERVER_RESTART_GAP, ControlCore
+from fdtsmc_ros.control.control_core import OBSERVER_RESTART_GAP, OBSERVER_SUBSTEP, ControlCore
 from fdtsmc_ros.params import files
 from fdtsmc_ros.params.resources import config_file
 
@@ -56,14 +56,33 @@ def worst_rates(spacings: list[float]) -> tuple[float, float]:
     return w1, w3
 
 
-SHORT = st.floats(1e-3, PERIOD)
-LONG = st.floats(OBSERVER_RESTART_GAP * 1.001, 1.0)
+MIN_SPACING, MAX_SPACING = 1e-3, 1.0
+# Log-uniform over the whole range, so each decade is drawn about as often (1-10 ms, the
+# sub-stepped band up to the restart gap, and past it), plus the edges between the regimes:
+# the period, where sub-steps begin (OBSERVER_SUBSTEP periods), the restart gap.
+SPACING = st.one_of(
+    st.floats(math.log(MIN_SPACING), math.log(MAX_SPACING)).map(
+        lambda e: min(MAX_SPACING, max(MIN_SPACING, math.exp(e)))
+    ),
+    st.sampled_from(
+        [
+            MIN_SPACING,
+            PERIOD,
+            OBSERVER_SUBSTEP * PERIOD,
+            math.nextafter(OBSERVER_SUBSTEP * PERIOD, 1.0),
+            OBSERVER_RESTART_GAP,
+            math.nextafter(OBSERVER_RESTART_GAP, 1.0),
+            MAX_SPACING,
+        ]
+    ),
+)
 
 
 # The same examples on every run (a pure test is deterministic).
-@settings(max_examples=12, deadline=None, derandomize=True, database=None)
-@given(st.lists(st.one_of(SHORT, LONG), min_size=20, max_size=80))
-def test_bounded_for_spacings_up_to_the_period_and_past_the_restart_gap(spacings) -> None:
+@settings(max_examples=40, deadline=None, derandomize=True, database=None)
+@given(st.lists(SPACING, min_size=20, max_size=80))
+def test_bounded_for_every_spacing_from_1_ms_to_1_s(spacings: list[float]) -> None:
+    assert all(MIN_SPACING <= dt <= MAX_SPACING for dt in spacings)
     w1, w3 = worst_rates(spacings)
     assert w1 <= POLE_RATE_MAX and w3 <= CART_RATE_MAX, (w1, w3)
 
