@@ -4,7 +4,7 @@ import math
 import struct
 
 import can
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 import pytest
 
@@ -194,6 +194,174 @@ def test_float_round_trip_is_exact_for_float32(a: float, b: float, node: int) ->
 @given(st.integers(-(1 << 31), (1 << 31) - 1), st.integers(-(1 << 31), (1 << 31) - 1))
 def test_int32_round_trip(a: int, b: int) -> None:
     assert p.decode(p.encoder_count(7, a, b)) == p.EncoderCount(7, a, b)
+
+
+# ---------------------------------------------------------------- malformed frames, as a property
+
+# From the CANSimple 0.5 spec by hand (the LAYOUTS above): payload bytes a data frame must
+# carry, its struct layout, and which commands an RTR may poll (the Get_* replies).
+PAYLOAD = {
+    0x001: '<IBBBB',
+    0x002: '<',
+    0x007: '<I',
+    0x009: '<ff',
+    0x00A: '<ii',
+    0x00B: '<ii',
+    0x00E: '<f',
+    0x00F: '<ff',
+    0x014: '<ff',
+    0x016: '<',
+    0x017: '<ff',
+    0x018: '<',
+    0x019: '<i',
+}
+POLLABLE = {0x009, 0x00A, 0x014, 0x017}
+STATES = {int(s) for s in p.AxisState}
+
+
+def _expected(cmd: int, node: int, data: bytes) -> p.Record | None:
+    """The record a well-formed frame's payload stands for, or None for a bad value."""
+    values = struct.unpack_from(PAYLOAD[cmd], data)
+    finite = all(math.isfinite(v) for v in values if isinstance(v, float))
+    if cmd == 0x001:
+        return p.Heartbeat(node, *values) if values[1] in STATES else None
+    if cmd == 0x007:
+        return p.SetAxisState(node, *values) if values[0] in STATES else None
+    if cmd == 0x00B:
+        ok = values[0] in {int(m) for m in p.ControlMode}
+        ok = ok and values[1] in {int(m) for m in p.InputMode}
+        return p.SetControllerMode(node, *values) if ok else None
+    if cmd == 0x00F:
+        return p.SetLimits(node, *values) if finite and min(values) >= 0.0 else None
+    make = {
+        0x002: p.Estop,
+        0x009: p.EncoderEstimates,
+        0x00A: p.EncoderCount,
+        0x00E: p.SetInputTorque,
+        0x014: p.Iq,
+        0x016: p.Reboot,
+        0x017: p.BusVoltageCurrent,
+        0x018: p.ClearErrors,
+        0x019: p.SetLinearCount,
+    }[cmd]
+    return make(node, *values) if finite else None
+
+
+def _structural(
+    msg: can.Message, nodes: frozenset[int] | None, cmds: frozenset[int] | None
+) -> set[p.FrameReason]:
+    """Every documented reason that applies to this frame, apart from its values."""
+    r = p.FrameReason
+    out = set()
+    arb = msg.arbitration_id
+    node, cmd = arb >> 5, arb & 0x1F
+    if msg.is_error_frame:
+        out.add(r.ERROR_FRAME)
+    if msg.is_fd:
+        out.add(r.FD_FRAME)
+    if msg.is_extended_id:
+        out.add(r.EXTENDED_ID)
+    if not 0 <= arb <= 0x7FF:
+        out.add(r.ID_RANGE)
+    if cmd not in PAYLOAD:
+        out.add(r.UNKNOWN_CMD)
+        return out
+    if (nodes is not None and node not in nodes) or (cmds is not None and cmd not in cmds):
+        out.add(r.UNEXPECTED)
+    size = struct.calcsize(PAYLOAD[cmd])
+    if msg.is_remote_frame:
+        if cmd not in POLLABLE:
+            out.add(r.NOT_POLLABLE)
+        if not 0 <= msg.dlc <= 8:
+            out.add(r.BAD_DLC)
+    elif not (size <= msg.dlc <= 8 and len(msg.data) >= msg.dlc):
+        out.add(r.BAD_DLC)
+    return out
+
+
+def _rare() -> st.SearchStrategy[bool]:
+    return st.integers(0, 7).map(lambda i: i == 0)
+
+
+PAYLOADS = st.one_of(
+    st.binary(max_size=12),
+    st.binary(min_size=8, max_size=16),
+    st.sampled_from([hexbytes(d) for _, _, d in LAYOUTS]),
+    st.tuples(st.floats(width=32), st.floats(width=32)).map(lambda ab: struct.pack('<ff', *ab)),
+    st.tuples(st.integers(0, 15), st.integers(0, 15)).map(lambda ab: struct.pack('<ii', *ab)),
+)
+
+
+Frame = tuple[can.Message, frozenset[int] | None, frozenset[int] | None]
+
+
+KINDS = ('data', 'remote', 'flagged', 'any id')
+
+
+@st.composite
+def received_frames(draw: st.DrawFn, kind: str) -> Frame:
+    """Frames as a bus might deliver them, unchecked, of one ``kind`` of KINDS.
+
+    A known or unknown command on a valid id with no flags (data) or as RTR (remote), with
+    random flags (flagged), or on any id.
+    """
+    if kind == 'any id':  # anywhere, or either side of the 11-bit limit
+        arb = draw(st.integers(-4, (1 << 29) + 4) | st.integers(0x7C0, 0x83F))
+    else:
+        cmd = draw(st.sampled_from([*PAYLOAD, 0x000, 0x003, 0x01F]))
+        arb = draw(st.integers(0, p.MAX_NODE_ID)) << 5 | cmd
+    data = draw(PAYLOADS)
+    dlc = draw(st.one_of(st.none(), st.integers(-2, 16)))  # None: the data's length
+    flags = kind == 'flagged'
+    msg = can.Message(
+        arbitration_id=arb,
+        is_extended_id=flags and draw(_rare()),
+        is_remote_frame=kind == 'remote' or (flags and draw(_rare())),
+        is_error_frame=flags and draw(_rare()),
+        is_fd=flags and draw(_rare()),
+        dlc=dlc,
+        data=data,
+        check=False,
+    )
+    unfiltered = draw(st.integers(0, 3)) > 0  # a receiver's filters, now and then
+    nodes = None if unfiltered else draw(st.frozensets(st.integers(0, p.MAX_NODE_ID), max_size=3))
+    cmds = None if unfiltered else draw(st.frozensets(st.sampled_from(sorted(PAYLOAD)), max_size=5))
+    return msg, nodes, cmds
+
+
+@pytest.mark.parametrize('kind', KINDS)
+@settings(max_examples=100, deadline=None, derandomize=True, database=None)
+@given(data=st.data())
+def test_decode_gives_a_valid_record_or_the_documented_frame_error(
+    kind: str, data: st.DataObject
+) -> None:
+    """Any frame: FrameError with a reason that applies, or the record the frame encodes.
+
+    No other exception; no record from a frame whose DLC is outside its payload's size..8,
+    whose data is shorter than its DLC, or that fails any other check the module lists.
+    The record is built from the bytes within the DLC only.
+    """
+    msg, nodes, cmds = data.draw(received_frames(kind))
+    node, cmd = msg.arbitration_id >> 5, msg.arbitration_id & 0x1F
+    reasons = _structural(msg, nodes, cmds)
+    try:
+        rec = p.decode(msg, nodes=nodes, cmds=cmds)
+    except p.FrameError as exc:
+        assert str(exc).startswith(exc.reason.value)
+        if reasons:
+            assert exc.reason in reasons, (msg, reasons, exc)
+        else:
+            assert exc.reason is p.FrameReason.BAD_VALUE and not msg.is_remote_frame, (msg, exc)
+            size = struct.calcsize(PAYLOAD[cmd])
+            assert _expected(cmd, node, bytes(msg.data[:size])) is None, (msg, exc)
+        return
+    assert not reasons, (msg, reasons, rec)
+    if msg.is_remote_frame:
+        assert rec == p.Poll(node, p.Cmd(cmd))
+    else:
+        size = struct.calcsize(PAYLOAD[cmd])
+        want = _expected(cmd, node, bytes(msg.data[:size]))
+        assert want is not None and rec == want, (msg, rec, want)
 
 
 def test_describe_axis_error() -> None:
