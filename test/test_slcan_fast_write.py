@@ -95,7 +95,8 @@ def test_a_full_pty_waits_for_the_reader_and_loses_nothing(pty_bus, monkeypatch)
 
     monkeypatch.setattr('fdtsmc_ros.can.buses.select.select', counting_select)
     _drain(master, b'O\r', 2.0)
-    frames = [p.encoder_count(i % 2, i, 0) for i in range(3000)]  # ~66 kB: fills the pty
+    # ~440 kB: more than any pty holds (Linux caps its buffer near 64 kB; 20 kB here)
+    frames = [p.encoder_count(i % 2, i, 0) for i in range(20000)]
     expected = b''.join(_line(m) for m in frames)
     got = bytearray()
 
