@@ -8,7 +8,8 @@ small model, not a re-run of the gate's code:
 - unbound, every message is accepted (nothing reaches the drive) and nothing faults;
 - bound, a message faults unless exactly one writer is matched and, if it carries a
   sequence number, that number is above the last one accepted since the bind (no number,
-  None or 0, relies on the match count alone: test_safety_branches_core);
+  None, 0 or rmw's UINT64_MAX "unsupported", relies on the match count alone and leaves
+  the last number as it was: test_safety_branches_core);
 - bound, ``check_graph`` faults if the graph shows any writer but the bound one or more
   than one is matched;
 - every fault unbinds and counts once in ``rejected`` and ``violations``.
@@ -26,9 +27,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 import pytest
 
-from fdtsmc_ros.can.command_gate import CommandGate
+from fdtsmc_ros.can.command_gate import SEQUENCE_NUMBER_UNSUPPORTED, CommandGate
 
 pytestmark = pytest.mark.pure
+
+# rmw/types.h: RMW_MESSAGE_INFO_SEQUENCE_NUMBER_UNSUPPORTED (UINT64_MAX), what rclpy's
+# message info carries as publication_sequence_number on an rmw that does not number its
+# samples; written out here so the oracle does not take the gate's word for it.
+SEQ_UNSUPPORTED = (1 << 64) - 1
 
 TOPIC = '/effort_controller/commands'
 A, B, C = bytes(range(16)), bytes(range(1, 17)), b'\xee' * 16
@@ -51,7 +57,8 @@ class Model:
 GIDS = st.sampled_from([A, B, C])
 WRITERS = st.lists(GIDS, max_size=3)
 MATCHED = st.one_of(st.just(1), st.integers(0, 3))  # mostly the one writer
-SEQ = st.one_of(st.none(), st.just(0), st.integers(1, 40))
+UNNUMBERED = st.sampled_from([None, 0, SEQ_UNSUPPORTED])
+SEQ = st.one_of(UNNUMBERED, st.integers(1, 40))
 ONE = st.lists(GIDS, min_size=1, max_size=1)
 MSG = st.tuples(st.just('msg'), SEQ, MATCHED)
 OPS = st.lists(
@@ -82,7 +89,7 @@ def test_every_verdict_is_the_documented_rule(ops: list[tuple[str, Any, int]]) -
                 assert reason is not None and TOPIC in reason and 'exactly one' in reason
         elif op == 'msg':
             v = gate.on_message(arg, matched)
-            numbered = arg is not None and arg > 0
+            numbered = arg is not None and 0 < arg < SEQ_UNSUPPORTED
             due = m.bound is not None and (
                 matched != 1 or (numbered and m.last is not None and arg <= m.last)
             )
@@ -161,7 +168,7 @@ def test_a_second_writer_faults_as_soon_as_the_numbers_go_back(
 @SETTINGS
 @given(
     st.lists(
-        st.tuples(st.one_of(st.none(), st.just(0), st.integers(1, 5)), st.booleans()),
+        st.tuples(st.one_of(UNNUMBERED, st.integers(1, 5)), st.booleans()),
         max_size=80,
     ),
     st.integers(0, 10_000),
@@ -174,7 +181,7 @@ def test_the_bound_writer_alone_is_never_faulted(
     assert gate.bind([A], 1) is None
     n = start
     for step, graph in steps:
-        if step is None or step == 0:
+        if step is None or step == 0 or step == SEQ_UNSUPPORTED:
             v = gate.on_message(step, 1)
         else:
             n += step
@@ -197,21 +204,64 @@ def test_unbound_everything_is_accepted_and_nothing_faults(
     assert (gate.bound, gate.last_seq, gate.violations, gate.rejected) == (None, None, 0, 0)
 
 
-# rmw/types.h: RMW_MESSAGE_INFO_SEQUENCE_NUMBER_UNSUPPORTED, what rclpy's message info
-# carries as publication_sequence_number on an rmw that does not number its samples.
-SEQ_UNSUPPORTED = (1 << 64) - 1
+def test_the_unsupported_sequence_number_is_rmws_uint64_max() -> None:
+    assert SEQUENCE_NUMBER_UNSUPPORTED == SEQ_UNSUPPORTED == 18446744073709551615
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason='the gate takes rmw\'s "no sequence number" (UINT64_MAX, rmw/types.h) for a '
-    "number: a lone writer's second message faults as out of sequence on an rmw that "
-    'does not number samples (Fast DDS, the one installed here, does)',
-)
 def test_an_rmw_without_sequence_numbers_leaves_the_lone_writer_armed() -> None:
+    """UINT64_MAX is no number: the lone writer stays armed, and the numbers resume."""
     gate = CommandGate(TOPIC)
     assert gate.bind([A], 1) is None
     for _ in range(3):
         v = gate.on_message(SEQ_UNSUPPORTED, 1)
         assert v.accept and v.fault is None, v.fault
+        assert gate.last_seq is None
+    assert gate.on_message(7, 1).accept and gate.last_seq == 7
+    assert gate.on_message(SEQ_UNSUPPORTED, 1).accept and gate.last_seq == 7
+    v = gate.on_message(7, 1)  # another writer's 7th sample: the check is back in force
+    assert not v.accept and v.fault == (
+        f'effort sample out of sequence (7 after 7): a second writer on {TOPIC}'
+    )
+    assert gate.violations == gate.rejected == 1
+
+
+@SETTINGS
+@given(
+    st.lists(st.sampled_from(['A', 'B', 'graph']), min_size=1, max_size=30),
+    st.integers(0, 30),
+    st.integers(0, 30),
+    st.booleans(),
+)
+def test_without_numbers_a_second_writer_faults_by_the_match_count_or_the_graph(
+    events: list[str], joins: int, lag: int, replaces: bool
+) -> None:
+    """An rmw that numbers nothing; B is matched at event ``joins``, on the graph ``lag`` later.
+
+    Beside the bound A (matched 2 from then on), the first event after B's match faults,
+    a sample of either writer or a graph check. Replacing A (A unmatched and off the graph
+    when B matches, so the count stays 1), B's samples are forwarded, the gap the module
+    docstring names, until the first graph check that shows B. Samples of a writer that
+    is not matched do not exist (DDS delivers none) and are skipped. Every fault unbinds.
+    """
+    gate = CommandGate(TOPIC)
+    assert gate.bind([A], 1) is None
+    expect = None
+    for i, e in enumerate(events):
+        after = i >= joins
+        if (e == 'B' and not after) or (e == 'A' and after and replaces):
+            continue
+        matched = 2 if after and not replaces else 1
+        shown = [B] if i >= joins + lag else []
+        writers = ([] if replaces and after else [A]) + shown
+        if e == 'graph':
+            fault = gate.check_graph(writers, matched)
+        else:
+            fault = gate.on_message(SEQ_UNSUPPORTED, matched).fault
+        due = after and (not replaces or (e == 'graph' and bool(shown)))
+        assert (fault is not None) is due, (i, events, joins, lag, replaces, fault)
+        if due:
+            assert TOPIC in fault
+            expect = i
+            break
+    assert gate.bound is (None if expect is not None else A)
+    assert gate.violations == gate.rejected == (expect is not None)

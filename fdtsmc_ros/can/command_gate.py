@@ -13,7 +13,8 @@ rule, fed by the node with what rclpy can tell it:
 
 rclpy 7.1 hands a subscription callback source_timestamp, received_timestamp and the two
 sequence numbers, but not the writer's GID, so the binding is enforced by three checks that
-together leave no gap for a second writer while armed:
+together leave no gap for a second writer while armed (where the rmw numbers samples; the
+next paragraph says what is left where it does not):
 
 1. ``bind`` (at ~/arm) refuses unless exactly one publisher is on the graph and exactly one
    writer is matched, and records that one GID;
@@ -23,6 +24,16 @@ together leave no gap for a second writer while armed:
    graph shows it);
 3. ``check_graph`` (on every matched-event and a periodic timer) faults if the graph shows
    any publisher other than the bound GID.
+
+A message may carry no sequence number: None (the info has none), 0 (a zero-initialised
+info) or ``SEQUENCE_NUMBER_UNSUPPORTED`` (UINT64_MAX, what an rmw that does not number its
+samples reports; rmw/types.h). That is not a number to compare: the message is accepted on
+the match count alone (exactly one matched, else a fault, as for any message) and leaves
+the last number as it was, so the sequence check resumes with the next numbered one. On an
+rmw that numbers nothing, the binding rests on check 1, the match count and check 3: a
+second writer beside the bound one faults with its first sample (DDS matches it before
+delivering any) or at the next ``check_graph``; what goes unseen is a writer that replaces
+the bound one (the bound one unmatched first) until the next ``check_graph`` shows its GID.
 
 Any violation while bound is a fault (zero torque, IDLE) and unbinds; accepted messages
 alone feed the effort watchdog, so a rogue stream can never keep a dead controller's drive
@@ -34,6 +45,11 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from dataclasses import dataclass
+
+# rmw/types.h RMW_MESSAGE_INFO_SEQUENCE_NUMBER_UNSUPPORTED: the publication_sequence_number
+# rclpy's message info carries when the rmw does not number samples. Not a number: the
+# first such sample would become the highest ever seen and every later one "out of sequence".
+SEQUENCE_NUMBER_UNSUPPORTED = (1 << 64) - 1
 
 
 def gid_text(gid: bytes | Iterable[int]) -> str:
@@ -86,7 +102,7 @@ class CommandGate:
             return Verdict(True)
         if matched != 1:
             return self._violation(f'{matched} publishers matched on {self.topic} while armed')
-        if seq is not None and seq > 0:
+        if seq is not None and 0 < seq < SEQUENCE_NUMBER_UNSUPPORTED:
             if self.last_seq is not None and seq <= self.last_seq:
                 return self._violation(
                     f'effort sample out of sequence ({seq} after '
