@@ -56,8 +56,10 @@ import threading
 import time
 import weakref
 
+from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 import rclpy
+from rclpy.clock import ClockType
 from rclpy.duration import Duration
 from rclpy.executors import (
     ExternalShutdownException,
@@ -503,10 +505,10 @@ class CanBridgeNode(LifecycleNode):
         if not self._active:
             return
         js = self._js
-        now = self.get_clock().now()
+        now_ns = self._now_ns()
         if self._composed_tick is not None:  # the tick and its torque frame, then the topic
-            self._composed_tick(now.nanoseconds * 1e-9, s.pole_rad, s.cart_m, s.force_n)
-        js.header.stamp = now.to_msg()
+            self._composed_tick(now_ns * 1e-9, s.pole_rad, s.cart_m, s.force_n)
+        js.header.stamp = TimeMsg(sec=now_ns // 1_000_000_000, nanosec=now_ns % 1_000_000_000)
         js.position = [s.cart_m, s.pole_rad]
         js.velocity = (
             [s.cart_vel, s.pole_vel]
@@ -516,6 +518,18 @@ class CanBridgeNode(LifecycleNode):
         js.effort = [s.force_n, 0.0]
         self.js_pub.publish(js)
         self._last_sample = (s, js.header.stamp)
+
+    def _now_ns(self) -> int:
+        """The ROS clock's now in ns, as ``get_clock().now()`` reads it, for the sample's stamp.
+
+        Without a /clock override the ROS clock is the system clock: ``time.time_ns()``
+        reads the same CLOCK_REALTIME without rclpy's Time object, about 15 us less in
+        the composed chain before the tick (docs/design/composed.md).
+        """
+        clock = self.get_clock()
+        if clock.clock_type is ClockType.ROS_TIME and not clock.ros_time_is_active:
+            return time.time_ns()
+        return clock.now().nanoseconds  # use_sim_time: the /clock topic's time
 
     def _between_samples(self, _sample: JointSample | None = None) -> None:
         """Composed: the effort gate, the graph check and the markers, in the bus thread.
