@@ -88,10 +88,18 @@ def test_bench_quick_writes_the_documented_keys(tmp_path: Path):
     assert [b['rate_hz'] for b in r['loop']['by_rate'][:2]] == [1000.0, 500.0]
     if r['rig_latency_us']['p99'] is None:
         assert r['rig_latency_us']['why_null']  # says why
-    for key in ('rig_latency_us', 'rig_latency_composed_us'):
+    # the rig rehearsals: two processes, composed as the rig launch runs it (pinned),
+    # composed with SCHED_FIFO alone; each says how it was scheduled
+    for key, scheduling in (
+        ('rig_latency_us', 'fifo'),
+        ('rig_latency_composed_us', 'pinned'),
+        ('rig_latency_composed_unpinned_us', 'fifo'),
+    ):
         rig = r[key]
         if rig.get('max') is None:
             continue
+        assert rig['scheduling'] == scheduling and rig['hil_exit'] == 0, rig
+        assert 0.0 < rig['p50'] <= rig['p99'] <= rig['max'] and rig['n'] > 0, rig
         # the probe beside the run: no sleep over its 1 ms threshold reads 0, any one at
         # least the threshold less its 0.5 ms sleep
         stalls, worst = rig['stalls_over_threshold'], rig['worst_stall_us']
@@ -101,3 +109,4 @@ def test_bench_quick_writes_the_documented_keys(tmp_path: Path):
         assert f'{key}.worst_stall_us' in res.stdout
     assert 'bag_writer' in r and 'recorder' in r and 'can' in r
     assert 'ratio latency p99 / floor p99' in res.stdout  # the printed table
+    assert 'rig_latency_composed_unpinned_us.p99 / can.rtt_p99' in res.stdout

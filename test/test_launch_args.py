@@ -97,6 +97,14 @@ def test_the_rig_launch_has_swing_up_bag_dir_namespace_and_a_managed_bridge() ->
     for node in [*bridges, *controllers]:
         rt = [p for p in node.iter('param') if p.get('name') == 'realtime']
         assert [p.get('value') for p in rt] == ['$(var realtime)'], node.get('exec')
+    # with it, the bridge (composed: the whole loop) on the second core unless told
+    # otherwise: the figure the bench's composed chain is measured in (issue 24)
+    assert _args(root)['realtime_cpus'].get('default') == '1'
+    rigs = [n for n in _nodes(root) if n.get('exec') == 'rig_node']
+    assert len(rigs) == 2
+    for node in [*bridges, *rigs]:
+        cpus = [p.get('value') for p in node.iter('param') if p.get('name') == 'realtime_cpus']
+        assert cpus == ['$(var realtime_cpus)'], node.get('exec')
 
 
 def test_the_rig_launch_composes_bridge_and_controller_by_default() -> None:

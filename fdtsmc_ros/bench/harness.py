@@ -47,6 +47,8 @@ COMPOSED_GOALS = {'p50': ('<=', 1.5), 'p99': ('<=', 2.0)}
 # The probe beside each rig rehearsal: a stall of 1 ms is already a third of the chain's
 # largest maxima measured here, so it is counted; 0.5 ms sleeps resolve it.
 STALL_PROBE_PERIOD_S = 0.0005
+# The rig rehearsals' figures: two processes, composed as launched, composed unpinned.
+RIG_KEYS = ('rig_latency_us', 'rig_latency_composed_us', 'rig_latency_composed_unpinned_us')
 STALL_PROBE_THRESHOLD_S = 0.001
 
 
@@ -420,10 +422,12 @@ def effort_publish(quick: bool, work: Path) -> dict:
         node.destroy_node()
 
 
-def rig_latency(quick: bool, work: Path, composed: bool = False) -> dict:
+def rig_latency(quick: bool, work: Path, composed: bool = False, scheduling: str = 'fifo') -> dict:
     """``fdtsmc hil --can-log`` (``--composed``: one rig_node), then reply to torque frame.
 
-    Needs fdtsmc_ros.bench.rig_latency (from_candump); null with the reason otherwise. A
+    ``scheduling`` is hil's: ``fifo`` (SCHED_FIFO only) or ``pinned`` (also memory locked
+    and on one CPU, as the rig launch runs the loop by default). Needs
+    fdtsmc_ros.bench.rig_latency (from_candump); null with the reason otherwise. A
     rehearsal that exits non-zero raises (the section's error, and the bench's exit 1):
     a figure from a run that failed part-way is not the loop's.
     """
@@ -439,7 +443,7 @@ def rig_latency(quick: bool, work: Path, composed: bool = False) -> dict:
         }
     import subprocess
 
-    log = work / ('hil_composed.candump' if composed else 'hil.candump')
+    log = work / f'hil{"_composed" if composed else ""}_{scheduling}.candump'
     summary = log.with_suffix('.json')
     cmd = [
         sys.executable,
@@ -452,6 +456,8 @@ def rig_latency(quick: bool, work: Path, composed: bool = False) -> dict:
         str(log),
         '--json',
         str(summary),
+        '--scheduling',
+        scheduling,
     ] + (['--composed'] if composed else [])
     probe_out = log.with_suffix('.stalls')
     probe_out.unlink(missing_ok=True)
@@ -490,7 +496,8 @@ def rig_latency(quick: bool, work: Path, composed: bool = False) -> dict:
     if res.returncode != 0:
         seen = from_candump(log)['n'] if log.is_file() and log.stat().st_size else 0
         raise RuntimeError(
-            f'{" ".join(cmd[3:5])}{" --composed" if composed else ""} exited {res.returncode}'
+            f'{" ".join(cmd[3:5])}{" --composed" if composed else ""} --scheduling '
+            f'{scheduling} exited {res.returncode}'
             f' after {seen} armed torque frames: ' + (said[-1] if said else 'no output')
         )
     if not log.is_file() or log.stat().st_size == 0:
@@ -524,6 +531,7 @@ def rig_latency(quick: bool, work: Path, composed: bool = False) -> dict:
         'max': d['max_us'],
         'n': d['n'],
         'hil_exit': res.returncode,
+        'scheduling': scheduling,
         'duration_s': 3.0 if quick else 10.0,
         # how old the sample each tick acted on was (the controller's diagnostics)
         'sample_age_p50': age.get('p50'),
@@ -765,8 +773,23 @@ def ros_figures(quick: bool, rt: int) -> dict:
     finally:
         rclpy.shutdown()
     out['rig_latency_us'] = _section('rig latency (fdtsmc hil)', rig_latency, quick, work)
+    # Composed as the rig launch runs it (realtime: SCHED_FIFO, memory locked, the loop on
+    # CPU 1), then with SCHED_FIFO alone: what the lock and the pinning buy, same run.
     out['rig_latency_composed_us'] = _section(
-        'rig latency, composed (fdtsmc hil --composed)', rig_latency, quick, work, True
+        'rig latency, composed (fdtsmc hil --composed --scheduling pinned)',
+        rig_latency,
+        quick,
+        work,
+        True,
+        'pinned',
+    )
+    out['rig_latency_composed_unpinned_us'] = _section(
+        'rig latency, composed, SCHED_FIFO alone (fdtsmc hil --composed)',
+        rig_latency,
+        quick,
+        work,
+        True,
+        'fifo',
     )
     return out
 
@@ -929,7 +952,10 @@ def table(r: dict) -> str:
         add('rig_latency_composed_us.p50', _get(r, 'rig_latency_composed_us.p50'), '{:.0f}')
         add('rig_latency_composed_us.p99', _get(r, 'rig_latency_composed_us.p99'), '{:.0f}')
         add('rig_latency_composed_us.max', _get(r, 'rig_latency_composed_us.max'), '{:.0f}')
-        for k in ('rig_latency_us', 'rig_latency_composed_us'):
+        for q in ('p50', 'p99', 'max'):
+            key = f'rig_latency_composed_unpinned_us.{q}'
+            add(key, _get(r, key), '{:.0f}')
+        for k in RIG_KEYS:
             add(f'{k}.sample_age_p99', _get(r, f'{k}.sample_age_p99'), '{:.0f}')
             # the max beside the worst host stall a probe saw in the same run
             add(f'{k}.worst_stall_us', _get(r, f'{k}.worst_stall_us'), '{:.0f}')
@@ -939,6 +965,12 @@ def table(r: dict) -> str:
                 _ratio(r, f'rig_latency_composed_us.{q}', f'can.rtt_{q}_us'),
                 '{:.2f}',
                 COMPOSED_GOALS[q],
+            )
+        for q in ('p50', 'p99'):  # reported beside, not a goal: the loop as not launched
+            add(
+                f'rig_latency_composed_unpinned_us.{q} / can.rtt_{q}',
+                _ratio(r, f'rig_latency_composed_unpinned_us.{q}', f'can.rtt_{q}_us'),
+                '{:.2f}',
             )
     add('bag_writer.mcap_writer_msgs_per_s', _get(r, 'bag_writer.mcap_writer_msgs_per_s'), '{:.0f}')
     add('bag_writer.bag_writer_msgs_per_s', _get(r, 'bag_writer.bag_writer_msgs_per_s'), '{:.0f}')
@@ -971,7 +1003,7 @@ def main(quick: bool = False, json_path: str | None = None, ros: bool = True, rt
         Path(json_path).parent.mkdir(parents=True, exist_ok=True)
         Path(json_path).write_text(json.dumps(_nulls(r), indent=2, default=float, allow_nan=False))
         print(f'wrote {json_path}')
-    failed = [k for k in ('rig_latency_us', 'rig_latency_composed_us') if 'error' in r.get(k, {})]
+    failed = [k for k in RIG_KEYS if 'error' in r.get(k, {})]
     for k in failed:
         print(f'fdtsmc bench: {k}: {r[k]["error"]}', file=sys.stderr)
     ok = all(math.isfinite(v) for v in r['controller_step_us'].values()) and not failed

@@ -4,7 +4,7 @@
        is a lifecycle node: this launch configures and activates it (launch_ros 0.26.12 or
        newer for <lifecycle_node>); nothing energises until
        ros2 service call /can_bridge/arm std_srvs/srv/Trigger   (/NS/can_bridge/arm with namespace:=NS)
-       ros2 launch fdtsmc_ros rig.launch.xml [params:=...] [swing_up:=true] [bag_dir:=...] [namespace:=r1] [realtime:=false]
+       ros2 launch fdtsmc_ros rig.launch.xml [params:=...] [swing_up:=true] [bag_dir:=...] [namespace:=r1] [realtime:=false] [realtime_cpus:='']
        When the bridge or the controller exits, the whole launch shuts down.
        composed:=true (the default) runs the bridge and the controller in one rig_node process:
        the drive's count reply calls the law's tick and its torque frame goes out from the same
@@ -22,6 +22,8 @@
        description="ROS namespace of every node, topic and service (two rigs: r1, r2); empty: the root"/>
   <arg name="realtime" default="true"
        description="bridge and controller SCHED_FIFO with memory locked where the host permits it (else a warning, normal scheduling); false: never ask"/>
+  <arg name="realtime_cpus" default="1"
+       description="with realtime, the CPUs the bridge (composed: the whole loop) is pinned to: '1' the second core, the first keeps DDS and the recorder; '' any CPU (docs/design/composed.md)"/>
   <arg name="composed" default="true"
        description="true: bridge and controller in one rig_node process, no DDS in the loop; false: two processes"/>
   <let name="bag_named" value="$(eval '&quot;$(var bag_dir)&quot; != &quot;&quot;')"/>
@@ -32,6 +34,7 @@
           on_exit="shutdown" if="$(var swing_up)">
       <param from="$(var params)"/>
       <param name="realtime" value="$(var realtime)"/>
+      <param name="realtime_cpus" value="$(var realtime_cpus)"/>
       <param name="autostart" value="true"/>
       <param name="swing_up" value="true"/>
     </node>
@@ -39,6 +42,7 @@
           on_exit="shutdown" unless="$(var swing_up)">
       <param from="$(var params)"/>
       <param name="realtime" value="$(var realtime)"/>
+      <param name="realtime_cpus" value="$(var realtime_cpus)"/>
       <param name="autostart" value="true"/>
     </node>
   </group>
@@ -47,6 +51,7 @@
                     namespace="$(var namespace)" autostart="true" output="screen" on_exit="shutdown">
       <param from="$(var params)"/>
       <param name="realtime" value="$(var realtime)"/>
+      <param name="realtime_cpus" value="$(var realtime_cpus)"/>
     </lifecycle_node>
     <node pkg="fdtsmc_ros" exec="controller_node" name="fdtsmc_controller"
           namespace="$(var namespace)" output="screen" on_exit="shutdown"
