@@ -703,6 +703,16 @@ class BridgeRunner:
     # age, and a crashed controller would take up to 150 ms instead of 50 to trip.
     STALL_MARGIN = 0.010
 
+    # The longest one send may wait for room (a full TX queue, a serial adapter that stopped
+    # reading) before it fails and the bus is faulted, closed and reopened; without a bound
+    # the bus thread would wait forever holding the lock, and none of our watchdogs would
+    # run. A healthy send takes ~0.1 ms (a pty write ~90 us; a frame ~0.13 ms on the wire at
+    # 1 Mbit/s), so 5 ms is ~40 frame times for a busy queue to drain; one that has not by
+    # then has stopped. A tenth of the encoder and effort timeouts if that is shorter: the
+    # failed send, the fault's zero torque after it (IDLE is not tried if that fails too)
+    # and, on slcan, closing the port then wait at most three tenths of the shortest.
+    SEND_TIMEOUT = 0.005
+
     def __init__(
         self,
         config: BridgeConfig,
@@ -725,6 +735,9 @@ class BridgeRunner:
         slow graph query is never reported as a slow tick.
         """
         self.config = config
+        self.send_timeout = min(
+            self.SEND_TIMEOUT, 0.1 * min(config.encoder_timeout, config.effort_timeout)
+        )
         self.sample_budget = sample_budget
         self.after_sample = after_sample
         self.core = BridgeCore(config)
@@ -1164,17 +1177,26 @@ class BridgeRunner:
             req.finish(*result)
 
     def _send(self, frames: list[can.Message]) -> None:
-        """Send under the lock (held by every caller)."""
+        """Send under the lock (held by every caller); each send waits at most send_timeout.
+
+        python-can bounds ``send(msg, timeout)`` on socketcan (select for the TX queue),
+        slcan (pyserial's write_timeout) and virtual (a receiver's bounded queue); a send
+        that cannot finish raises, and the bus is failed. python-can's serial ignores the
+        timeout. A bus with ``send_many`` (slcan-fast) takes all the frames in one write,
+        unbounded for now: send_many has no timeout (can/buses.py), and slcan's send, which
+        it calls, sets the port's write_timeout to None. Bounding single frames alone would
+        flip that setting (a tcsetattr) twice a period and leave the polls unbounded.
+        """
         bus = self.bus
         if bus is None or not frames:
             return
         send_many = getattr(bus, 'send_many', None)
         try:
-            if send_many is not None and len(frames) > 1:
+            if send_many is not None:
                 send_many(frames)  # one write for the period's frames (slcan-fast)
             else:
                 for msg in frames:
-                    bus.send(msg)
+                    bus.send(msg, self.send_timeout)
         except (can.CanError, OSError, ValueError) as exc:
             self.send_errors += 1
             self._bus_failed(f'send failed: {exc}')
@@ -1195,7 +1217,7 @@ class BridgeRunner:
         if bus is not None:
             for msg in frames:
                 try:
-                    bus.send(msg)
+                    bus.send(msg, self.send_timeout)
                 except (can.CanError, OSError, ValueError):
                     break
             try:
