@@ -21,8 +21,6 @@ DOCS = ROOT / 'docs'
 REFERENCE = DOCS / 'reference' / 'parameters.md'
 LINK = re.compile(r'\]\(([^)#:\s]+)(?:#[^)]*)?\)')  # a relative link, without its anchor
 
-# Pages other issues rewrite; they are held to the no-history rule once those land.
-HISTORY_PENDING = {'identification.md'}
 HISTORY = [
     r'\bthis session\b',
     r'\banother session\b',
@@ -137,8 +135,6 @@ def test_docs_links_resolve_inside_docs():
 def test_no_page_narrates_history():
     found = []
     for page in sorted(_pages() | {(ROOT / 'README.md').resolve()}):
-        if page.name in HISTORY_PENDING:
-            continue
         text = page.read_text()
         for pattern in HISTORY:
             found += [f'{page.name}: {m.group(0)!r}' for m in re.finditer(pattern, text)]
