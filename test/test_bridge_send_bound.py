@@ -43,7 +43,7 @@ def _config(**values: object) -> BridgeConfig:
     return bridge_config({'protocol': '0.5', **values})
 
 
-def _finishes(fn: Callable[[], object], limit: float) -> tuple[bool, float]:
+def finishes(fn: Callable[[], object], limit: float) -> tuple[bool, float]:
     """Run ``fn`` in a thread; whether it returned within ``limit`` s, and how long it took."""
     took: list[float] = []
 
@@ -107,7 +107,7 @@ def test_a_send_that_finds_no_room_fails_within_the_bound(full_peer) -> None:
         with runner.lock:
             runner._send([FRAME])
 
-    done, took = _finishes(send_one, 2.0)
+    done, took = finishes(send_one, 2.0)
     drained = 0
     while peer.recv(0.0) is not None:
         drained += 1
@@ -137,7 +137,7 @@ def test_the_bus_thread_faults_reopens_and_stops_when_nothing_drains(full_peer) 
         assert runner.lock.acquire(timeout=0.1)  # held for a bounded send at most
         runner.lock.release()
     finally:
-        done, took = _finishes(lambda: runner.stop(timeout=1.0, confirm_timeout=0.0), 3.0)
+        done, took = finishes(lambda: runner.stop(timeout=1.0, confirm_timeout=0.0), 3.0)
         if not done:
             while peer.recv(0.0) is not None:
                 pass
@@ -226,7 +226,7 @@ def _runner_on_full_pty(pty: Pty, interface: str, **values: object) -> BridgeRun
 def _stop_after_draining(pty: Pty, runner: BridgeRunner) -> tuple[bool, float]:
     """The adapter reads again, so a send the old code left waiting returns; then stop."""
     pty.read_from_now_on()
-    return _finishes(lambda: runner.stop(timeout=2.0, confirm_timeout=0.0), 5.0)
+    return finishes(lambda: runner.stop(timeout=2.0, confirm_timeout=0.0), 5.0)
 
 
 SEND_MANY_UNBOUNDED = pytest.mark.xfail(
@@ -252,7 +252,7 @@ def test_slcan_a_send_that_finds_the_pty_full_fails_within_the_bound(pty) -> Non
         with runner.lock:
             runner._send([FRAME])
 
-    done, took = _finishes(send_one, 2.0)
+    done, took = finishes(send_one, 2.0)
     pty.read_from_now_on()  # frees a send the old code left waiting
     assert done, 'send blocked on the full pty'
     # The frame, the fault's zero torque and closing the port ('C') each waited the bound

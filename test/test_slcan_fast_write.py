@@ -3,11 +3,14 @@
 The composed rig loop sends its torque frame from the tick (docs/design/composed.md); a
 write that returns without a second system call is what these check keeps true, and that
 nothing is lost or reordered when the pty is full (the reader late), and that a reader who
-never comes ends in the port's write timeout as a python-can error, not a hang.
+never comes ends in the send's timeout (send_many's too) as a python-can error, not a hang.
+The adapter commands (the open sequence, shutdown's 'C') wait at most COMMAND_TIMEOUT, and
+a bus that fails to open or close that way leaves no descriptor open.
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 import os
 import threading
 import time
@@ -15,6 +18,7 @@ import tty
 
 import can
 import pytest
+from test_bridge_send_bound import SLACK, Pty, finishes
 
 from fdtsmc_ros.can import protocol as p
 from fdtsmc_ros.can.buses import FastSlcanBus, open_bus
@@ -76,10 +80,13 @@ def test_the_line_goes_out_in_one_write_call(pty_bus, monkeypatch) -> None:
     batch = [p.set_input_torque(0, 0.5), p.poll(p.Cmd.GET_ENCODER_COUNT, 0)]
     bus.send(one)
     bus.send_many(batch)
+    bus.send_many(batch, timeout=0.005)  # bounded: still one write, no select
     monkeypatch.undo()
-    expected = _line(one) + _line(batch[0]) + _line(batch[1])
-    assert calls == [len(_line(one)), len(_line(batch[0]) + _line(batch[1]))]
+    two = _line(batch[0]) + _line(batch[1])
+    expected = _line(one) + two + two
+    assert calls == [len(_line(one)), len(two), len(two)]
     assert _drain(master, expected, 2.0) == expected
+    assert bus.serialPortOrig.write_timeout is None  # send_many left the port's setting
 
 
 def test_a_full_pty_waits_for_the_reader_and_loses_nothing(pty_bus, monkeypatch) -> None:
@@ -126,3 +133,108 @@ def test_a_reader_that_never_comes_ends_in_the_write_timeout(pty_bus) -> None:
             os.read(master, 65536)
         except BlockingIOError:
             break
+
+
+@pytest.fixture
+def pair() -> Iterator[Pty]:
+    """A raw pty pair nobody reads until told to (test_bridge_send_bound.Pty)."""
+    pty = Pty()
+    try:
+        yield pty
+    finally:
+        pty.close()
+
+
+def _open_on(path: str) -> int:
+    """How many of this process's descriptors are open on `path`."""
+    n = 0
+    for fd in os.listdir('/proc/self/fd'):
+        try:
+            n += os.readlink(f'/proc/self/fd/{fd}') == path
+        except OSError:  # the listing's own descriptor, closed by now
+            pass
+    return n
+
+
+@pytest.mark.parametrize('timeout', [0.0, 0.02])
+def test_a_batch_that_finds_the_pty_full_fails_within_its_timeout(pair, timeout) -> None:
+    bus = open_bus('slcan-fast', pair.path)
+    try:
+        assert pair.fill() > 1000
+        batch = [p.set_input_torque(0, 0.5), p.poll(p.Cmd.GET_ENCODER_COUNT, 0)]
+        t0 = time.monotonic()
+        with pytest.raises(can.CanOperationError, match='Could not write to serial device'):
+            bus.send_many(batch, timeout=timeout)
+        took = time.monotonic() - t0
+        assert timeout <= took < timeout + SLACK, took
+        assert bus.serialPortOrig.write_timeout is None  # bounded without a tcsetattr
+    finally:
+        pair.read_from_now_on()
+        bus.shutdown()
+
+
+def test_a_frame_sent_without_a_timeout_waits_past_the_command_bound(pair) -> None:
+    """A frame is not an adapter command: send(msg) waits for room as long as it takes."""
+    bus = open_bus('slcan-fast', pair.path)
+    reader = threading.Timer(0.2, pair.read_from_now_on)
+    try:
+        assert pair.fill() > 1000
+        t0 = time.monotonic()
+        reader.start()
+        bus.send(p.encoder_count(0, 1, 0))
+        took = time.monotonic() - t0
+        reader.join()
+        assert took > 10 * FastSlcanBus.COMMAND_TIMEOUT, took
+    finally:
+        reader.cancel()
+        bus.shutdown()
+
+
+@pytest.mark.parametrize('bitrate', [None, 1000000])
+def test_opening_on_a_full_pty_fails_within_the_command_bound_and_closes_it(pair, bitrate) -> None:
+    """The open sequence ('C', bitrate, 'O'; 'O' alone without a bitrate) is bounded."""
+    assert pair.fill() > 1000
+    before = _open_on(pair.path)
+    result: list[object] = []
+
+    def open_it() -> None:
+        try:
+            result.append(open_bus('slcan-fast', pair.path, bitrate))
+        except can.CanError as exc:
+            result.append(exc)
+
+    done, took = finishes(open_it, 2.0)
+    if not done:  # frees the open the old code left waiting, and closes what it opened
+        pair.read_from_now_on()
+        end = time.monotonic() + 2.0
+        while not result and time.monotonic() < end:
+            time.sleep(0.01)
+        for bus in result:
+            if isinstance(bus, can.BusABC):
+                bus.shutdown()
+    assert done, 'open blocked on the full pty'
+    assert FastSlcanBus.COMMAND_TIMEOUT <= took < SLACK, took
+    assert len(result) == 1 and isinstance(result[0], can.CanInitializationError)
+    assert str(result[0]) == 'Could not write to serial device'
+    assert _open_on(pair.path) == before  # the port it opened is closed again
+
+
+def test_shutdown_on_a_full_pty_is_bounded_and_closes_the_port(pair) -> None:
+    bus = open_bus('slcan-fast', pair.path, 1000000)
+    before = _open_on(pair.path)
+    assert pair.fill() > 1000
+    errors: list[can.CanError] = []
+
+    def shut() -> None:
+        try:
+            bus.shutdown()
+        except can.CanError as exc:
+            errors.append(exc)
+
+    done, took = finishes(shut, 2.0)
+    if not done:
+        pair.read_from_now_on()  # frees the 'C' the old code left waiting
+    assert done, "shutdown's 'C' blocked on the full pty"
+    assert FastSlcanBus.COMMAND_TIMEOUT <= took < SLACK, took
+    assert [str(e) for e in errors] == ['Could not write to serial device']
+    assert not bus.serialPortOrig.is_open and _open_on(pair.path) == before - 1
