@@ -8,11 +8,12 @@ raises, and the bus is failed (fault, zero torque and IDLE tried once, closed, r
 Real python-can buses only. ``virtual`` blocks when a receiver's queue is bounded
 (``rx_queue_size``) and nobody reads it: the peer here is that receiver. ``slcan`` on a pty
 whose other end nobody reads: the pty is filled first (its buffer holds some tens of kB).
-Two strict xfails pin what bridge.py cannot bound alone: slcan-fast's ``send_many`` takes no
-timeout (can/buses.py), and reopening slcan or slcan-fast on a pty that is still full (the
-loop reopens at once after a failure) blocks in the open sequence's writes under the lock
-(python-can's slcan takes no write timeout at open). Pure tier like test_slcan_fast_write:
-no ROS; the waits are bounded on the wall clock, with SLACK for a loaded host.
+``slcan-fast`` the same: its ``send_many`` takes the bound, and its open sequence and close
+wait at most ``FastSlcanBus.COMMAND_TIMEOUT`` (can/buses.py), so a reopen on a pty that is
+still full (the loop reopens at once after a failure, stop() for its zero torque and IDLE)
+fails within that too. Strict xfails pin what stays unbounded: python-can's stock ``slcan``
+opened on a pty that is still full. Pure tier like test_slcan_fast_write: no ROS; the waits
+are bounded on the wall clock, with SLACK for a loaded host.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ import pytest
 from fdtsmc_ros.can import protocol as p
 from fdtsmc_ros.can.bridge import BridgeRunner
 from fdtsmc_ros.can.bridge_config import BridgeConfig, bridge_config
+from fdtsmc_ros.can.buses import FastSlcanBus
 
 pytestmark = pytest.mark.pure
 
@@ -229,42 +231,37 @@ def _stop_after_draining(pty: Pty, runner: BridgeRunner) -> tuple[bool, float]:
     return finishes(lambda: runner.stop(timeout=2.0, confirm_timeout=0.0), 5.0)
 
 
-SEND_MANY_UNBOUNDED = pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason="slcan-fast's send_many (can/buses.py) takes no timeout, and its writes wait as "
-    "long as the port's write_timeout, which slcan's send sets to the timeout given (None "
-    'there): the bus thread waits on a full pty for ever',
-)
 REOPEN_UNBOUNDED = pytest.mark.xfail(
     strict=True,
     raises=AssertionError,
-    reason="reopening on a pty that is still full waits in the open sequence's writes ('C', "
-    "the bitrate, 'O') for ever, under the runner's lock: python-can's slcan takes no "
-    'write timeout at open and the port it opens has none (slcan-fast: also send_many)',
+    reason="python-can's slcan opens its port (serial_for_url, no write_timeout) and writes "
+    "'C', the bitrate and 'O' to it inside __init__, before it returns: only replacing its "
+    'private _write (as FastSlcanBus does) or patching serial_for_url could bound those '
+    "writes, so a reopen on a pty that is still full waits for ever under the runner's lock",
 )
 
 
-def test_slcan_a_send_that_finds_the_pty_full_fails_within_the_bound(pty) -> None:
-    runner = _runner_on_full_pty(pty, 'slcan')
+@pytest.mark.parametrize('interface', ['slcan', 'slcan-fast'])
+def test_slcan_a_send_that_finds_the_pty_full_fails_within_the_bound(pty, interface) -> None:
+    runner = _runner_on_full_pty(pty, interface)
 
     def send_one() -> None:
         with runner.lock:
             runner._send([FRAME])
 
     done, took = finishes(send_one, 2.0)
-    pty.read_from_now_on()  # frees a send the old code left waiting
+    state = (runner.tx, runner.send_errors, runner.bus, runner.core.fault)
+    _stop_after_draining(pty, runner)  # closes the bus the old code's late send left open
     assert done, 'send blocked on the full pty'
-    # The frame, the fault's zero torque and closing the port ('C') each waited the bound
-    # (pyserial's write_timeout, which slcan's send sets) and failed.
-    assert 3 * runner.send_timeout <= took < SLACK, took
-    assert (runner.tx, runner.send_errors, runner.bus) == (0, 1, None)
-    assert runner.core.fault == 'bus error: send failed: Could not write to serial device'
+    # The frame, the fault's zero torque and closing the port ('C') each waited its bound
+    # and failed: slcan's close the write_timeout the zero torque's send set, slcan-fast's
+    # its COMMAND_TIMEOUT.
+    close = runner.send_timeout if interface == 'slcan' else FastSlcanBus.COMMAND_TIMEOUT
+    assert 2 * runner.send_timeout + close <= took < SLACK, took
+    assert state == (0, 1, None, 'bus error: send failed: Could not write to serial device')
 
 
-@pytest.mark.parametrize(
-    'interface', ['slcan', pytest.param('slcan-fast', marks=SEND_MANY_UNBOUNDED)]
-)
+@pytest.mark.parametrize('interface', ['slcan', 'slcan-fast'])
 def test_slcan_on_a_pty_nobody_reads_the_bus_thread_faults(pty, interface) -> None:
     runner = _runner_on_full_pty(pty, interface)
     faults: list[str] = []
@@ -279,8 +276,7 @@ def test_slcan_on_a_pty_nobody_reads_the_bus_thread_faults(pty, interface) -> No
     assert done and not runner.alive, took
 
 
-@REOPEN_UNBOUNDED
-@pytest.mark.parametrize('interface', ['slcan', 'slcan-fast'])
+@pytest.mark.parametrize('interface', [pytest.param('slcan', marks=REOPEN_UNBOUNDED), 'slcan-fast'])
 def test_reopened_on_a_pty_still_full_the_bus_thread_leaves_the_lock_free(pty, interface) -> None:
     runner = _runner_on_full_pty(pty, interface)
     faults: list[str] = []
@@ -291,6 +287,41 @@ def test_reopened_on_a_pty_still_full_the_bus_thread_leaves_the_lock_free(pty, i
         # The loop reopens at once after a failure, then every reconnect_period.
         assert runner.lock.acquire(timeout=0.2), 'the bus thread holds the lock in the reopen'
         runner.lock.release()
+        assert _wait(lambda: runner.open_failures >= 1, 1.0)  # it tried, and gave up
+        assert runner.bus is None and runner.reconnects == 0
     finally:
         done, took = _stop_after_draining(pty, runner)
     assert done and not runner.alive, took
+
+
+@pytest.mark.parametrize('interface', [pytest.param('slcan', marks=REOPEN_UNBOUNDED), 'slcan-fast'])
+def test_stopped_on_a_pty_still_full_stop_returns_after_a_bounded_reopen(pty, interface) -> None:
+    """stop() reopens a failed bus for its zero torque and IDLE; on a full pty that fails.
+
+    No bus thread: a send has failed the bus (as in the loop), then stop() is called.
+    """
+    runner = _runner_on_full_pty(pty, interface)
+    notices: list[str] = []
+    runner.on_notice = lambda level, text: notices.append(text)
+
+    def fail_the_bus() -> None:
+        with runner.lock:
+            runner._send([FRAME])
+
+    done, _ = finishes(fail_the_bus, 2.0)
+    if not done:
+        _stop_after_draining(pty, runner)  # frees the old code's send, closes its bus
+    assert done, 'send blocked on the full pty'
+    assert runner.bus is None and runner.send_errors == 1
+    result: list[bool] = []
+    done, took = finishes(lambda: result.append(runner.stop(confirm_timeout=0.0)), 2.0)
+    if not done:  # the adapter reads again: the reopen the old code left waiting returns
+        pty.read_from_now_on()
+        _wait(lambda: bool(result), 5.0)
+    assert done, "stop() waits in the reopen's writes"
+    assert FastSlcanBus.COMMAND_TIMEOUT <= took < SLACK, took
+    assert result == [False] and runner.bus is None
+    assert [t for t in notices if t.startswith('shutdown: cannot reopen the bus')] == [
+        'shutdown: cannot reopen the bus for zero torque and IDLE (Could not write to serial '
+        "device); the drive's own watchdog must disarm it"
+    ]

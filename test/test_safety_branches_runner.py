@@ -98,7 +98,7 @@ class EmuBus:
         self.sent.append(msg)
         self.emu.handle(msg)
 
-    def send_many(self, msgs: list[can.Message]) -> None:
+    def send_many(self, msgs: list[can.Message], timeout: float | None = None) -> None:
         for m in msgs:
             self.send(m)
 

@@ -710,7 +710,8 @@ class BridgeRunner:
     # 1 Mbit/s), so 5 ms is ~40 frame times for a busy queue to drain; one that has not by
     # then has stopped. A tenth of the encoder and effort timeouts if that is shorter: the
     # failed send, the fault's zero torque after it (IDLE is not tried if that fails too)
-    # and, on slcan, closing the port then wait at most three tenths of the shortest.
+    # and, on slcan, closing the port then wait at most three tenths of the shortest
+    # (slcan-fast closes within its own COMMAND_TIMEOUT, 5 ms, and bounds its open too).
     SEND_TIMEOUT = 0.005
 
     def __init__(
@@ -1183,9 +1184,8 @@ class BridgeRunner:
         slcan (pyserial's write_timeout) and virtual (a receiver's bounded queue); a send
         that cannot finish raises, and the bus is failed. python-can's serial ignores the
         timeout. A bus with ``send_many`` (slcan-fast) takes all the frames in one write,
-        unbounded for now: send_many has no timeout (can/buses.py), and slcan's send, which
-        it calls, sets the port's write_timeout to None. Bounding single frames alone would
-        flip that setting (a tcsetattr) twice a period and leave the polls unbounded.
+        bounded the same way (can/buses.py) without changing the port's write_timeout (a
+        tcsetattr) between batches and single frames.
         """
         bus = self.bus
         if bus is None or not frames:
@@ -1193,7 +1193,7 @@ class BridgeRunner:
         send_many = getattr(bus, 'send_many', None)
         try:
             if send_many is not None:
-                send_many(frames)  # one write for the period's frames (slcan-fast)
+                send_many(frames, self.send_timeout)  # one write for them (slcan-fast)
             else:
                 for msg in frames:
                     bus.send(msg, self.send_timeout)
