@@ -86,3 +86,47 @@ def test_a_file_without_a_section_for_one_of_the_nodes_is_refused(tmp_path) -> N
     with pytest.raises(StartupError) as e:
         given(tmp_path, only_controller)
     assert 'can_bridge' in str(e.value) and str(tmp_path / 'p.yaml') in str(e.value)
+
+
+def refused_process_wide(tmp_path, text: str, *ros: str) -> str | None:
+    """rig_node's check of PER_NODE_ONLY names: the refusal's text, or None if accepted."""
+    from fdtsmc_ros.nodes.rig_node import refuse_process_wide
+
+    f = tmp_path / 'p.yaml'
+    f.write_text(text)
+    try:
+        nodes_main(
+            'rig_node',
+            'doc',
+            [('can_bridge', BRIDGE), ('fdtsmc_controller', CONTROLLER)],
+            lambda a: refuse_process_wide(a) or 0,
+            ['rig_node', '--ros-args', '--params-file', str(f), *ros],
+        )
+    except StartupError as exc:
+        return str(exc)
+    return None
+
+
+RATES = (
+    'can_bridge:\n  ros__parameters:\n    rate_hz: 500.0\n'
+    'fdtsmc_controller:\n  ros__parameters:\n    rate_hz: 200.0\n'
+)
+
+
+def test_rate_hz_for_the_whole_process_is_refused_naming_both_sections(tmp_path) -> None:
+    # the bridge's poll rate and the law's rate: a -p would set both to one value
+    said = refused_process_wide(tmp_path, RATES, '-p', 'rate_hz:=300.0')
+    assert said is not None and 'rate_hz given by -p' in said
+    assert 'can_bridge' in said and 'fdtsmc_controller' in said
+    wildcard = '/**:\n  ros__parameters:\n    rate_hz: 300.0\n' + BOTH
+    said = refused_process_wide(tmp_path, wildcard)
+    assert said is not None and 'rate_hz given by a /** section' in said
+
+
+def test_rate_hz_from_each_nodes_section_and_other_p_names_are_accepted(tmp_path) -> None:
+    assert refused_process_wide(tmp_path, RATES) is None
+    assert refused_process_wide(tmp_path, RATES, '-p', 'u_max:=9.0') is None
+    # a wildcard rate the bridge's own section overrides reaches the controller alone
+    one = '/**:\n  ros__parameters:\n    rate_hz: 200.0\n' + RATES.split('fdtsmc_controller')[0]
+    one += 'fdtsmc_controller:\n  ros__parameters:\n    u_max: 8.0\n'
+    assert refused_process_wide(tmp_path, one) is None

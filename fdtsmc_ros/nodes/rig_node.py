@@ -8,7 +8,9 @@ as a period's second count reply is in, and the tick's torque frame goes out fro
 call. Everything else is as with the two nodes: the same node names (``can_bridge``,
 ``fdtsmc_controller``), topics (joint_states, effort, status, diagnostics, still published
 for recording and monitoring, after the torque frame), parameters (both tables; a params
-file needs a section for each node; a ``-p`` reaches both, as in any ROS 2 process),
+file needs a section for each node; a ``-p`` reaches both, as in any ROS 2 process, so
+``rate_hz``, the bridge's poll rate and the law's rate, is refused there and must come from
+each node's section),
 services (``~/arm``, ``~/disarm``, ``~/estop``, the lifecycle ones, ``~/swing_up_start``)
 and safety behaviour: the bridge's watchdogs judge the effort the tick commands, a second
 effort publisher on the topic still faults the drive, and an exception in the controller's
@@ -33,11 +35,57 @@ from fdtsmc_ros.control.config import CONTROLLER_PARAMS
 from fdtsmc_ros.nodes import controller_node
 from fdtsmc_ros.nodes.can_bridge_node import NODE_NAME as BRIDGE_NAME
 from fdtsmc_ros.nodes.can_bridge_node import CanBridgeNode
-from fdtsmc_ros.nodes.common import nodes_main, param_help, run
+from fdtsmc_ros.nodes.common import (
+    StartupError,
+    check_all_given_names,
+    nodes_main,
+    param_help,
+    run,
+)
 from fdtsmc_ros.nodes.controller_node import ControllerNode
+from fdtsmc_ros.nodes.param_sources import P_SOURCE
 
 EXECUTABLE = 'rig_node'
 DRILL_ENV = 'FDTSMC_FAULT_DRILL'  # '1': SIGUSR1 is the fault drill
+
+
+#: Declared by both nodes with different meanings, so one value given to the whole process
+#: (a ``-p``, a ``/**`` section) cannot serve both: the bridge's poll rate and the law's rate.
+PER_NODE_ONLY = {
+    'rate_hz': "the bridge's poll rate and the law's rate (500 and 200 Hz in config/rig.yaml)"
+}
+
+
+def refuse_process_wide(argv: list[str]) -> None:
+    """StartupError when a PER_NODE_ONLY name reaches both nodes from a process-wide source.
+
+    ROS 2 gives a ``-p`` to every node of a process; for these names that would set two
+    different quantities to one value without a word, so the name must come from each
+    node's own section of the params file.
+    """
+    given = check_all_given_names(argv)
+    if not given:
+        return
+    for name, why in PER_NODE_ONLY.items():
+        sources = [
+            g.own.get(name) or ('a /** section' if name in g.shared else None) for g in given
+        ]
+        if all(src in (P_SOURCE, 'a /** section') for src in sources):
+            how = '-p' if P_SOURCE in sources else 'a /** section'
+            raise StartupError(
+                f'{EXECUTABLE}: {name} given by {how} reaches both nodes of the process, and it '
+                f"is {why}: set it in the params file's {BRIDGE_NAME} or "
+                f'{controller_node.NODE_NAME} section'
+            )
+
+
+def _start(argv: list[str]) -> int:
+    try:
+        refuse_process_wide(argv)
+    except StartupError as exc:  # one line and exit 2, as run() reports a bad parameter
+        print(f'error: {exc}', file=sys.stderr)
+        return 2
+    return run(make_nodes, argv)
 
 
 class FaultDrill(RuntimeError):
@@ -75,7 +123,7 @@ def main(args: list[str] | None = None) -> int:
         EXECUTABLE,
         __doc__,
         [(BRIDGE_NAME, param_help(BRIDGE_PARAMS)), (controller_node.NODE_NAME, controller_help)],
-        lambda argv: run(make_nodes, argv),
+        _start,
         args,
     )
 
