@@ -130,3 +130,23 @@ def test_rate_hz_from_each_nodes_section_and_other_p_names_are_accepted(tmp_path
     one = '/**:\n  ros__parameters:\n    rate_hz: 200.0\n' + RATES.split('fdtsmc_controller')[0]
     one += 'fdtsmc_controller:\n  ros__parameters:\n    u_max: 8.0\n'
     assert refused_process_wide(tmp_path, one) is None
+
+
+def test_the_composed_loop_says_whose_scheduling_it_runs_at() -> None:
+    from fdtsmc_ros.nodes.rig_node import realtime_note
+
+    # the controller asks, the bridge does not, the process is not real-time: a warning
+    warn, line = realtime_note(True, False, False, 'realtime off')
+    assert warn and 'do not apply' in line and 'can_bridge section' in line
+    # the bridge's realtime runs the loop: its own line, no warning
+    granted = 'realtime: SCHED_FIFO priority 10; memory locked; CPUs 1'
+    assert realtime_note(True, True, True, granted) == (
+        False,
+        f"composed: the tick runs in the bridge's bus thread ({granted})",
+    )
+    # started real-time by its parent (fdtsmc hil's fifo): said, not warned
+    warn, line = realtime_note(True, False, True, 'realtime off')
+    assert not warn and 'the process was started with' in line
+    # nobody asked: normal priority, said
+    warn, line = realtime_note(False, False, False, 'realtime off')
+    assert not warn and 'normal priority' in line

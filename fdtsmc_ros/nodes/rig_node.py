@@ -88,6 +88,49 @@ def _start(argv: list[str]) -> int:
     return run(make_nodes, argv)
 
 
+def realtime_note(
+    controller_asks: bool, bridge_realtime: bool, fifo_already: bool, bridge_line: str
+) -> tuple[bool, str]:
+    """(warn, line): whose scheduling the composed loop runs at, said once at start.
+
+    The tick runs in the bridge's bus thread, so the controller's ``realtime`` and
+    ``rt_priority`` do nothing here; a params file that asks for them on the controller
+    alone would otherwise run the loop at normal priority without a word.
+    """
+    if bridge_realtime:
+        return False, f"composed: the tick runs in the bridge's bus thread ({bridge_line})"
+    if fifo_already:
+        return (
+            False,
+            "composed: the tick runs in the bridge's bus thread, at the real-time policy the "
+            'process was started with',
+        )
+    if controller_asks:
+        return True, (
+            "composed: the controller's realtime and rt_priority do not apply (the tick runs "
+            f"in the bridge's bus thread) and the bridge's realtime is off, so the loop runs at "
+            f'normal priority: set realtime: true in the {BRIDGE_NAME} section'
+        )
+    return (
+        False,
+        "composed: the tick runs in the bridge's bus thread, at normal priority (realtime off)",
+    )
+
+
+def _say_realtime(bridge: CanBridgeNode, controller: ControllerNode) -> None:
+    try:
+        fifo_already = os.sched_getscheduler(0) in (os.SCHED_FIFO, os.SCHED_RR)
+    except (OSError, AttributeError):
+        fifo_already = False
+    warn, line = realtime_note(
+        controller.realtime_on or bool(controller.config.rt_priority),
+        bridge.config.realtime,
+        fifo_already,
+        bridge.realtime_line,
+    )
+    (bridge.get_logger().warning if warn else bridge.get_logger().info)(line)
+
+
 class FaultDrill(RuntimeError):
     """SIGUSR1's drill: the next tick raises, as a bug in the law would (``fdtsmc hil``)."""
 
@@ -111,6 +154,7 @@ def make_nodes() -> tuple[CanBridgeNode, ControllerNode]:
         controller.destroy_node()
         raise
     controller.command = bridge.command_effort
+    _say_realtime(bridge, controller)
     return bridge, controller
 
 
