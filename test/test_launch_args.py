@@ -104,7 +104,7 @@ def test_the_rig_launch_has_swing_up_bag_dir_namespace_and_a_managed_bridge() ->
     assert len(rigs) == 2
     for node in [*bridges, *rigs]:
         cpus = [p.get('value') for p in node.iter('param') if p.get('name') == 'realtime_cpus']
-        assert cpus == ['$(var realtime_cpus)'], node.get('exec')
+        assert cpus == ["'$(var realtime_cpus)'"], node.get('exec')  # a string, quoted
 
 
 def test_the_rig_launch_composes_bridge_and_controller_by_default() -> None:
@@ -151,3 +151,57 @@ def test_readme_swing_up_argument_exists() -> None:
     text = (ROOT / 'README.md').read_text()
     assert 'swing_up:=true' in text
     assert 'swing_up' in _args(ET.parse(LAUNCH_DIR / 'rig.launch.xml').getroot())
+
+
+def _declared_defaults() -> dict[str, dict[str, object]]:
+    """Each of our executables' parameter defaults (their types are what rclpy accepts)."""
+    from fdtsmc_ros.can.bridge_config import BRIDGE_PARAMS
+    from fdtsmc_ros.control.config import CONTROLLER_PARAMS
+    from fdtsmc_ros.nodes import controller_node
+
+    bridge = {p.name: p.default for p in BRIDGE_PARAMS}
+    controller = {p.name: p.default for p in CONTROLLER_PARAMS}
+    controller.update({n: v for n, (v, _) in controller_node.NODE_PARAMS.items()})
+    return {
+        'can_bridge_node': bridge,
+        'controller_node': controller,
+        'rig_node': {**controller, **bridge},  # a launch <param> reaches both nodes
+    }
+
+
+def _same_kind(value: object, default: object) -> bool:
+    """rclpy's type check after the nodes' widening (an integer given for a float is taken)."""
+    if isinstance(default, bool) or isinstance(value, bool):
+        return type(value) is type(default)
+    if isinstance(default, float):
+        return isinstance(value, (int, float))
+    return type(value) is type(default)
+
+
+@pytest.mark.parametrize('path', LAUNCH, ids=lambda p: p.name)
+def test_every_param_the_launch_sets_has_the_type_the_node_declares(path: Path) -> None:
+    """As launch_ros evaluates a substituted <param value>: as YAML, so '1' is an integer.
+
+    rclpy refuses an override whose type differs from the declared default's, so a string
+    parameter set from an argument must be quoted in the file, or the node will not start.
+    """
+    import yaml
+
+    root = ET.parse(path).getroot()
+    defaults = {name: arg.get('default', '') for name, arg in _args(root).items()}
+    tables = _declared_defaults()
+    checked = 0
+    for node in _nodes(root):
+        table = tables.get(node.get('exec'))
+        if table is None:
+            continue
+        for param in node.iter('param'):
+            name, text = param.get('name'), param.get('value')
+            if name is None or text is None or name not in table:
+                continue
+            text = re.sub(r'\$\(var (\w+)\)', lambda m: defaults[m.group(1)], text)
+            value = yaml.safe_load(text)
+            assert _same_kind(value, table[name]), (path.name, node.get('exec'), name, value)
+            checked += 1
+    if path.name == 'rig.launch.xml':
+        assert checked >= 8  # realtime, realtime_cpus, autostart, swing_up on its nodes

@@ -34,7 +34,7 @@
           on_exit="shutdown" if="$(var swing_up)">
       <param from="$(var params)"/>
       <param name="realtime" value="$(var realtime)"/>
-      <param name="realtime_cpus" value="$(var realtime_cpus)"/>
+      <param name="realtime_cpus" value="'$(var realtime_cpus)'"/>
       <param name="autostart" value="true"/>
       <param name="swing_up" value="true"/>
     </node>
@@ -42,7 +42,7 @@
           on_exit="shutdown" unless="$(var swing_up)">
       <param from="$(var params)"/>
       <param name="realtime" value="$(var realtime)"/>
-      <param name="realtime_cpus" value="$(var realtime_cpus)"/>
+      <param name="realtime_cpus" value="'$(var realtime_cpus)'"/>
       <param name="autostart" value="true"/>
     </node>
   </group>
@@ -51,7 +51,7 @@
                     namespace="$(var namespace)" autostart="true" output="screen" on_exit="shutdown">
       <param from="$(var params)"/>
       <param name="realtime" value="$(var realtime)"/>
-      <param name="realtime_cpus" value="$(var realtime_cpus)"/>
+      <param name="realtime_cpus" value="'$(var realtime_cpus)'"/>
     </lifecycle_node>
     <node pkg="fdtsmc_ros" exec="controller_node" name="fdtsmc_controller"
           namespace="$(var namespace)" output="screen" on_exit="shutdown"
