@@ -170,7 +170,7 @@ def _declared_defaults() -> dict[str, dict[str, object]]:
 
 
 def _same_kind(value: object, default: object) -> bool:
-    """rclpy's type check after the nodes' widening (an integer given for a float is taken)."""
+    """The type check rclpy makes, after the nodes' widening (an integer for a float is taken)."""
     if isinstance(default, bool) or isinstance(value, bool):
         return type(value) is type(default)
     if isinstance(default, float):
