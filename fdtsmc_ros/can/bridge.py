@@ -1180,12 +1180,13 @@ class BridgeRunner:
     def _send(self, frames: list[can.Message]) -> None:
         """Send under the lock (held by every caller); each send waits at most send_timeout.
 
-        python-can bounds ``send(msg, timeout)`` on socketcan (select for the TX queue),
-        slcan (pyserial's write_timeout) and virtual (a receiver's bounded queue); a send
-        that cannot finish raises, and the bus is failed. python-can's serial ignores the
-        timeout. A bus with ``send_many`` (slcan-fast) takes all the frames in one write,
-        bounded the same way (can/buses.py) without changing the port's write_timeout (a
-        tcsetattr) between batches and single frames.
+        python-can bounds ``send(msg, timeout)`` on socketcan (select for the TX queue)
+        and virtual (a receiver's bounded queue); on stock slcan only the write itself
+        (pyserial's write_timeout), not the ``tcdrain`` that follows it nor the open; its
+        serial ignores the timeout. A send that cannot finish raises, and the bus is failed.
+        A bus with ``send_many`` (slcan-fast) takes all the frames in one write, bounded the
+        same way (can/buses.py) without changing the port's write_timeout (a tcsetattr)
+        between batches and single frames.
         """
         bus = self.bus
         if bus is None or not frames:
