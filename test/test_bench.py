@@ -99,6 +99,8 @@ def test_bench_quick_writes_the_documented_keys(tmp_path: Path):
         if rig.get('max') is None:
             continue
         assert rig['scheduling'] == scheduling and rig['hil_exit'] == 0, rig
+        granted = rig['loop_scheduling']  # what each loop process ran at, as hil saw it
+        assert isinstance(granted, dict) and set(granted) == {'bridge', 'controller'}, rig
         assert 0.0 < rig['p50'] <= rig['p99'] <= rig['max'] and rig['n'] > 0, rig
         # the probe beside the run: no sleep over its 1 ms threshold reads 0, any one at
         # least the threshold less its 0.5 ms sleep

@@ -510,7 +510,8 @@ def rig_latency(quick: bool, work: Path, composed: bool = False, scheduling: str
             + (said[-1] if said else 'no output'),
         }
     d = from_candump(log)
-    age = json.loads(summary.read_text()).get('sample_age_us', {}) if summary.is_file() else {}
+    said_json = json.loads(summary.read_text()) if summary.is_file() else {}
+    age = said_json.get('sample_age_us', {})
     probe_ok = probe_ready and probe_alive
     probe_why = (
         ''
@@ -531,7 +532,8 @@ def rig_latency(quick: bool, work: Path, composed: bool = False, scheduling: str
         'max': d['max_us'],
         'n': d['n'],
         'hil_exit': res.returncode,
-        'scheduling': scheduling,
+        'scheduling': scheduling,  # as asked; as granted (each loop process's policy):
+        'loop_scheduling': said_json.get('loop_scheduling'),
         'duration_s': 3.0 if quick else 10.0,
         # how old the sample each tick acted on was (the controller's diagnostics)
         'sample_age_p50': age.get('p50'),
