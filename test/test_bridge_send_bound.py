@@ -1,9 +1,9 @@
 """BridgeRunner's sends are bounded: an adapter that stops draining faults the bridge.
 
-Before, ``_send`` called ``bus.send(msg)`` with no timeout: on a full TX queue or a serial
-adapter that stopped reading, the bus thread waited forever holding the runner's lock, and
-no watchdog of ours ran. Now each send waits at most ``BridgeRunner.send_timeout``, then
-raises, and the bus is failed (fault, zero torque and IDLE tried once, closed, reopened).
+A send with no bound, on a serial adapter that stopped reading, holds the bus thread and the
+runner's lock as long as the adapter does, and no watchdog of ours runs meanwhile. Each send
+waits at most ``BridgeRunner.send_timeout``, then raises, and the bus is failed (fault, zero
+torque and IDLE tried once, closed, reopened).
 
 Real python-can buses only. ``virtual`` blocks when a receiver's queue is bounded
 (``rx_queue_size``) and nobody reads it: the peer here is that receiver. ``slcan`` on a pty
@@ -261,12 +261,18 @@ def test_slcan_a_send_that_finds_the_pty_full_fails_within_the_bound(pty, interf
     assert state == (0, 1, None, 'bus error: send failed: Could not write to serial device')
 
 
-@pytest.mark.parametrize('interface', ['slcan', 'slcan-fast'])
-def test_slcan_on_a_pty_nobody_reads_the_bus_thread_faults(pty, interface) -> None:
+def _started_on_full_pty(pty, interface: str) -> tuple[BridgeRunner, list[str]]:
+    """The runner's bus thread started on the full pty, and the faults it reports."""
     runner = _runner_on_full_pty(pty, interface)
     faults: list[str] = []
     runner.on_fault = faults.append
     runner.start()
+    return runner, faults
+
+
+@pytest.mark.parametrize('interface', ['slcan', 'slcan-fast'])
+def test_slcan_on_a_pty_nobody_reads_the_bus_thread_faults(pty, interface) -> None:
+    runner, faults = _started_on_full_pty(pty, interface)
     try:
         assert _wait(lambda: bool(faults), 2.0), 'no fault: the first send is still waiting'
         assert faults == ['bus error: send failed: Could not write to serial device']
@@ -278,10 +284,7 @@ def test_slcan_on_a_pty_nobody_reads_the_bus_thread_faults(pty, interface) -> No
 
 @pytest.mark.parametrize('interface', [pytest.param('slcan', marks=REOPEN_UNBOUNDED), 'slcan-fast'])
 def test_reopened_on_a_pty_still_full_the_bus_thread_leaves_the_lock_free(pty, interface) -> None:
-    runner = _runner_on_full_pty(pty, interface)
-    faults: list[str] = []
-    runner.on_fault = faults.append
-    runner.start()
+    runner, faults = _started_on_full_pty(pty, interface)
     try:
         assert _wait(lambda: bool(faults), 2.0), 'no fault: the first send is still waiting'
         # The loop reopens at once after a failure, then every reconnect_period.
