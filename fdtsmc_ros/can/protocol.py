@@ -119,16 +119,21 @@ class InputMode(IntEnum):
     TUNING = 8
 
 
-def describe_axis_error(error: int) -> str:
-    """'WATCHDOG_TIMER_EXPIRED|ESTOP_REQUESTED' (unknown bits as hex) for diagnostics."""
+def _describe_flags(error: int, flags: type[IntFlag]) -> str:
+    """``error``'s set bits by their names in ``flags``, unknown ones as hex (both firmwares)."""
     if error == 0:
         return 'NONE'
     # Iterating a Flag yields its named members: a name is never None.
-    names = [cast(str, flag.name) for flag in AxisError if flag and error & flag]
-    unknown = error & ~sum(AxisError)
+    names = [cast(str, f.name) for f in flags if f and error & f]
+    unknown = error & ~sum(flags)
     if unknown:
         names.append(f'0x{unknown:X}')
     return '|'.join(names)
+
+
+def describe_axis_error(error: int) -> str:
+    """'WATCHDOG_TIMER_EXPIRED|ESTOP_REQUESTED' (unknown bits as hex) for diagnostics."""
+    return _describe_flags(error, AxisError)
 
 
 def state_name(state: int) -> str:
@@ -722,16 +727,6 @@ class ProcedureResult(IntEnum):
 #: Axis states of 0.6.x: those of 0.5.x plus ANTICOGGING_CALIBRATION (14).
 AXIS_STATES_06 = frozenset((*(int(s) for s in AxisState), 14))
 SDO_READ, SDO_WRITE = 0, 1
-
-
-def _describe_flags(error: int, flags: type[IntFlag]) -> str:
-    if error == 0:
-        return 'NONE'
-    names = [cast(str, f.name) for f in flags if f and error & f]
-    unknown = error & ~sum(flags)
-    if unknown:
-        names.append(f'0x{unknown:X}')
-    return '|'.join(names)
 
 
 def describe_odrive_error(error: int) -> str:
