@@ -422,6 +422,16 @@ def split_id(arbitration_id: int) -> tuple[int, int]:
     return arbitration_id >> 5, arbitration_id & 0x1F
 
 
+def _rtr(node_id: int, cmd: int) -> can.Message:
+    """An RTR request (DLC 0, set explicitly: python-can would otherwise infer it from data)."""
+    return can.Message(
+        arbitration_id=arbitration_id(node_id, cmd),
+        is_extended_id=False,
+        is_remote_frame=True,
+        dlc=0,
+    )
+
+
 # ---------------------------------------------------------------- encoding
 
 
@@ -448,15 +458,10 @@ def encode(cmd: Cmd, node_id: int, *values: float | int) -> can.Message:
 
 
 def poll(cmd: Cmd, node_id: int) -> can.Message:
-    """An RTR request (DLC 0, set explicitly: python-can would otherwise infer it from data)."""
+    """The RTR request for a 0.5 ``Get_*`` reply; refused for a command that cannot be polled."""
     if not SPECS[cmd].pollable:
         raise ValueError(f'{cmd.name} cannot be polled')
-    return can.Message(
-        arbitration_id=arbitration_id(node_id, cmd),
-        is_extended_id=False,
-        is_remote_frame=True,
-        dlc=0,
-    )
+    return _rtr(node_id, cmd)
 
 
 def estop(node_id: int) -> can.Message:
@@ -1155,12 +1160,7 @@ class Protocol:
         spec = self.specs.get(cmd)
         if spec is None or not spec.pollable:
             raise ValueError(f'command 0x{cmd:03X} cannot be polled in firmware {self.firmware}')
-        return can.Message(
-            arbitration_id=arbitration_id(node_id, cmd),
-            is_extended_id=False,
-            is_remote_frame=True,
-            dlc=0,
-        )
+        return _rtr(node_id, cmd)
 
     def count_poll(self, node_id: int) -> can.Message:
         """The RTR a bridge sends every period for an axis's position."""
@@ -1297,14 +1297,7 @@ def probe_frames(node_ids: Iterable[int]) -> list[can.Message]:
     out = []
     for n in node_ids:
         for cmd in (Cmd06.GET_VERSION, Cmd.GET_ENCODER_COUNT):
-            out.append(
-                can.Message(
-                    arbitration_id=arbitration_id(n, cmd),
-                    is_extended_id=False,
-                    is_remote_frame=True,
-                    dlc=0,
-                )
-            )
+            out.append(_rtr(n, cmd))
     return out
 
 
