@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import pytest
 
@@ -51,8 +52,12 @@ def test_commanded_input_or_no_report_is_the_old_behaviour() -> None:
 
 
 def test_the_rig_files_ship_the_applied_input() -> None:
-    for name in ('rig', 'rig_fdtsmc12', 'rig_fdtsmc13'):
-        assert controller_config(read_params(config_file(name))).observer_input == 'applied'
+    rig_files = [
+        p for p in Path(config_file('rig')).parent.glob('rig*.yaml') if p.stem != 'rig_family'
+    ]
+    assert len(rig_files) >= 4, rig_files  # rig, rig_lqr, rig_fdtsmc12, rig_fdtsmc13
+    for path in rig_files:
+        assert controller_config(read_params(path)).observer_input == 'applied', path.name
 
 
 def test_observer_input_is_validated() -> None:

@@ -119,13 +119,8 @@ def _loads_in_the_rig_launch(path: Path, namespace: str = '/') -> None:
     bridge_config({**bridge.values, 'interface': 'virtual'})
 
 
-SHIPPED = [
-    'rig.yaml',
-    'rig_fdtsmc12.yaml',
-    'rig_fdtsmc13.yaml',
-    'cartpole_sim.yaml',
-    'tora_sim.yaml',
-]
+# every params file the package ships (rig_family.yaml is the family's ranges, not params)
+SHIPPED = sorted(p.name for p in (ROOT / 'config').glob('*.yaml') if p.name != 'rig_family.yaml')
 
 
 @pytest.mark.parametrize('name', SHIPPED)
