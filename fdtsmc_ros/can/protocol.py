@@ -435,20 +435,30 @@ def _rtr(node_id: int, cmd: int) -> can.Message:
 # ---------------------------------------------------------------- encoding
 
 
+def _checked_pack(spec: _Spec, n_values: int, values: Values, head: Values) -> bytes:
+    """``head`` packed by ``spec``; ``values`` (head, and an SDO's value bytes) checked first.
+
+    Both firmwares' encoders refuse (ValueError) a count, a float32 or a value that the
+    decoder's check for this command would reject, by this one sequence of checks.
+    """
+    name = spec.cmd.name
+    if len(head) != n_values:
+        raise ValueError(f'{name} takes {n_values} values, got {len(head)}')
+    if any(isinstance(v, float) and not abs(v) <= _F32_MAX for v in head):
+        raise ValueError(f'{name}: value not a finite float32: {values}')
+    bad = spec.check(values)
+    if bad is not None:
+        raise ValueError(f'{name}: {bad}')
+    try:
+        return spec.layout.pack(*head)
+    except struct.error as exc:
+        raise ValueError(f'{name}: {exc}') from None
+
+
 def encode(cmd: Cmd, node_id: int, *values: float | int) -> can.Message:
     """A data frame for `cmd` (zero-padded to 8 bytes); values are checked like received ones."""
     spec = SPECS[cmd]
-    if len(values) != _N_VALUES[cmd]:
-        raise ValueError(f'{cmd.name} takes {_N_VALUES[cmd]} values, got {len(values)}')
-    if any(isinstance(v, float) and not abs(v) <= _F32_MAX for v in values):
-        raise ValueError(f'{cmd.name}: value not a finite float32: {values}')
-    bad = spec.check(values)
-    if bad is not None:
-        raise ValueError(f'{cmd.name}: {bad}')
-    try:
-        payload = spec.layout.pack(*values) + _PAD[spec.layout.size :]
-    except struct.error as exc:
-        raise ValueError(f'{cmd.name}: {exc}') from None
+    payload = _checked_pack(spec, _N_VALUES[cmd], values, values) + _PAD[spec.layout.size :]
     return can.Message(
         arbitration_id=arbitration_id(node_id, cmd),
         is_extended_id=False,
@@ -957,18 +967,7 @@ def encode06(cmd: Cmd06, node_id: int, *values: float | int | bytes) -> can.Mess
             raise ValueError(f'{cmd.name}: value must be 0..4 bytes, got {tail!r}')
     else:
         head, tail = values, b''
-    n = len(spec.layout.unpack(bytes(spec.layout.size)))
-    if len(head) != n:
-        raise ValueError(f'{cmd.name} takes {n} values, got {len(head)}')
-    if any(isinstance(v, float) and not abs(v) <= _F32_MAX for v in head):
-        raise ValueError(f'{cmd.name}: value not a finite float32: {values}')
-    bad = spec.check((*head, tail) if spec.tail else head)
-    if bad is not None:
-        raise ValueError(f'{cmd.name}: {bad}')
-    try:
-        payload = spec.layout.pack(*head) + tail
-    except struct.error as exc:
-        raise ValueError(f'{cmd.name}: {exc}') from None
+    payload = _checked_pack(spec, spec.n_values, values, head) + tail
     if cmd == Cmd06.TX_SDO:  # the drive's reply: 8 bytes
         payload = payload + _PAD[len(payload) :]
     elif not spec.tail:
