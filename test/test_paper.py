@@ -10,7 +10,7 @@ import pytest
 from fdtsmc_ros.cli import main as cli
 from fdtsmc_ros.control.gains import validate
 from fdtsmc_ros.control.presets import PRINTED, TUNED, as_printed, recommended
-from fdtsmc_ros.sim.metrics import metrics
+from fdtsmc_ros.sim.metrics import SETTLE_BAND, metrics
 from fdtsmc_ros.studies import figures, reproduce
 
 pytestmark = pytest.mark.slow
@@ -33,41 +33,88 @@ def quick_out(tmp_path_factory):
     return out
 
 
-def _check_entry(e: dict) -> None:
+def _settle_time(t, x, band: float) -> float | None:
+    """Written here, not metrics.settle_time: the first time from which |x1|, |x3| <= band."""
+    start = None
+    for ti, xi in zip(t, x):
+        inside = abs(xi[0]) <= band and abs(xi[2]) <= band
+        start = (start if start is not None else float(ti)) if inside else None
+    return start
+
+
+def _expected_entry(system: str, law: str, gains, param_set: str) -> dict:
+    """The entry recomputed from its own run, the figures from the trajectory directly."""
+    r = reproduce.run_case(system, law, gains, reproduce.DURATIONS['quick'][system], seed=1)
+    settle = _settle_time(r.t, r.x, SETTLE_BAND)
+    return {
+        'param_set': param_set,
+        'settle_time_s': settle,
+        'peak_effort': max(abs(float(u)) for u in r.u),
+        'effort_tv_per_s': sum(abs(float(b - a)) for a, b in zip(r.u, r.u[1:]))
+        / float(r.t[-1] - r.t[0]),
+        'final_state': [float(v) for v in r.x[-1]],
+        'converged': settle is not None and all(math.isfinite(float(v)) for v in r.x[-1]),
+    }
+
+
+def _check_entry(e: dict, want: dict) -> None:
     assert set(e) >= ENTRY_KEYS
-    assert e['param_set'] in ('printed', 'tuned')
-    assert e['settle_time_s'] is None or isinstance(e['settle_time_s'], float)
-    assert isinstance(e['peak_effort'], float) and isinstance(e['effort_tv_per_s'], float)
-    assert len(e['final_state']) == 4 and all(isinstance(v, float) for v in e['final_state'])
-    assert isinstance(e['converged'], bool)
+    assert e['param_set'] == want['param_set'] and e['converged'] is want['converged']
+    if want['settle_time_s'] is None:
+        assert e['settle_time_s'] is None
+    else:  # the same run on this machine: equal to rounding of the sums' order
+        assert e['settle_time_s'] == pytest.approx(want['settle_time_s'], abs=1e-9)
+    for key in ('peak_effort', 'effort_tv_per_s'):
+        assert e[key] == pytest.approx(want[key], rel=1e-9), key
+    assert e['final_state'] == pytest.approx(want['final_state'], rel=1e-9, abs=1e-12)
+
+
+#: The figures' sizes (figures.py: figsize in inches at 90 dpi) and the line colours each
+#: must show: the default cycle's first n (one per law plotted), the printed set's grey.
+FIGURES = {
+    'fig1_surfaces': ((6, 4), 3, False),
+    'fig2_cartpole_states': ((10, 7), 5, False),
+    'fig3_cartpole_effort_surfaces': ((8, 8), 5, False),
+    'fig4_tora_ndtsmc': ((10, 7), 2, False),
+    'fig5_tora_fdtsmc12': ((10, 7), 2, True),
+    'fig6_tora_fdtsmc13': ((10, 7), 2, True),
+}
+
+
+def _colour_pixels(img, hex_colour: str) -> int:
+    """Pixels within 0.05 of a colour in every channel (a 1 px line's core keeps it)."""
+    from matplotlib.colors import to_rgb
+    import numpy as np
+
+    return int(np.sum(np.all(np.abs(img[:, :, :3] - np.array(to_rgb(hex_colour))) < 0.05, axis=2)))
 
 
 def test_cli_writes_results_of_the_required_shape(quick_out):
+    import matplotlib
+    import matplotlib.image
+
     data = json.loads((quick_out / 'results.json').read_text())
     assert set(data) == {'cartpole', 'tora'}
     assert set(data['cartpole']) == {'NDTSMC', 'FDTSMC12', 'FDTSMC13', 'DSMC', 'LQR'}
     assert {'NDTSMC', 'FDTSMC12', 'FDTSMC13'} <= set(data['tora'])
     for system, laws in data.items():
         for law, e in laws.items():
-            _check_entry(e)
-            assert e['param_set'] == recommended(system, law)[0]
+            label, g = recommended(system, law)
+            _check_entry(e, _expected_entry(system, law, g, label))
             if 'as_printed' in e:
-                _check_entry(e['as_printed'])
-                assert e['as_printed']['param_set'] == 'printed'
+                printed = as_printed(system, law)
+                _check_entry(e['as_printed'], _expected_entry(system, law, printed, 'printed'))
     # Every tuned FDTSMC set keeps its as-printed result beside it.
     for system, laws in TUNED.items():
         for law in laws:
             assert 'as_printed' in data[system][law]
     assert '| tora | FDTSMC12 |' in (quick_out / 'results.md').read_text()
-    for name in (
-        'fig1_surfaces',
-        'fig2_cartpole_states',
-        'fig3_cartpole_effort_surfaces',
-        'fig4_tora_ndtsmc',
-        'fig5_tora_fdtsmc12',
-        'fig6_tora_fdtsmc13',
-    ):
-        assert (quick_out / f'{name}.png').stat().st_size > 10_000
+    cycle = matplotlib.rcParams['axes.prop_cycle'].by_key()['color']
+    for name, ((w, h), lines, grey) in FIGURES.items():
+        img = matplotlib.image.imread(quick_out / f'{name}.png')
+        assert img.shape[:2] == (h * 90, w * 90), (name, img.shape)
+        shown = {c: _colour_pixels(img, c) for c in cycle[:lines] + (['0.6'] if grey else [])}
+        assert min(shown.values()) >= 100, (name, shown)  # each line drawn, not a blank axes
 
 
 def test_reruns_give_identical_numbers():
@@ -119,7 +166,23 @@ def test_cartpole_fdtsmc_faster_than_ndtsmc_within_40N(seed):
 
 
 def test_fig1_s1_and_s2_converge_faster_than_s3():
-    at = {k: figures.surface_decay(k, t_end=3.0)[1][-1] for k in ('s1', 's2', 's3')}
+    """Fig. 1's decays against their solutions: closed forms for s2, s3, a quadrature for s1.
+
+    x' = -S(x) from x(0) = 1 (x > 0 throughout), g = 21/19: s3, x' = -x^g, gives
+    x^(1-g) = 1 + (g-1) t; s2, x' = -(x + x^g), is Bernoulli: x^(1-g) = 2 e^((g-1) t) - 1;
+    s1, x' = -(x^g + 3 x^(7/3)), takes t = int_x^1 dv / (v^g + 3 v^(7/3)) to reach x.
+    RK4 at 1 ms on these smooth decays is exact to 1e-9 here.
+    """
+    from scipy.integrate import quad
+
+    g1, g2, t_end = 21 / 19, 7 / 3, 3.0
+    at = {k: figures.surface_decay(k, t_end=t_end)[1][-1] for k in ('s1', 's2', 's3')}
+    assert at['s3'] == pytest.approx((1 + (g1 - 1) * t_end) ** (-1 / (g1 - 1)), rel=1e-9)
+    assert at['s2'] == pytest.approx(
+        (2 * math.exp((g1 - 1) * t_end) - 1) ** (-1 / (g1 - 1)), rel=1e-9
+    )
+    took, _ = quad(lambda v: 1 / (v**g1 + 3 * v**g2), at['s1'], 1.0, epsabs=1e-12)
+    assert took == pytest.approx(t_end, rel=1e-7)
     assert at['s1'] < at['s3'] and at['s2'] < at['s3']
 
 
