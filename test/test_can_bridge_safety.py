@@ -11,16 +11,22 @@ policy and not the drive's last line.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 import os
 from pathlib import Path
+import re
 import signal
 import subprocess
 import sys
 import time
 
+from host_stalls import THRESHOLD_S, Stall, is_ready, read_stalls
 import pytest
 from rosproc import ROOT
 from test_can_bridge import LIMIT, Rig, level, running_rig
+
+from fdtsmc_ros.runs.procs import raise_priority
 
 rclpy = pytest.importorskip('rclpy')
 from std_msgs.msg import Float64MultiArray  # noqa: E402
@@ -35,6 +41,12 @@ ACT_LIMIT = 0.020
 #: Effort younger than this is being sent (the bridge's stale limit: 25 periods, 50 ms).
 EFFORT_FRESH_MS = 50.0
 ROGUE_WORDS = ('second publisher', 'publishers matched', 'out of sequence')
+#: The emulator's plant events' period here (test_can_bridge.Rig: --plant-events 0.01).
+PLANT_EVENT_S = 0.01
+#: A SIGSTOP lands this long after kill() at most (the stopped time can fall short by it).
+SIGNAL_MS = 5.0
+#: The bridge's /diagnostics period (config/rig.yaml diagnostics_period).
+DIAG_PERIOD_S = 0.5
 
 
 class EffortProcess:
@@ -264,29 +276,159 @@ def _stop_bridge_for(rig: Rig, seconds: float) -> float:
     return time.monotonic()
 
 
-def test_a_78ms_stall_of_the_bridge_rides_through(rig: Rig) -> None:
-    """Five SIGSTOPs of 78 ms while armed: at most two trips.
+@contextmanager
+def loop_priority_probe(workdir: Path) -> Iterator[Callable[[float, float], list[Stall]]]:
+    """The host stall probe at the loop processes' priority (SCHED_FIFO), beside a test.
+
+    Yields ``within(t0, t1)``: its stalls (>= THRESHOLD_S) overlapping [t0, t1]. Not the
+    suite's probe (conftest.py), which runs at the test process's priority: under
+    ``nice -n 19`` on this shared host that one measured 57 stalls in 28 s, so one of its
+    stalls somewhere in a stop's 0.4 s would explain a trip by chance (`trip_explanation`
+    takes it only in the interval the trip's reason names). One the loop's priority cannot
+    run through is a stall the bridge, hub and emulator shared (as ``fdtsmc bench`` measures).
+    """
+    out = workdir / f'loop-stalls-{time.monotonic_ns()}.txt'
+    probe = subprocess.Popen(
+        [sys.executable, '-m', 'fdtsmc_ros.bench.host_stalls', str(out)],
+        stdin=subprocess.DEVNULL,
+        preexec_fn=raise_priority,
+    )
+    try:
+        deadline = time.monotonic() + 30.0  # a loaded host starts a Python slowly
+        while not is_ready(out):
+            assert probe.poll() is None and time.monotonic() < deadline, 'probe did not start'
+            time.sleep(0.01)
+
+        def within(t0: float, t1: float) -> list[Stall]:
+            time.sleep(2 * THRESHOLD_S)  # a stall still in progress at t1 is written at its end
+            assert probe.poll() is None, 'the probe died: its silence would explain nothing'
+            return [s for s in read_stalls(out) if s.overlaps(t0, t1)]
+
+        yield within
+    finally:
+        probe.terminate()
+        probe.wait(5)
+
+
+def _emulator_gaps(rig: Rig, t0: float, t1: float) -> list[Stall]:
+    """The emulator's own delays in [t0, t1]: its plant events (every 10 ms) THRESHOLD_S late.
+
+    Each is stamped by the emulator's loop when it runs (emulator_runner), so a gap is a
+    time the emulated drive did not answer, whatever the bridge did.
+    """
+    ts = [e['t'] for e in rig.snapshot() if e.get('event') == 'plant']
+    return [
+        Stall(a, b)
+        for a, b in zip(ts, ts[1:])
+        if b - a > PLANT_EVENT_S + THRESHOLD_S and Stall(a, b).overlaps(t0, t1)
+    ]
+
+
+#: The longest a timing fault's evidence can be missing before it trips, where its reason
+#: names no age: the heartbeat timeout (config/rig.yaml heartbeat_timeout), the longest.
+LONGEST_TIMEOUT_S = 0.25
+
+
+def fault_window(reason: str) -> float:
+    """How long before a bridge fault its evidence was missing: the age its reason gives, s.
+
+    'effort commands stale: last 50.1 ms ago', 'bridge stalled 135 ms', 'heartbeat lost:
+    ... 260 ms ago', 'drive silent: ... for 52.0 ms': the first figure in ms. The drive's
+    own watchdog names none: then the longest timeout.
+    """
+    age = re.search(r'(\d+(?:\.\d+)?) ms', reason)
+    return float(age.group(1)) / 1e3 if age else LONGEST_TIMEOUT_S
+
+
+def trip_explanation(
+    message: str,
+    stop_s: float,
+    loop_stalls: list[Stall],
+    emulator_gaps: list[Stall],
+    host_stalls: list[Stall],
+) -> str | None:
+    """Why a trip during a ridden-through stop is not the policy's failure, or None.
+
+    - composed, the stop landed inside the controller's tick: the tick's own budget names a
+      hold at least as long as the stop (bridge.py BridgeRunner: from inside the process a
+      stop in the tick is a slow tick, by design);
+    - a stall the loop-priority probe measured in the trip's window (every loop process was
+      held, not the bridge alone);
+    - the emulated drive's own delay in that window (it did not answer the bridge's polls);
+    - the bridge stalled longer than the stop, past a ride-through the stop alone was
+      within, by an excess the suite's probe (at the test's priority, where the bridge's
+      threads started before its realtime run and can hold the GIL) measured in the window,
+      to its resolution (THRESHOLD_S). Seen here: 'bridge stalled 413 ms' from a 78 ms
+      stop, the suite's probe held 914 ms meanwhile;
+    - for the same reason, a timeout past its limit ('encoder replies stale: node 0 last
+      count 70.3 ms ago (limit 50 ms)', seen composed) while the suite's probe was held.
+
+    ``host_stalls``: the suite probe's, in the interval the reason says its evidence was
+    missing (`fault_window`), not the whole stop: that probe is held often on this host.
+    """
+    held = re.search(r'was held (\d+) ms in the controller tick', message)
+    if held and int(held.group(1)) >= stop_s * 1e3 - SIGNAL_MS:
+        return f'the stop landed in the controller tick (held {held.group(1)} ms)'
+    if loop_stalls:
+        return f'a loop-priority host stall of {max(s.length for s in loop_stalls) * 1e3:.0f} ms'
+    if emulator_gaps:
+        return f'the emulator delayed {max(s.length for s in emulator_gaps) * 1e3:.0f} ms'
+    longest = max((s.length for s in host_stalls), default=0.0)
+    stalled = re.search(r'bridge stalled (\d+) ms, more than stall_ride_through (\d+) ms', message)
+    if stalled and host_stalls:
+        total, limit = int(stalled.group(1)) / 1e3, int(stalled.group(2)) / 1e3
+        excess = total - stop_s
+        # the stop alone was within the policy; what the host added pushed it past
+        if stop_s <= limit and longest >= excess - THRESHOLD_S:
+            return f'stalled {excess * 1e3:.0f} ms past the stop; host stall {longest * 1e3:.0f} ms'
+    if host_stalls and re.search(r' ms ago \(limit \d+ ms\)|^drive silent', message):
+        return f'a timeout while the suite probe was held {longest * 1e3:.0f} ms'
+    return None
+
+
+def test_a_78ms_stall_of_the_bridge_rides_through(rig: Rig, tmp_path: Path, host_stalls) -> None:
+    """Five SIGSTOPs of 78 ms while armed: no trip that is not explained.
 
     Without the policy every one trips (50 ms timeouts; test/stall_probe.py measured 3 of 3
     at 60 ms and more). On the shared 2-core machine the emulator and hub are processes too,
-    and their own delays after the SIGCONT were seen to trip one or two of five.
+    and their own delays after the SIGCONT were seen to trip one or two of five; composed,
+    a stop that lands in the controller's tick trips by design. Each trip must be one of
+    those, measured beside it (`trip_explanation`); any other fails the test.
     """
-    trips = []
-    rig.arm_steadily(effort=0.05)
-    for _ in range(5):
-        if rig.motor_state() != 'CLOSED_LOOP_CONTROL':
-            rig.arm_steadily(effort=0.05)
-        t_stop = time.monotonic()
-        _stop_bridge_for(rig, 0.078)
-        time.sleep(0.3)
-        trips += [st.message for t, st in list(rig.diags) if t >= t_stop and level(st) == 2][:1]
-    st = rig.wait(lambda: rig.diags and rig.diags[-1][1], 2.0, 'diagnostics')
+    stop_s = 0.078
+    trips: list[tuple[str, str | None]] = []
+    with loop_priority_probe(tmp_path) as loop_stalls:
+        rig.arm_steadily(effort=0.05)
+        for _ in range(5):
+            if rig.motor_state() != 'CLOSED_LOOP_CONTROL':
+                rig.arm_steadily(effort=0.05)
+            t_stop = time.monotonic()
+            _stop_bridge_for(rig, stop_s)
+            time.sleep(0.3)
+            seen = [(t, st) for t, st in list(rig.diags) if t >= t_stop and level(st) == 2]
+            if seen:
+                t_trip, st = seen[0]
+                why = trip_explanation(
+                    st.message,
+                    stop_s,
+                    loop_stalls(t_stop, t_trip),
+                    _emulator_gaps(rig, t_stop, t_trip),
+                    host_stalls(t_trip - fault_window(st.message) - THRESHOLD_S, t_trip),
+                )
+                trips.append((st.message, why))
+    # counted after the last stop: a status published a diagnostics period after it
+    t_last = time.monotonic()
+    st = rig.wait(
+        lambda: next((st for t, st in list(rig.diags) if t > t_last + DIAG_PERIOD_S), None),
+        2.0 + DIAG_PERIOD_S,
+        'diagnostics after the last stop',
+    )
     values = {kv.key: kv.value for kv in st.values}
     print(
         f'5 SIGSTOPs of 78 ms: trips {trips}; host_stalls {values["host_stalls"]}, max '
         f'{values["host_stall_max_ms"]} ms'
     )
-    assert len(trips) <= 2, trips
+    assert all(why is not None for _, why in trips), trips
     assert int(values['host_stalls']) >= 5 and float(values['host_stall_max_ms']) > 70
     if rig.composed:  # no separate controller to silence: test_rig_node's drill and kill
         return
