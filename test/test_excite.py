@@ -11,21 +11,27 @@ from __future__ import annotations
 import math
 import os
 from pathlib import Path
+import re
 import signal
 import subprocess
 import sys
 import time
 import warnings
 
+from host_stalls import THRESHOLD_S
 import numpy as np
 import pytest
+from rosproc import ROOT
+from test_can_bridge_safety import fault_window, loop_priority_probe
 import yaml
 
+from fdtsmc_ros.bag.replay import load_params
 from fdtsmc_ros.cli.excite import default_sim_params
 from fdtsmc_ros.ident.bagdata import read_record
 from fdtsmc_ros.ident.emulated import EmulatedDrive
 from fdtsmc_ros.ident.excitation import GUARD_END
 from fdtsmc_ros.model.family import load_family
+from fdtsmc_ros.nodes.excite_node import SETTLE_S, timing_fault
 
 pytestmark = pytest.mark.ros
 
@@ -257,31 +263,61 @@ def test_timing_faults_are_the_only_ones_re_armed_after():
         assert not timing_fault(reason), reason
 
 
-def test_rig_path_over_the_can_hub(tmp_path, ros_env):
+#: A bridge log line of a fault: its ROS stamp (wall clock, s) and reason.
+FAULT_LINE = re.compile(r'\[ERROR\] \[(\d+\.\d+)\] \[[^\]]*\]: FAULT: (.*): zero torque, IDLE')
+
+
+def test_rig_path_over_the_can_hub(tmp_path, ros_env, host_stalls):
     """The emulated ODrive behind the pty hub, as fdtsmc hil runs it: the run completes.
 
     excite arms through the bridge's checks, excites for the whole duration, disarms; the
-    bridge's last word is zero torque and IDLE. This host's vCPUs stall for 50-300 ms now
-    and then, even for SCHED_FIFO processes (docs/identification.md), which trips the
-    bridge's 50 ms watchdogs; each such timing fault ends in zero torque and IDLE, and
-    ``--rearm`` arms again through the bridge's checks and goes on, the excitation's clock
-    waiting meanwhile (30: under another engineer's CPU-bound study faults came ~1 a second).
+    bridge's last word is zero torque and IDLE. Every loop process runs SCHED_FIFO, yet
+    this host's vCPUs stall for 50-300 ms now and then (docs/identification.md), which
+    trips the bridge's 50 ms watchdogs; each such timing fault ends in zero torque and
+    IDLE, and ``--rearm`` arms again through the bridge's checks and goes on, the
+    excitation's clock waiting meanwhile. So the number of trips is not the bound: each one
+    must be explained by a stall measured beside it, in the interval its reason says the
+    evidence was missing (`fault_window`): by the probe at the loop's priority
+    (test_can_bridge_safety.loop_priority_probe: every loop process held) or by the
+    suite's, at the priority of the threads a real-time process starts at normal
+    scheduling; and no more trips than the distinct stalls that explain them. That is the
+    bound; --rearm only has to stay out of its way: one re-arm per SETTLE_S (the zero
+    stream each re-arm begins with) of the excitation, 50 here. Measured: no trip in 4 runs;
+    with the bridge's effort watchdog cut to 6 ms, 5 trips, none explained: it fails.
     """
     duration = 15.0
+    budget = math.ceil(duration / SETTLE_S)  # not the bound: see above
     rig = EmulatedDrive(tmp_path, [], env=ros_env)
     try:
-        r = excite(rig.excite_args(tmp_path, duration, 30, short=True), ros_env)
+        with loop_priority_probe(tmp_path) as loop_stalls:
+            r = excite(rig.excite_args(tmp_path, duration, budget, short=True), ros_env)
+            wall_minus_mono = time.time() - time.monotonic()  # the logs' stamps -> probes'
+            bridge_log = (tmp_path / 'can_bridge.log').read_text()
+            trips = []
+            for stamp, reason in FAULT_LINE.findall(bridge_log):
+                t1 = float(stamp) - wall_minus_mono
+                t0 = t1 - fault_window(reason) - THRESHOLD_S  # the probes' resolution
+                trips.append((reason, loop_stalls(t0, t1), host_stalls(t0, t1)))
         print(r.stdout, r.stderr)
     finally:
         rig.stop()
     print((tmp_path / 'emulator.log').read_text()[-600:])
+    for reason, at_loop, at_suite in trips:
+        print(f'trip: {reason}; stalls: loop priority {at_loop}, suite {at_suite}')
     assert 'armed (' in r.stdout, r.stdout + r.stderr
     assert r.returncode == 0, r.stdout + r.stderr
     assert f'done after {duration:.1f} s' in r.stdout, r.stdout
-    bridge_log = (tmp_path / 'can_bridge.log').read_text()
     faults = bridge_log.count('FAULT: ')
     rearmed = r.stdout.count('re-arming (')
-    assert faults == rearmed, (faults, rearmed)  # every fault seen and re-armed after
+    assert faults == rearmed == len(trips), (faults, rearmed, len(trips))  # each re-armed after
+    assert all(timing_fault(reason) for reason, _, _ in trips), trips
+    unexplained = [reason for reason, at_loop, at_suite in trips if not (at_loop or at_suite)]
+    assert not unexplained, (
+        f'{len(unexplained)} of {len(trips)} trips without a stall: {unexplained}'
+    )
+    # no more trips than stalls to explain them: a bound measured beside the run
+    explaining = {st for _, at_loop, at_suite in trips for st in (*at_loop, *at_suite)}
+    assert len(trips) <= len(explaining), trips
     if rearmed:
         assert f're-armed after {rearmed} timing fault' in r.stdout
         warnings.warn(
@@ -289,8 +325,13 @@ def test_rig_path_over_the_can_hub(tmp_path, ros_env):
         )
     assert bridge_log.count(': zero torque, IDLE') >= faults
     rec = read_record(tmp_path / 'bag')
-    # The whole excitation is in the bag: joint states and commands over >= the duration.
-    assert rec.duration >= duration and rec.t_cmd[-1] - rec.t_cmd[0] >= duration
+    # The whole excitation is in the bag: joint states over >= the duration (their own
+    # stamps) and every command excite says it sent. Not the commands' span: they carry no
+    # stamp, their times are the recorder's (normal scheduling), and a recorder starved
+    # 0.7 s by other jobs here wrote 3149 commands, all of them, within 14.26 s.
+    sent = int(re.search(r'done after [\d.]+ s, (\d+) commands', r.stdout).group(1))
+    rate = load_params(ROOT / 'config' / 'rig.yaml')['rate_hz']  # excite's command rate
+    assert rec.duration >= duration and len(rec.u_cmd) >= sent >= duration * rate, sent
     assert len(rec.t_js) > 0.8 * 500 * duration  # the bridge's 500 Hz samples
     assert 2.0 < np.max(np.abs(rec.u_cmd)) <= 5.0
     assert rec.u_cmd[-1] == 0.0
