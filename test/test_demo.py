@@ -53,6 +53,26 @@ def read_bag(bag: Path) -> tuple[dict[str, int], list[float], list[float]]:
     return counts, sensed, truth
 
 
+def truth_in_last(bag: Path, seconds: float) -> list[float]:
+    """The true pole angles stamped in the last ``seconds`` of the controlled run.
+
+    By stamp, not by count: a recorder starved of CPU (it runs at normal scheduling here)
+    holds fewer than 1000 a second, and the last 5000 would then reach back into the start.
+    To the controller's last tick (`truth_while_controlled`: the pole leans unopposed after).
+    """
+    end = status_stamps(bag)[-1]
+    with AnyReader([bag]) as reader:
+        rows = [
+            (m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.position[1])
+            for m in (
+                reader.deserialize(raw, c.msgtype)
+                for c, _, raw in reader.messages()
+                if c.topic == '/cartpole_sim/ground_truth'
+            )
+        ]
+    return [a for t, a in rows if end - seconds <= t <= end]
+
+
 def truth_while_controlled(bag: Path) -> list[float]:
     """The true pole angles recorded up to the controller's last status (its last tick).
 
@@ -97,33 +117,117 @@ def test_rig_case_sim_is_the_family_case(which, make) -> None:
     assert abs(case.x0[0]) <= params['/**/fdtsmc_controller']['ros__parameters']['engage_angle']
 
 
+def stamps(bag: Path) -> tuple[np.ndarray, float]:
+    """The bag's /joint_states header stamps (s, wall clock, recorded order), the release.
+
+    The release: the stamp of the sim's first ground truth that left x0 (where the demo's
+    own watch starts the run).
+    """
+    js: list[float] = []
+    truth: list[tuple[float, tuple[float, ...]]] = []
+    with AnyReader([bag]) as reader:
+        for c, _, raw in reader.messages():
+            if c.topic in ('/joint_states', '/cartpole_sim/ground_truth'):
+                m = reader.deserialize(raw, c.msgtype)
+                t = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+                if c.topic == '/joint_states':
+                    js.append(t)
+                else:
+                    truth.append((t, (*m.position, *m.velocity)))
+    released = next(t for t, x in truth if x != truth[0][1])
+    return np.array(js), released
+
+
+def status_stamps(bag: Path) -> np.ndarray:
+    """The controller's status rows' own stamps (its ticks, time.time())."""
+    from fdtsmc_ros.model.joints import STATUS_INDEX as F
+
+    with AnyReader([bag]) as reader:
+        return np.array(
+            [
+                reader.deserialize(raw, c.msgtype).data[F['stamp']]
+                for c, _, raw in reader.messages()
+                if c.topic == '/fdtsmc_controller/status'
+            ]
+        )
+
+
+def check_sample_stream(bag: Path, sim_section: dict) -> None:
+    """The bag's /joint_states against the run it records, from the bag.
+
+    The run: from the sim's release (`stamps`) to the controller's last tick. The sim
+    publishes once per tick on its grid of absolute deadlines: so at most one sample per
+    period of the run, each recorded once, in order, those recorded one after the other a
+    period apart at the median, the first at the release (the held x0 before it).
+
+    No lower bound on the count: the demo runs this case's recorder at normal scheduling,
+    and on this shared host (others' four CPU-bound jobs) it kept 19% to 99% of the
+    samples. Attributing each gap to a stall (the suite's probe, one at the loop's
+    priority) or to the recorder's own wait for a CPU (/proc schedstat) was tried: a run
+    left 2 of 34 gaps unexplained, and a deliberate 40 ms drop passed as starvation.
+    """
+    sim = sim_config(sim_section)
+    period = sim.publish_every / sim.physics_rate_hz
+    (js, released), ticks = stamps(bag), status_stamps(bag)
+    ran = ticks[-1] - released
+    run = js[(js >= released) & (js <= ticks[-1])]
+    gaps = np.diff(run)
+    print(
+        f'demo ran {ran:.2f} s: {run.size} samples of {ran / period:.0f} periods, '
+        f'median spacing {np.median(gaps) * 1e3:.3f} ms, max gap {gaps.max() * 1e3:.1f} ms'
+    )
+    assert js[0] <= released + period, (js[0], released)
+    assert np.all(np.diff(js) > 0)  # each sample once, in the order published
+    assert run.size <= ran / period + 1
+    # the sim's rate: between samples recorded one after the other (a starved recorder
+    # loses many, and the spacing of all of them would say its loss, not the rate)
+    adjacent = gaps[gaps < 1.5 * period]
+    assert adjacent.size and np.median(adjacent) == pytest.approx(period, rel=0.02)
+
+
 def test_demo_default_is_the_rig_case_and_is_tight(tmp_path: Path) -> None:
     bag = tmp_path / 'bag'
-    code, out = demo('--duration', '20', '--bag', str(bag))
+    code, out = demo('--duration', '20', '--bag', str(bag), '--out', str(tmp_path))
     assert 'summary, case rig: the shipped rig defaults (config/rig.yaml' in out, out
     assert 'on the realistic rig: m_c 0.411 kg' in out and 'cart Coulomb 0.50 N' in out
     assert 'goal of the rig case met: yes' in out, out
     assert code == 0, out
     assert (tmp_path / 'demo_rig_realistic.yaml').is_file()
+    check_sample_stream(bag, rig_params('realistic')['/**/cartpole_sim']['ros__parameters'])
     counts, sensed, truth = read_bag(bag)
-    assert counts['/joint_states'] > 8000  # 1 kHz for 20 s, on a loaded machine
     # the pole starts where the case puts it (0.06 rad), inside the 0.1 rad engage window
     assert abs(sensed[0] - 0.06) <= 2 * math.pi / 500
-    assert max(abs(a) for a in truth[-5000:]) <= 2 * 2 * math.pi / 500  # 2 counts, last 5 s
+    assert max(abs(a) for a in truth_in_last(bag, 5.0)) <= 2 * 2 * math.pi / 500  # 2 counts
+
+
+def check_plot(path: Path) -> None:
+    """demo.png as plot_run draws it: 9 x 9 in at 100 dpi, the true and measured traces.
+
+    Each is a line of its own colour (the default cycle's first two), not a blank axes.
+    """
+    import matplotlib
+    from matplotlib.colors import to_rgb
+    import matplotlib.image
+
+    img = matplotlib.image.imread(path)
+    assert img.shape[:2] == (900, 900), img.shape
+    for colour in matplotlib.rcParams['axes.prop_cycle'].by_key()['color'][:2]:
+        near = np.all(np.abs(img[:, :, :3] - np.array(to_rgb(colour))) < 0.05, axis=2)
+        assert int(near.sum()) >= 100, (colour, int(near.sum()))
 
 
 def test_demo_paper_case_balances_and_leaves_bag_and_plot(tmp_path: Path) -> None:
+    from fdtsmc_ros.params import files
+    from fdtsmc_ros.runs.demo_cases import paper_case
+
     bag = tmp_path / 'bag'
-    code, out = demo('--paper', '--duration', '10', '--bag', str(bag))
+    code, out = demo('--paper', '--duration', '10', '--bag', str(bag), '--out', str(tmp_path))
     assert 'summary, case paper: the printed FDTSMC12 case' in out, out
     assert 'peak |u|' in out and 'goal of the paper case met: yes' in out, out
     assert code == 0, out
-    assert (tmp_path / 'demo.png').stat().st_size > 20000
+    check_plot(tmp_path / 'demo.png')
+    check_sample_stream(bag, files.section(paper_case().params, 'cartpole_sim'))
     counts, sensed, truth = read_bag(bag)
-    # 1 kHz for 10 s and 500 Hz; a loaded machine here delivered 5146 joint states
-    assert counts['/joint_states'] > 4000
-    assert counts['/effort_controller/commands'] > 2000
-    assert counts['/fdtsmc_controller/status'] > 2000
     # The sensor stream starts at the paper's x0, one 500 count/rev quantum below it
     # (the sim holds x0 until the recorder listens) ...
     assert -0.5235987755982988 - 2 * math.pi / 500 < sensed[0] <= -0.5235987755982988
