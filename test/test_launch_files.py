@@ -123,6 +123,12 @@ def _loads_in_the_rig_launch(path: Path, namespace: str = '/') -> None:
 SHIPPED = sorted(p.name for p in (ROOT / 'config').glob('*.yaml') if p.name != 'rig_family.yaml')
 
 
+def test_the_shipped_params_files_are_found() -> None:
+    """The glob above found them: an empty list would skip the test below without a word."""
+    assert {'rig.yaml', 'rig_lqr.yaml', 'rig_fdtsmc12.yaml', 'rig_fdtsmc13.yaml'} <= set(SHIPPED)
+    assert {'cartpole_sim.yaml', 'tora_sim.yaml'} <= set(SHIPPED)
+
+
 @pytest.mark.parametrize('name', SHIPPED)
 def test_every_shipped_section_reaches_its_node_in_the_root_and_under_a_namespace(name) -> None:
     """``ros2 launch ... namespace:=r1`` with a shipped file: every node finds its block.
