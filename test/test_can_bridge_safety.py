@@ -299,9 +299,15 @@ def loop_priority_probe(workdir: Path) -> Iterator[Callable[[float, float], list
             assert probe.poll() is None and time.monotonic() < deadline, 'probe did not start'
             time.sleep(0.01)
 
+        # refused SCHED_FIFO (no CAP_SYS_NICE), it runs at normal priority and stalls as the
+        # test's own work does: then its stalls explain nothing (raise_priority only warns)
+        at_loop_priority = os.sched_getscheduler(probe.pid) == os.SCHED_FIFO
+
         def within(t0: float, t1: float) -> list[Stall]:
             time.sleep(2 * THRESHOLD_S)  # a stall still in progress at t1 is written at its end
             assert probe.poll() is None, 'the probe died: its silence would explain nothing'
+            if not at_loop_priority:
+                return []
             return [s for s in read_stalls(out) if s.overlaps(t0, t1)]
 
         yield within
