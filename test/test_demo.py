@@ -231,8 +231,8 @@ def test_demo_paper_case_balances_and_leaves_bag_and_plot(tmp_path: Path) -> Non
     # The sensor stream starts at the paper's x0, one 500 count/rev quantum below it
     # (the sim holds x0 until the recorder listens) ...
     assert -0.5235987755982988 - 2 * math.pi / 500 < sensed[0] <= -0.5235987755982988
-    # ... and the pole is up at the end.
-    assert max(abs(a) for a in truth[-1000:]) < 0.1
+    # ... and the pole is up over the last second of the controlled run (by stamp)
+    assert max(abs(a) for a in truth_in_last(bag, 1.0)) < 0.1
 
 
 def test_demo_help_and_bad_arguments() -> None:
