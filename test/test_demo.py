@@ -53,6 +53,15 @@ def read_bag(bag: Path) -> tuple[dict[str, int], list[float], list[float]]:
     return counts, sensed, truth
 
 
+def check_loop_recorded(counts: dict[str, int]) -> None:
+    """Each loop topic the recorder was given is in the bag (a topic dropped whole fails here)."""
+    from fdtsmc_ros.model.names import absolute
+    from fdtsmc_ros.runs.demo_cases import RECORDED
+
+    for topic in map(absolute, RECORDED):
+        assert counts.get(topic, 0) > 0, (topic, counts)
+
+
 def truth_in_last(bag: Path, seconds: float) -> list[float]:
     """The true pole angles stamped in the last ``seconds`` of the controlled run.
 
@@ -195,6 +204,7 @@ def test_demo_default_is_the_rig_case_and_is_tight(tmp_path: Path) -> None:
     assert (tmp_path / 'demo_rig_realistic.yaml').is_file()
     check_sample_stream(bag, rig_params('realistic')['/**/cartpole_sim']['ros__parameters'])
     counts, sensed, truth = read_bag(bag)
+    check_loop_recorded(counts)
     # the pole starts where the case puts it (0.06 rad), inside the 0.1 rad engage window
     assert abs(sensed[0] - 0.06) <= 2 * math.pi / 500
     assert max(abs(a) for a in truth_in_last(bag, 5.0)) <= 2 * 2 * math.pi / 500  # 2 counts
@@ -228,6 +238,7 @@ def test_demo_paper_case_balances_and_leaves_bag_and_plot(tmp_path: Path) -> Non
     check_plot(tmp_path / 'demo.png')
     check_sample_stream(bag, files.section(paper_case().params, 'cartpole_sim'))
     counts, sensed, truth = read_bag(bag)
+    check_loop_recorded(counts)
     # The sensor stream starts at the paper's x0, one 500 count/rev quantum below it
     # (the sim holds x0 until the recorder listens) ...
     assert -0.5235987755982988 - 2 * math.pi / 500 < sensed[0] <= -0.5235987755982988
