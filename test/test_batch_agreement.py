@@ -81,12 +81,19 @@ def test_a_zero_knock_changes_nothing_and_bad_knocks_are_refused():
 
 
 def _agreement_configs():
-    """The shipped rig params with each rate estimator, and remedies that vary per run."""
+    """The shipped rig params (FDTSMC13) and the hand-tuned LQR's, per estimator and remedy.
+
+    Each with every rate estimator (the friction adaptation reads the observer's force: off
+    with the other two), and remedies that vary per run.
+    """
     rig = read_params(config_file('rig'))
     out = [
-        controller_config({**rig, 'estimator': est})
-        for est in ('first_difference', 'lowpass', 'observer')
+        controller_config({**base, 'estimator': est, 'friction_adapt': 0.0})
+        for base in (rig, read_params(config_file('rig_lqr_hand')))
+        for est in ('first_difference', 'lowpass')
     ]
+    out += [controller_config({**rig, 'estimator': 'observer'})]
+    out += [controller_config(read_params(config_file('rig_lqr_hand')))]
     out.append(
         controller_config(
             {**rig, 'observer_disturbance': 5.0, 'friction_coulomb': 0.5, 'cart_integral': 0.5}

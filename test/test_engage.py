@@ -16,7 +16,7 @@ from fdtsmc_ros.studies.tune_family import read_params
 
 pytestmark = pytest.mark.pure
 
-SHIPPED = read_params(config_file('rig'))  # LQR + observer + friction compensation + integral
+SHIPPED = read_params(config_file('rig'))  # FDTSMC13 + observer + friction remedies + integral
 # the node's default input (commanded), as a params file without observer_input runs
 RIG = {k: v for k, v in SHIPPED.items() if k != 'observer_input'}
 APPLIED = {**RIG, 'observer_input': 'applied'}
@@ -55,7 +55,7 @@ def test_the_rig_files_ship_the_applied_input() -> None:
     rig_files = [
         p for p in Path(config_file('rig')).parent.glob('rig*.yaml') if p.stem != 'rig_family'
     ]
-    assert len(rig_files) >= 4, rig_files  # rig, rig_lqr, rig_fdtsmc12, rig_fdtsmc13
+    assert len(rig_files) >= 5, rig_files  # rig, rig_lqr(_hand), rig_fdtsmc12, rig_fdtsmc13
     for path in rig_files:
         assert controller_config(read_params(path)).observer_input == 'applied', path.name
 
@@ -65,14 +65,28 @@ def test_observer_input_is_validated() -> None:
         controller_config({**RIG, 'observer_input': 'measured'})
 
 
+HAND_LQR = {
+    k: v for k, v in read_params(config_file('rig_lqr_hand')).items() if k != 'observer_input'
+}
+
+
 @pytest.mark.parametrize('case', load_family().sample(4, 0), ids=lambda c: f'{c.plant.m_c:.3f}')
-def test_arming_after_a_hold_does_not_kick(case) -> None:
+@pytest.mark.parametrize('name', ['rig', 'rig_lqr_hand'])
+def test_arming_after_a_hold_does_not_kick(case, name) -> None:
     """Held 2 s (pole 0.01 rad off, cart 5 cm off), then armed: the first 100 ms.
 
-    Measured on these rigs: fed the applied force, peak |u| 0.17-0.79 N and the cart moves
-    0.04-1.9 mm; fed the commanded force (the behaviour before), 2.96 N and 6-9 mm.
+    Fed the applied force, the law answers the rig as it is: what is left is its own answer
+    to a cart held 5 cm off, which a stiff cart law gives in newtons. Measured on these rigs,
+    applied against commanded (the behaviour before): the shipped FDTSMC13 set, peak |u|
+    2.2-3.2 N against 3.4-6.1 N (44-65 %), the cart 6.5-9.9 mm against 12.5-15.4 mm (52-64 %);
+    the hand-tuned LQR (weak cart weight), 0.17-0.79 N and 0.04-1.9 mm against 2.96 N and
+    6-9 mm.
     """
-    applied = engage_transient(case, {**RIG, 'observer_input': 'applied'})
-    commanded = engage_transient(case, {**RIG, 'observer_input': 'commanded'})
-    assert applied['peak_u'] < 1.5 and applied['cart_excursion_m'] < 3e-3, applied
-    assert commanded['peak_u'] > 2.0 and commanded['cart_excursion_m'] > 4e-3, commanded
+    params = RIG if name == 'rig' else HAND_LQR
+    applied = engage_transient(case, {**params, 'observer_input': 'applied'})
+    commanded = engage_transient(case, {**params, 'observer_input': 'commanded'})
+    assert applied['peak_u'] < 0.7 * commanded['peak_u'], (applied, commanded)
+    assert applied['cart_excursion_m'] < 0.7 * commanded['cart_excursion_m'], (applied, commanded)
+    if name == 'rig_lqr_hand':
+        assert applied['peak_u'] < 1.5 and applied['cart_excursion_m'] < 3e-3, applied
+        assert commanded['peak_u'] > 2.0 and commanded['cart_excursion_m'] > 4e-3, commanded

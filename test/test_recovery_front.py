@@ -20,7 +20,7 @@ pytestmark = pytest.mark.pure  # the end-to-end run: test_recovery_front_run.py 
 
 def _sets() -> dict[str, dict]:
     return {
-        'LQR': read_params(config_file('rig')),
+        'LQR': read_params(config_file('rig_lqr')),
         'FDTSMC12': read_params(config_file('rig_fdtsmc12')),
         'FDTSMC13': read_params(config_file('rig_fdtsmc13')),
     }

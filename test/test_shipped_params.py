@@ -48,3 +48,18 @@ def _goal() -> dict[str, float]:
     from fdtsmc_ros.sim.metrics import RIG_GOAL
 
     return dict(RIG_GOAL)
+
+
+def test_the_default_rig_file_runs_the_set_compare_ships_for_fdtsmc13() -> None:
+    """rig.yaml is the default; rig_fdtsmc13.yaml is what `fdtsmc compare --ship` writes.
+
+    The controller blocks hold one set: a retune that rewrites one file and not the other
+    fails here (docs/design/decisions.md says why the default is FDTSMC13).
+    """
+    default = node_params(CONFIG / 'rig.yaml', 'fdtsmc_controller').values
+    shipped = node_params(CONFIG / 'rig_fdtsmc13.yaml', 'fdtsmc_controller').values
+    assert default['law'] == 'FDTSMC13'
+    assert default == shipped
+    for node in ('can_bridge', 'mcap_recorder'):
+        a = node_params(CONFIG / 'rig.yaml', node).values
+        assert a == node_params(CONFIG / 'rig_fdtsmc13.yaml', node).values, node

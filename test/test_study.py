@@ -45,23 +45,32 @@ def test_cli_quick_prints_the_one_table(tmp_path, capsys):
 
 
 def _rig_configs():
+    """The shipped rig params with each rate estimator, and an LQR.
+
+    The friction adaptation reads the observer's force, so the other two run the fixed
+    compensation.
+    """
     rig = read_params(config_file('rig'))
-    return [
-        controller_config({**rig, 'estimator': est})
-        for est in ('first_difference', 'lowpass', 'observer')
-    ] + [
-        controller_config(
-            {
-                **rig,
-                'law': 'LQR',
-                'lqr_q': [100.0, 1.0, 10.0, 1.0],
-                'lqr_r': 0.1,
-                'estimator': 'observer',
-                'friction_coulomb': 0.5,
-                'cart_integral': 0.5,
-            }
-        )
-    ]
+    return (
+        [
+            controller_config({**rig, 'estimator': est, 'friction_adapt': 0.0})
+            for est in ('first_difference', 'lowpass')
+        ]
+        + [controller_config({**rig, 'estimator': 'observer'})]
+        + [
+            controller_config(
+                {
+                    **rig,
+                    'law': 'LQR',
+                    'lqr_q': [100.0, 1.0, 10.0, 1.0],
+                    'lqr_r': 0.1,
+                    'estimator': 'observer',
+                    'friction_coulomb': 0.5,
+                    'cart_integral': 0.5,
+                }
+            )
+        ]
+    )
 
 
 @pytest.mark.parametrize('which', range(4))
@@ -113,7 +122,7 @@ def test_batched_and_scalar_verdicts_agree_in_distribution_over_family_plants() 
     differences batch - scalar are centred on 0 (sign test), no larger than those between
     the scalar core and itself started 1e-12 rad apart (rank-sum test against that
     yardstick), and survived/tight flip as often each way (McNemar); each at p >= ALPHA.
-    A batch that compensates 20 % less cart friction than the core fails the same tests.
+    A batch that leaves out the friction compensation's on-line adaptation fails the same tests.
     """
     cfg = _rig_configs()[2]
     cases = load_family().sample(FAMILY_PLANTS, FAMILY_SEED)
@@ -124,8 +133,9 @@ def test_batched_and_scalar_verdicts_agree_in_distribution_over_family_plants() 
     p = _p_values(batch, scalar, nudged)
     assert min(p.values()) >= ALPHA, p
     assert all(batch['survived']) and int(np.sum(batch['tight'])) >= FAMILY_PLANTS - 6
-    # The same tests see a real difference: 20 % less friction compensation in the batch.
+    # The same tests see a real difference: the batch without the compensation's adaptation
+    # (a fixed compensation 20 % weaker is one the adaptation makes up: p 0.006 here).
     rig = read_params(config_file('rig'))
-    weaker = controller_config({**rig, 'estimator': 'observer', 'friction_coulomb': 0.8})
+    weaker = controller_config({**rig, 'estimator': 'observer', 'friction_adapt': 0.0})
     off = _p_values(rig_rollout(cases, [weaker] * len(cases), SECONDS), scalar, nudged)
     assert min(off.values()) < ALPHA, off

@@ -13,8 +13,10 @@ from fdtsmc_ros.model.encoder import wrap_angle
 from fdtsmc_ros.model.family import realistic_rig
 from fdtsmc_ros.model.integrate import rk4_scalar
 from fdtsmc_ros.model.plants import CartPole
+from fdtsmc_ros.params.resources import config_file
 from fdtsmc_ros.params.rules import ParameterError
 from fdtsmc_ros.studies.swing_up_study import controller_from, run_case
+from fdtsmc_ros.studies.tune_family import read_params
 
 pytestmark = pytest.mark.pure
 
@@ -177,7 +179,11 @@ def test_bad_parameters_are_refused_with_a_reason() -> None:
 
 @pytest.mark.parametrize('handover', [False, True])
 def test_hand_over_to_the_balancing_law(handover: bool) -> None:
-    """At BALANCE the law compensates the swing-up's Coulomb estimate, or keeps its own 1 N."""
+    """At BALANCE the law compensates the swing-up's Coulomb estimate, or keeps its own.
+
+    The balancing law's own adaptation is off here (friction_adapt 0), so "its own" is the
+    params file's fixed friction_coulomb; adapted, it would move toward the rig's 0.5 N too.
+    """
     from fdtsmc_ros.control.control_core import ControlCore
 
     seen: list[tuple[float, float, bool]] = []
@@ -191,7 +197,9 @@ def test_hand_over_to_the_balancing_law(handover: bool) -> None:
 
     ControlCore._hand_over_friction = spy  # type: ignore[method-assign]
     try:
-        run, _ = _run(swing_up_friction_adapt=20.0, swing_up_friction_handover=handover)
+        run, _ = _run(
+            swing_up_friction_adapt=20.0, swing_up_friction_handover=handover, friction_adapt=0.0
+        )
     finally:
         ControlCore._hand_over_friction = real  # type: ignore[method-assign]
     assert len(seen) == 1 and run['falls'] == 0
@@ -200,4 +208,5 @@ def test_hand_over_to_the_balancing_law(handover: bool) -> None:
     if handover:
         assert law == est and shift
     else:
-        assert law == 1.0 and not shift  # config/rig.yaml's friction_coulomb
+        own = read_params(config_file('rig'))['friction_coulomb']
+        assert law == own and not shift  # config/rig.yaml's friction_coulomb

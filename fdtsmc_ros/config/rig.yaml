@@ -3,30 +3,43 @@
 /**/fdtsmc_controller:
   ros__parameters:
     system: cartpole
-    law: LQR
+    law: FDTSMC13
     m_c: 0.411
     m_p: 0.078
     L: 0.175
     g: 9.81
-    # The rig defaults (docs/guides/tuning.md): chosen on the rig family
-    # (config/rig_family.yaml: friction, delay, lag, model error, encoder zeros) by
-    # `fdtsmc tune` / `fdtsmc study`. LQR on the nominal model with a stiff cart weight,
-    # rates from the state observer fed by counts and the applied effort, Coulomb friction
-    # compensation and integral action on the cart. FDTSMC13 at its old rig defaults kept
-    # the pole up on 3 of 48 family plants.
-    lqr_q: [100.0, 1.0, 300.0, 1.0]
+    # The paper's FDTSMC13 (eqs. 20-24) with the set `fdtsmc compare` tuned on the rig family
+    # (config/rig_family.yaml; docs/results/laws.md): the same values as rig_fdtsmc13.yaml,
+    # which the command writes (test_shipped_params holds the two equal). Rates from the state
+    # observer fed by counts and the applied effort, Coulomb friction compensation adapted on
+    # line, a weak cart integral. Why this law and not LQR: docs/design/decisions.md.
+    k1: 26.46
+    k2: 9.811e-10
+    K: 9.891
+    phi1: 20.0
+    phi_z: 3.11
+    z_max: 1.0
+    lambda1: 8.359
+    lambda2: 4.359
+    gamma1: 1.012
+    gamma2: 1.074
+    lambda3: 3.633
+    gamma3: 1.08
+    rho: 0.7567
+    lqr_q: [100.0, 1.0, 300.0, 1.0]   # unused by FDTSMC13; kept equal to rig_fdtsmc13.yaml
     lqr_r: 0.1
     u_max: 10.0
     rate_hz: 200.0
     estimator: observer
-    observer_force: 1.0
+    observer_force: 0.06778
     # the observer is fed the force the bridge reports applied (0 while disarmed), so a law
     # that runs before arming does not kick when the drive arms (docs/design/control.md)
     observer_input: applied
     velocity_tau: 0.0832   # seeds the observer's first rates (and the lowpass estimator)
-    friction_coulomb: 1.0
+    friction_coulomb: 1.159
+    friction_adapt: 0.2491
     friction_velocity: 0.02
-    cart_integral: 0.5
+    cart_integral: 0.06293
     pole_cpr: 500
     cart_cpr: 500
     pulley_radius: 0.0125

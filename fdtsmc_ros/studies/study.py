@@ -5,7 +5,8 @@ NDTSMC (printed FDTSMC13's gains, presets) and LQR (Q = diag(100, 1, 10, 1), R =
 columns: first difference, low-pass and the observer. Every row runs on the rig's
 controller settings (rate, encoders, effort limit, engage and track limits from
 config/rig.yaml); only the rig defaults row carries its remedies (friction compensation,
-cart integral, the observer's disturbance-force cancellation). Each cell is the
+cart integral, the observer's disturbance-force cancellation; the compensation's on-line
+adaptation only in the observer column, since it reads the observer's force). Each cell is the
 distribution over the same 48 plants drawn from config/rig_family.yaml with seed 0
 (``--quick``: 4 plants, 10 s), 60 s each, through
 ``studies.batch.rig_rollout`` (ControlCore's arithmetic on arrays, 1 ms RK4, the plant with
@@ -38,7 +39,13 @@ from fdtsmc_ros.studies.tune_family import (
 PLANTS, DURATION = 48, 60.0
 QUICK_PLANTS, QUICK_DURATION = 4, 10.0
 ESTIMATOR_COLUMNS = ('first_difference', 'lowpass', 'observer')
-REMEDIES = ('friction_coulomb', 'friction_viscous', 'cart_integral', 'observer_disturbance')
+REMEDIES = (
+    'friction_coulomb',
+    'friction_viscous',
+    'friction_adapt',
+    'cart_integral',
+    'observer_disturbance',
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -93,7 +100,10 @@ def compute(
     sets, where = [], []
     for label, over in table_rows:
         for est in ESTIMATOR_COLUMNS:
-            sets.append({**rig, **over, 'estimator': est})
+            cell = {**rig, **over, 'estimator': est}
+            if est != 'observer':
+                cell['friction_adapt'] = 0.0  # the adaptation reads the observer's force
+            sets.append(cell)
             where.append((label, est))
     bar = Progress(len(sets), 'study') if show_progress else None
     executor = None

@@ -1,0 +1,73 @@
+# The hand-tuned LQR that held the rig before the paper's laws were tuned on the family:
+# config/rig.yaml with law LQR, Q = diag(100, 1, 300, 1), a fixed 1 N Coulomb compensation and
+# the cart integral. Kept as the baseline the results pages compare against (the rows named
+# "rig_lqr_hand.yaml", and "rig.yaml" in docs/results/laws.md, which was measured on it).
+/**/fdtsmc_controller:
+  ros__parameters:
+    system: cartpole
+    law: LQR
+    m_c: 0.411
+    m_p: 0.078
+    L: 0.175
+    g: 9.81
+    # LQR on the nominal model with a stiff cart weight, rates from the state observer fed
+    # by counts and the applied effort, Coulomb friction compensation and integral action.
+    lqr_q: [100.0, 1.0, 300.0, 1.0]
+    lqr_r: 0.1
+    u_max: 10.0
+    rate_hz: 200.0
+    estimator: observer
+    observer_force: 1.0
+    # the observer is fed the force the bridge reports applied (0 while disarmed), so a law
+    # that runs before arming does not kick when the drive arms (docs/design/control.md)
+    observer_input: applied
+    velocity_tau: 0.0832   # seeds the observer's first rates (and the lowpass estimator)
+    friction_coulomb: 1.0
+    friction_velocity: 0.02
+    cart_integral: 0.5
+    pole_cpr: 500
+    cart_cpr: 500
+    pulley_radius: 0.0125
+    engage_angle: 0.1
+    disengage_angle: 0.5
+    track_limit: 0.35
+    stale_periods: 5
+    # Each tick on the first bridge sample after a 5 ms instant (docs/design/control.md): the
+    # command follows the encoder reply by two DDS hops and a step, not by up to a period.
+    timer: sample
+    rt_priority: 10     # SCHED_FIFO where permitted (CAP_SYS_NICE); a warning otherwise
+
+/**/mcap_recorder:
+  ros__parameters:
+    topics: [joint_states, effort_controller/commands, fdtsmc_controller/status, diagnostics]
+
+# The CAN bridge to the rig's two-axis ODrive v3.6 (firmware 0.5.x CANSimple); see README,
+# "The CAN bridge and the real rig". `fdtsmc hil` overrides interface and channel (slcan-fast
+# on a pty).
+/**/can_bridge:
+  ros__parameters:
+    interface: socketcan
+    channel: can0
+    bitrate: 1000000
+    motor_node: 0
+    pole_node: 1
+    rate_hz: 500.0
+    cart_cpr: 500
+    pole_cpr: 500
+    pulley_radius: 0.0125
+    gear_ratio: 1.0
+    torque_sign: 1
+    pole_sign: 1
+    pole_zero_angle: 3.141592653589793
+    torque_limit: 0.3
+    kt: 0.03062962962962963
+    current_limit: 10.0
+    vel_limit: 50.0
+    effort_stale_periods: 25
+    encoder_timeout: 0.05
+    heartbeat_timeout: 0.25
+    confirm_timeout: 0.5
+    track_limit: 0.38
+    reconnect_period: 0.5
+    can_log: ''
+    diagnostics_period: 0.5
