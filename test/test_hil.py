@@ -50,6 +50,25 @@ def test_inject_parsing() -> None:
             parse_inject(bad)
 
 
+def arming_transient_pole_max(hold_s: float = 1.0) -> float:
+    """The core's largest pole angle after arming the realistic rig held at rest from x0.
+
+    A hold of 0.8 s or more gives the same figure (the observer has settled); hil holds
+    0.5 s engaged and then arms.
+    """
+    import numpy as np
+
+    from fdtsmc_ros.control.config import controller_config
+    from fdtsmc_ros.model.family import realistic_rig
+    from fdtsmc_ros.params.resources import config_file
+    from fdtsmc_ros.sim.simulate import simulate_rig
+    from fdtsmc_ros.studies.tune_family import read_params
+
+    cfg = controller_config(read_params(config_file('rig')))
+    run = simulate_rig(realistic_rig(), cfg, hold_s + 3.0, armed_at=hold_s)
+    return float(np.max(np.abs(run.x[run.t >= hold_s, 0])))
+
+
 def test_hil_balances_the_realistic_rig_over_the_cross_process_bus(tmp_path: Path) -> None:
     bag, log = tmp_path / 'bag', tmp_path / 'frames.log'
     code, s, out = hil(tmp_path, '--duration', '8', '--bag', str(bag), '--can-log', str(log))
@@ -71,7 +90,12 @@ def test_hil_balances_the_realistic_rig_over_the_cross_process_bus(tmp_path: Pat
     assert 'hil: rig realistic: m_c 0.411' in out
     assert s['armed'] and s['balanced'] and s['balanced_s'] >= 7.9, s
     assert s['tight'], s  # RIG_GOAL over the last 4 s
-    assert s['pole_max_abs_rad'] < 0.15  # engaged at 0.05 rad, 500 count encoder
+    # The arming transient is the core's own (simulate_rig, held then armed): while the hand
+    # holds the pole the observer's model lets it fall, so the law answers the arming hard
+    # (FDTSMC13 0.156 rad, the hand-tuned LQR 0.101, both from 0.06 rad). The CAN path must
+    # not add to it: fed the commanded force instead of the applied one, 0.214 rad.
+    predicted = arming_transient_pole_max()
+    assert abs(s['pole_max_abs_rad'] - predicted) < 0.03, (s['pole_max_abs_rad'], predicted)
     assert s['pole_rms_rad'] < 0.05
     assert s['cart_max_abs_m'] < 0.2
     assert s['samples'] > 700  # true state at 100 Hz for 8 s

@@ -21,7 +21,7 @@ from fdtsmc_ros.studies.tune_family import read_params
 pytestmark = pytest.mark.pure
 
 LAWS = ('FDTSMC12', 'FDTSMC13', 'NDTSMC', 'DSMC', 'LQR')
-RIG = read_params(config_file('rig'))
+RIG = read_params(config_file('rig_lqr_hand'))  # the hand-tuned rig LQR, Q = diag(100, 1, 300, 1)
 # One pole count off upright (500 cpr, x4): where the rig sits at rest.
 ONE_COUNT = 2.0 * math.pi / 2000.0
 
@@ -95,7 +95,7 @@ def test_an_exponent_above_one_has_no_stiffness_at_the_centre() -> None:
 
 
 def test_the_seeds_local_gain_is_the_tuned_lqr_gain() -> None:
-    """The rig's LQR K is matched exactly, and each decoupled seed's tick applies it.
+    """The hand-tuned rig LQR K is matched exactly, and each decoupled seed's tick applies it.
 
     At the paper's open bound (every exponent 1 + 1e-9) a seed's Jacobian one count off
     upright is LQR's K to 1e-5 (measured 5.6e-7). Exactly at e = 0 the equivalent control's

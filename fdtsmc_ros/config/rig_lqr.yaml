@@ -1,8 +1,8 @@
 # LQR for the rig, tuned by `fdtsmc compare` alike with the paper's laws (seed 19, pop 16,
 # 24 generations, then 8 ES rounds; the set as it was scored, rounded to 4 digits): the base
-# file (rig.yaml) with the tuned lqr_q, observer force and friction remedies.
+# file (rig_lqr_hand.yaml) with the tuned lqr_q, observer force and friction remedies.
 # Held-out draw (seed 190419): 48/48 survive 60 s, 44 tight; package's draw 47 tight. Against
-# rig.yaml (the hand-tuned LQR) on the same 48 rigs: back to tight after a knock sooner on 48,
+# rig_lqr_hand.yaml (the hand-tuned LQR) on the same 48 rigs: back to tight after a knock sooner on 48,
 # a larger largest knock survived on 42: docs/results/laws.md, rows "LQR".
 /**/fdtsmc_controller:
   ros__parameters:
