@@ -5,9 +5,10 @@ NDTSMC (printed FDTSMC13's gains, presets) and LQR (Q = diag(100, 1, 10, 1), R =
 columns: first difference, low-pass and the observer. Every row runs on the rig's
 controller settings (rate, encoders, effort limit, engage and track limits from
 config/rig.yaml); only the rig defaults row carries its remedies (friction compensation,
-cart integral, the observer's disturbance-force cancellation; the compensation's on-line
-adaptation only in the observer column, since it reads the observer's force). Each cell is the
-distribution over the same 48 plants drawn from config/rig_family.yaml with seed 0
+cart integral, the observer's disturbance-force cancellation and its tuned Kalman gain; the
+compensation's on-line adaptation only in the observer column, since it reads the
+observer's force). The other rows' observer assumes 1 N of force its model misses. Each
+cell is the distribution over the same 48 plants drawn from config/rig_family.yaml with seed 0
 (``--quick``: 4 plants, 10 s), 60 s each, through
 ``studies.batch.rig_rollout`` (ControlCore's arithmetic on arrays, 1 ms RK4, the plant with
 friction, actuator delay and lag, encoder zeros off-centre): the same check ``fdtsmc tune``
@@ -46,6 +47,10 @@ REMEDIES = (
     'cart_integral',
     'observer_disturbance',
 )
+# The observer's Kalman gain for a row without remedies: the rms force its model misses is
+# then the family's whole cart friction (0-1.5 N). A tuned file's own value trusts a model
+# whose friction it compensates (FDTSMC13's 0.068 N drops LQR on 12 of the 48 rigs).
+BARE_OBSERVER_FORCE = 1.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -73,7 +78,7 @@ def _gains(g: Gains) -> dict[str, Any]:
 
 def rows(rig: dict[str, Any]) -> list[tuple[str, dict[str, Any]]]:
     """(label, parameter overrides) of the table's rows, on the rig's settings."""
-    off = {k: 0.0 for k in REMEDIES}
+    off = {**{k: 0.0 for k in REMEDIES}, 'observer_force': BARE_OBSERVER_FORCE}
     return [
         ('printed FDTSMC12', {'law': 'FDTSMC12', **_gains(PRINTED['cartpole']['FDTSMC12']), **off}),
         ('printed FDTSMC13', {'law': 'FDTSMC13', **_gains(PRINTED['cartpole']['FDTSMC13']), **off}),
