@@ -7,12 +7,23 @@ are CLOCK_MONOTONIC, shared by every process: from the rogue's first publish, th
 the service call or the SIGCONT, to the emulator's event of the motor axis entering IDLE.
 The drive's own watchdog is set to 0.2 s here, so that the stall tests see the bridge's
 policy and not the drive's last line.
+
+The drive's own watchdog can expire before the fault under test: while a test's publisher
+process starts (its Python start-up at this process's real-time priority, a DDS
+participant joining), the bridge stopped polling the disarmed drive past 0.2 s, at 4-5 of
+13 such spawns in a run of the module (CI of d17ac35: two arms refused on
+WATCHDOG_TIMER_EXPIRED). Seen: the bridge's own loop blocked 270-335 ms with a probe at
+the loop's priority quiet (the Fast DDS shared-memory block of docs/design/reliability.md,
+"A publish that blocks"), or the whole loop held by the start-up. `arm_steadily` then
+arms again, as an operator would, once, and only when a measured stall explains the
+expiry.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+import math
 import os
 from pathlib import Path
 import re
@@ -47,6 +58,11 @@ PLANT_EVENT_S = 0.01
 SIGNAL_MS = 5.0
 #: The bridge's /diagnostics period (config/rig.yaml diagnostics_period).
 DIAG_PERIOD_S = 0.5
+#: The emulated drive's own watchdog here (test_can_bridge.Rig: --watchdog-timeout).
+DRIVE_WATCHDOG_S = 0.2
+#: The bridge's warning for a stall of its loop (can.bridge BridgeRunner._stalled), in a
+#: ROS log line: its stamp (system clock) and the length.
+BRIDGE_STALL_LOG = re.compile(r'\[(\d+\.\d+)\] \[[^]]+\]: bridge stalled (\d+(?:\.\d+)?) ms \(host')
 
 
 class EffortProcess:
@@ -86,27 +102,171 @@ class EffortProcess:
         self.proc.wait(5)
 
 
+@pytest.fixture(scope='module')
+def loop_stalls(tmp_path_factory) -> Iterator[Callable[[float, float], list[Stall]]]:
+    """`loop_priority_probe` for the module, started before any rig's processes."""
+    with loop_priority_probe(tmp_path_factory.mktemp('loop_stalls')) as within:
+        yield within
+
+
 @pytest.fixture(
     scope='module',
     params=(('0.5', False), ('0.6', False), ('0.5', True)),
     ids=('0.5', '0.6', '0.5-composed'),
 )
-def rig(tmp_path_factory, request):
+def rig(tmp_path_factory, request, loop_stalls):
     """One rig per firmware generation (the bridge detects it), and the composed rig_node.
 
     Composed (issue 24): the bridge and the controller in one process; the controller there
     (pole hanging, so not engaged: 0 N each tick) is the effort's one writer, and the
-    efforts this process would set are not sent.
+    efforts this process would set are not sent. ``rig.loop_stalls``: the module's
+    loop-priority probe, for `arm_steadily`.
     """
     firmware, composed = request.param
     logdir = tmp_path_factory.mktemp('can_bridge_safety')
     log = logdir / 'can.log'
     params = (f'can_log:={log}',)
     with running_rig(
-        logdir, firmware, drive_watchdog=0.2, bridge_params=params, composed=composed
+        logdir, firmware, drive_watchdog=DRIVE_WATCHDOG_S, bridge_params=params, composed=composed
     ) as r:
         r.can_log = log
+        r.loop_stalls = loop_stalls
         yield r
+
+
+def _watchdog_expiries(rig: Rig) -> list[tuple[int, float, float]]:
+    """(node, t, cleared): each time the emulated drive's own watchdog expired on an axis.
+
+    From its state events (every change of an axis's error is one): from one that set
+    WATCHDOG_TIMER_EXPIRED to the one that cleared it (inf: still set).
+    """
+    open_at: dict[int, float] = {}
+    out = []
+    for e in rig.snapshot():
+        if e.get('event') == 'state':
+            n, has = e['node'], 'WATCHDOG_TIMER_EXPIRED' in e['error']
+            if has and n not in open_at:
+                open_at[n] = e['t']
+            elif not has and n in open_at:
+                out.append((n, open_at.pop(n), e['t']))
+    return out + [(n, t, math.inf) for n, t in open_at.items()]
+
+
+def _bridge_stalls(rig: Rig) -> list[Stall]:
+    """The bridge loop's own stalls from its log ('bridge stalled 334.8 ms (host load?)').
+
+    Each is logged when it ends, stamped with the system clock (ROS time), so its end here is
+    the stamp moved to CLOCK_MONOTONIC (a little late: the log's own delay).
+    """
+    to_monotonic = time.time() - time.monotonic()
+    return [
+        Stall(end - float(ms) / 1e3, end)
+        for stamp, ms in BRIDGE_STALL_LOG.findall(rig.bridge_output())
+        for end in (float(stamp) - to_monotonic,)
+    ]
+
+
+def _covered(stalls: list[Stall], t0: float, t1: float) -> float:
+    """How much of [t0, t1] the union of ``stalls`` covers, s."""
+    total, reach = 0.0, t0
+    for st in sorted(stalls, key=lambda st: st.start):
+        start, end = max(st.start, reach), min(st.end, t1)
+        if end > start:
+            total += end - start
+            reach = end
+    return total
+
+
+def expiry_explanation(rig: Rig, t_exp: float | None) -> tuple[str | None, str]:
+    """(why, what was seen): why the drive's own watchdog expired at ``t_exp``, or None.
+
+    It expires after DRIVE_WATCHDOG_S in which the drive handled no frame; the bridge polls
+    it every 2 ms, disarmed too. So the expiry is explained only when measured stalls of
+    the polling chain cover that interval before it (to the probes' resolution,
+    THRESHOLD_S): of the loop-priority probe (the whole loop held), of the emulator (a gap
+    in its plant events, less their period: it handled no frame), of the bridge's own loop
+    as it logs it (seen here: 270-335 ms while a new participant was discovered, the loop
+    probe quiet: the Fast DDS shared-memory block of docs/design/reliability.md); under
+    load, several shorter ones of each, so their union counts. ``t_exp`` None (no expiry):
+    not explained.
+    """
+    if t_exp is None:
+        return None, "the emulated drive's own watchdog did not expire"
+    t0, t1 = t_exp - DRIVE_WATCHDOG_S - THRESHOLD_S, t_exp + THRESHOLD_S
+    sources = {
+        'loop-priority host stalls': rig.loop_stalls(t0, t1),
+        'emulator delays': [
+            Stall(g.start + PLANT_EVENT_S, g.end) for g in _emulator_gaps(rig, t0, t1)
+        ],
+        'bridge loop stalls (its log)': [s for s in _bridge_stalls(rig) if s.overlaps(t0, t1)],
+    }
+    unfed = (t_exp - DRIVE_WATCHDOG_S, t_exp)
+    covered = _covered([st for v in sources.values() for st in v], *unfed)
+    seen = f'drive watchdog expired at {t_exp:.3f}; ' + '; '.join(
+        f'{k}: ' + (', '.join(f'{st.length * 1e3:.0f} ms' for st in v) or 'none')
+        for k, v in sources.items()
+    )
+    seen += f'; together {covered * 1e3:.0f} of its {DRIVE_WATCHDOG_S * 1e3:.0f} ms'
+    if covered < DRIVE_WATCHDOG_S - THRESHOLD_S:
+        return None, seen
+    return ', '.join(k for k, v in sources.items() if _covered(v, *unfed) > 0.0), seen
+
+
+def _refused_on_expiry(rig: Rig, message: str, t_call: float, t_answer: float) -> float | None:
+    """The expiry an arm refusal names ('axis error present: node 1: WATCHDOG_TIMER_EXPIRED').
+
+    One the drive still had when the arm was asked for (its Clear_Errors comes first, but a
+    heartbeat sent before the drive handled it can be read after), or that came while
+    arming: the last such on that node. None for any other refusal, or if the drive's
+    error was cleared before the call and not set again.
+    """
+    named = re.search(r'axis error present: node (\d+): WATCHDOG_TIMER_EXPIRED$', message)
+    if named is None:
+        return None
+    node = int(named.group(1))
+    return max(
+        (
+            t
+            for n, t, cleared in _watchdog_expiries(rig)
+            if n == node and t <= t_answer and cleared >= t_call
+        ),
+        default=None,
+    )
+
+
+def arm_steadily(rig: Rig, effort: float | None, hold: float = 0.3) -> float:
+    """Rig.arm_steadily as an operator arms; returns the arm time.
+
+    An arm refused on the drive's own watchdog expiry, or a trip in the ``hold`` s after
+    arming with the drive's watchdog expired in it, that `expiry_explanation` explains is
+    taken as an operator would: arming again clears the drive's errors (Clear_Errors comes
+    first in the arming frames), once. Any other refusal or trip, or a second one, fails
+    the test (a trip: unless the suite's rerun policy finds a host stall in its run).
+    ``effort`` None: this process publishes none (another process is the controller).
+    """
+    recovered = None
+    while True:
+        rig.control('home')  # re-centre the cart at rest
+        if effort is not None:
+            rig.effort = effort
+        time.sleep(0.1)
+        t_call = time.monotonic()
+        ok, message = rig.call('arm')
+        if ok:
+            assert rig.wait(lambda: rig.motor_state() == 'CLOSED_LOOP_CONTROL', 1.0, 'armed')
+            t0 = time.monotonic()
+            time.sleep(hold)
+            if rig.steady_since(t0):
+                return t0
+            what = 'a watchdog tripped before the fault under test'
+            t_exp = min((t for _, t, _ in _watchdog_expiries(rig) if t >= t_call), default=None)
+        else:
+            what = message
+            t_exp = _refused_on_expiry(rig, message, t_call, time.monotonic())
+        why, seen = expiry_explanation(rig, t_exp)
+        assert why is not None and recovered is None, f'{what} ({seen}; before: {recovered})'
+        recovered = f'{what}: {why}'
+        print(f'{what}, explained by {why} ({seen}): armed again, which clears the error')
 
 
 def _torques_since(rig: Rig, t0: float) -> list[float]:
@@ -121,7 +281,7 @@ def test_rig_latency_from_the_bridges_own_log(rig: Rig) -> None:
 
     from fdtsmc_ros.bench.rig_latency import analyse
 
-    rig.arm_steadily(effort=0.05)
+    arm_steadily(rig, effort=0.05)
     time.sleep(1.0)
     ok, _ = rig.call('disarm')
     assert ok
@@ -170,7 +330,7 @@ def _quiet_graph(rig: Rig, timeout: float = 10.0) -> None:
 
 def test_a_second_publisher_while_armed_faults_within_100ms(rig: Rig) -> None:
     rogue = EffortProcess(rig.env, 5.0, 500.0, '--wait')  # its start-up load comes first
-    rig.arm_steadily(effort=0.05)
+    arm_steadily(rig, effort=0.05)
     try:
         rogue.go()
         ev = rig.motor_idle_after(rogue.first - 0.05, timeout=2.0)
@@ -218,7 +378,7 @@ def test_a_publisher_that_cannot_match_appearing_while_armed_faults(rig: Rig) ->
     """
     # its start-up load first; the publisher (never matched: reliable sub) after the go
     rogue = EffortProcess(rig.env, 0.0, 100.0, '--best-effort', '--wait')
-    rig.arm_steadily(effort=0.0)
+    arm_steadily(rig, effort=0.0)
     try:
         rogue.go()
         ev = rig.motor_idle_after(rogue.first - 0.05, timeout=10.0)  # discovery, one period
@@ -404,10 +564,10 @@ def test_a_78ms_stall_of_the_bridge_rides_through(rig: Rig, tmp_path: Path, host
     stop_s = 0.078
     trips: list[tuple[str, str | None]] = []
     with loop_priority_probe(tmp_path) as loop_stalls:
-        rig.arm_steadily(effort=0.05)
+        arm_steadily(rig, effort=0.05)
         for _ in range(5):
             if rig.motor_state() != 'CLOSED_LOOP_CONTROL':
-                rig.arm_steadily(effort=0.05)
+                arm_steadily(rig, effort=0.05)
             t_stop = time.monotonic()
             _stop_bridge_for(rig, stop_s)
             time.sleep(0.3)
@@ -440,7 +600,7 @@ def test_a_78ms_stall_of_the_bridge_rides_through(rig: Rig, tmp_path: Path, host
         return
     # the policy does not blind the watchdogs: the controller gone still trips at 50 ms
     if rig.motor_state() != 'CLOSED_LOOP_CONTROL':
-        rig.arm_steadily(effort=0.05)
+        arm_steadily(rig, effort=0.05)
     rig.effort = None
     time.sleep(0.01)
     ev = rig.motor_idle_after(rig.last_effort_at)
@@ -449,7 +609,7 @@ def test_a_78ms_stall_of_the_bridge_rides_through(rig: Rig, tmp_path: Path, host
 
 
 def test_a_stall_beyond_the_ride_through_trips_on_resume(rig: Rig) -> None:
-    rig.arm_steadily(effort=0.05)
+    arm_steadily(rig, effort=0.05)
     t_cont = _stop_bridge_for(rig, 0.17)  # 170 ms: > 100 + 50 ms, < the drive's 0.2 s
     ev = rig.motor_idle_after(t_cont - 0.3, timeout=1.0)
     # composed: a stop that lands inside the controller's tick holds the bus thread there,
@@ -476,12 +636,7 @@ def test_controller_crash_while_a_rogue_starts_ends_idle_within_100ms(rig: Rig) 
     try:
         # a controller SIGKILLed by an earlier run of this test lingers until its lease ends
         _bridge_sees_one_writer(rig, 40.0, 'the bridge seeing only the controller')
-        rig.control('home')
-        time.sleep(0.1)
-        ok, message = rig.call('arm')
-        assert ok, message
-        time.sleep(0.3)
-        assert rig.motor_state() == 'CLOSED_LOOP_CONTROL'
+        arm_steadily(rig, effort=None)  # the controller process's effort
         t_kill = time.monotonic()
         controller.proc.kill()  # SIGKILL: its DDS writer lingers
         rogue.go()  # and a 0 N stream starts at once
