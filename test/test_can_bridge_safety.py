@@ -330,8 +330,8 @@ def _quiet_graph(rig: Rig, timeout: float = 10.0) -> None:
 
 def test_a_second_publisher_while_armed_faults_within_100ms(rig: Rig) -> None:
     rogue = EffortProcess(rig.env, 5.0, 500.0, '--wait')  # its start-up load comes first
-    arm_steadily(rig, effort=0.05)
-    try:
+    try:  # a failed arm must stop it too: left, it publishes on after this run
+        arm_steadily(rig, effort=0.05)
         rogue.go()
         ev = rig.motor_idle_after(rogue.first - 0.05, timeout=2.0)
         took = ev['t'] - rogue.first
@@ -378,8 +378,8 @@ def test_a_publisher_that_cannot_match_appearing_while_armed_faults(rig: Rig) ->
     """
     # its start-up load first; the publisher (never matched: reliable sub) after the go
     rogue = EffortProcess(rig.env, 0.0, 100.0, '--best-effort', '--wait')
-    arm_steadily(rig, effort=0.0)
-    try:
+    try:  # a failed arm must stop it too: left, it publishes on after this run
+        arm_steadily(rig, effort=0.0)
         rogue.go()
         ev = rig.motor_idle_after(rogue.first - 0.05, timeout=10.0)  # discovery, one period
         st = rig.error_diag_after(rogue.first - 0.05, 'second publisher', timeout=2.0)
