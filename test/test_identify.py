@@ -67,7 +67,12 @@ def test_identify_writes_table_yaml_and_png(excitation_bag, tmp_path, capsys):
     assert ctl['m_p'] == pytest.approx(0.078, rel=0.05)
     assert ctl['L'] == pytest.approx(0.175, rel=0.02)
     assert ctl['friction_coulomb'] == pytest.approx(0.9 * 0.5, rel=0.1)  # 90 %: report.py
-    assert ctl['observer_force'] == 0.6  # the identified model is trusted more
+    # The identified model is trusted at least as much as the base file did (ident.report):
+    # 0.6 N, or the base's own smaller value (the shipped FDTSMC13 set's 0.068 N).
+    base_force = yaml.safe_load(Path('config/rig.yaml').read_text())['/**/fdtsmc_controller'][
+        'ros__parameters'
+    ]['observer_force']
+    assert ctl['observer_force'] == min(0.6, base_force)
     # The swing-up's friction compensation is this rig's, not the family's middle.
     assert ctl['swing_up_friction_coulomb'] == pytest.approx(0.5, rel=0.1)
     assert ctl['swing_up_friction_viscous'] == pytest.approx(1.0, rel=0.1)
