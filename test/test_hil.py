@@ -50,12 +50,8 @@ def test_inject_parsing() -> None:
             parse_inject(bad)
 
 
-def arming_transient_pole_max(hold_s: float = 1.0) -> float:
-    """The core's largest pole angle after arming the realistic rig held at rest from x0.
-
-    A hold of 0.8 s or more gives the same figure (the observer has settled); hil holds
-    0.5 s engaged and then arms.
-    """
+def arming_transient_pole_max(hold_s: float) -> float:
+    """The core's largest pole angle after arming the realistic rig held at rest from x0."""
     import numpy as np
 
     from fdtsmc_ros.control.config import controller_config
@@ -90,12 +86,16 @@ def test_hil_balances_the_realistic_rig_over_the_cross_process_bus(tmp_path: Pat
     assert 'hil: rig realistic: m_c 0.411' in out
     assert s['armed'] and s['balanced'] and s['balanced_s'] >= 7.9, s
     assert s['tight'], s  # RIG_GOAL over the last 4 s
-    # The arming transient is the core's own (simulate_rig, held then armed): while the hand
-    # holds the pole the observer's model lets it fall, so the law answers the arming hard
-    # (FDTSMC13 0.156 rad, the hand-tuned LQR 0.101, both from 0.06 rad). The CAN path must
-    # not add to it: fed the commanded force instead of the applied one, 0.214 rad.
-    predicted = arming_transient_pole_max()
-    assert abs(s['pole_max_abs_rad'] - predicted) < 0.03, (s['pole_max_abs_rad'], predicted)
+    # The arming transient is the core's own (simulate_rig, held then armed), a known defect
+    # (docs/results/hil.md): while the hand holds the pole the observer's model lets it fall,
+    # so the law answers the arming hard (FDTSMC13 0.144 rad after a 0.5 s hold, 0.156 after
+    # 0.8 s or more; armed without a hold 0.060). hil arms after 0.5 s engaged or more; its
+    # runs measured 0.155-0.162. The CAN path must not add to it (fed the commanded force
+    # instead: 0.185 rad after 0.5 s, 0.214 after 1 s), and the transient must not grow past
+    # 0.2 rad until it is fixed.
+    low, high = arming_transient_pole_max(0.5), arming_transient_pole_max(1.0)
+    assert high < 0.2, high
+    assert low - 0.03 < s['pole_max_abs_rad'] < high + 0.02, (s['pole_max_abs_rad'], low, high)
     assert s['pole_rms_rad'] < 0.05
     assert s['cart_max_abs_m'] < 0.2
     assert s['samples'] > 700  # true state at 100 Hz for 8 s

@@ -181,8 +181,9 @@ def test_bad_parameters_are_refused_with_a_reason() -> None:
 def test_hand_over_to_the_balancing_law(handover: bool) -> None:
     """At BALANCE the law compensates the swing-up's Coulomb estimate, or keeps its own.
 
-    The balancing law's own adaptation is off here (friction_adapt 0), so "its own" is the
-    params file's fixed friction_coulomb; adapted, it would move toward the rig's 0.5 N too.
+    Without the hand-over the balancing law's own adaptation is off (friction_adapt 0), so
+    "its own" is the params file's fixed friction_coulomb (adapted, it moves toward the rig's
+    0.5 N too); with it, the shipped file runs as it ships, its adaptation on.
     """
     from fdtsmc_ros.control.control_core import ControlCore
 
@@ -197,9 +198,8 @@ def test_hand_over_to_the_balancing_law(handover: bool) -> None:
 
     ControlCore._hand_over_friction = spy  # type: ignore[method-assign]
     try:
-        run, _ = _run(
-            swing_up_friction_adapt=20.0, swing_up_friction_handover=handover, friction_adapt=0.0
-        )
+        law_over = {} if handover else {'friction_adapt': 0.0}
+        run, _ = _run(swing_up_friction_adapt=20.0, swing_up_friction_handover=handover, **law_over)
     finally:
         ControlCore._hand_over_friction = real  # type: ignore[method-assign]
     assert len(seen) == 1 and run['falls'] == 0

@@ -19,7 +19,8 @@
     estimator: observer
     observer_force: 0.1108
     # the observer is fed the force the bridge reports applied (0 while disarmed), so a law
-    # that runs before arming does not kick when the drive arms (docs/design/control.md)
+    # that runs before arming does not wind it up with a force that never acted; a hand that
+    # holds the pole still is left to answer on arming (docs/design/control.md)
     observer_input: applied
     velocity_tau: 0.0832   # seeds the observer's first rates (and the lowpass estimator)
     friction_coulomb: 1.293
