@@ -51,18 +51,16 @@ def test_inject_parsing() -> None:
 
 
 def arming_transient_pole_max(hold_s: float) -> float:
-    """The core's largest pole angle after arming the realistic rig held at rest from x0."""
-    import numpy as np
-
-    from fdtsmc_ros.control.config import controller_config
+    """The core's largest pole angle in the 3 s after arming the realistic rig held at x0."""
     from fdtsmc_ros.model.family import realistic_rig
     from fdtsmc_ros.params.resources import config_file
-    from fdtsmc_ros.sim.simulate import simulate_rig
+    from fdtsmc_ros.studies.engage import engage_transient
     from fdtsmc_ros.studies.tune_family import read_params
 
-    cfg = controller_config(read_params(config_file('rig')))
-    run = simulate_rig(realistic_rig(), cfg, hold_s + 3.0, armed_at=hold_s)
-    return float(np.max(np.abs(run.x[run.t >= hold_s, 0])))
+    rig = realistic_rig()
+    params = read_params(config_file('rig'))
+    run = engage_transient(rig, params, hold_s, 3.0, held_angle=rig.x0[0], held_cart=rig.x0[2])
+    return run['pole_max_rad']
 
 
 def test_hil_balances_the_realistic_rig_over_the_cross_process_bus(tmp_path: Path) -> None:

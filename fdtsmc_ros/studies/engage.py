@@ -37,10 +37,10 @@ def engage_transient(
     held_angle: float = HELD_ANGLE,
     held_cart: float = HELD_CART,
 ) -> dict[str, float]:
-    """Peak |u| (N) and cart excursion (m) over ``window_s`` after arming at ``hold_s``.
+    """Peak |u| (N), cart excursion and pole angle (m, rad) over ``window_s`` after arming.
 
     The rig is held at rest with the pole ``held_angle`` off upright, the cart at
-    ``held_cart``.
+    ``held_cart``, until ``hold_s``.
     """
     from dataclasses import replace
 
@@ -54,6 +54,7 @@ def engage_transient(
     return {
         'peak_u': float(np.max(np.abs(run.u[after]))),
         'cart_excursion_m': float(np.max(np.abs(x3 - x3[0]))),
+        'pole_max_rad': float(np.max(np.abs(run.x[after, 0]))),
         'held_u': float(run.u[run.t < hold_s][-1]),  # what the law asked for while held
         'survived': bool(run.meta['survived']),
     }
