@@ -87,13 +87,13 @@ def _agreement_configs():
     with the other two), and remedies that vary per run.
     """
     rig = read_params(config_file('rig'))
+    hand = read_params(config_file('rig_lqr_hand'))
     out = [
         controller_config({**base, 'estimator': est, 'friction_adapt': 0.0})
-        for base in (rig, read_params(config_file('rig_lqr_hand')))
+        for base in (rig, hand)
         for est in ('first_difference', 'lowpass')
     ]
-    out += [controller_config({**rig, 'estimator': 'observer'})]
-    out += [controller_config(read_params(config_file('rig_lqr_hand')))]
+    out += [controller_config({**rig, 'estimator': 'observer'}), controller_config(hand)]
     out.append(
         controller_config(
             {**rig, 'observer_disturbance': 5.0, 'friction_coulomb': 0.5, 'cart_integral': 0.5}

@@ -67,18 +67,15 @@ def test_identify_writes_table_yaml_and_png(excitation_bag, tmp_path, capsys):
     assert ctl['m_p'] == pytest.approx(0.078, rel=0.05)
     assert ctl['L'] == pytest.approx(0.175, rel=0.02)
     assert ctl['friction_coulomb'] == pytest.approx(0.9 * 0.5, rel=0.1)  # 90 %: report.py
-    # The identified model is trusted at least as much as the base file did (ident.report):
-    # 0.6 N, or the base's own smaller value (the shipped FDTSMC13 set's 0.068 N).
-    base_force = yaml.safe_load(Path('config/rig.yaml').read_text())['/**/fdtsmc_controller'][
-        'ros__parameters'
-    ]['observer_force']
-    assert ctl['observer_force'] == min(0.6, base_force)
-    # The swing-up's friction compensation is this rig's, not the family's middle.
-    assert ctl['swing_up_friction_coulomb'] == pytest.approx(0.5, rel=0.1)
-    assert ctl['swing_up_friction_viscous'] == pytest.approx(1.0, rel=0.1)
     base = yaml.safe_load(Path('config/rig.yaml').read_text())['/**/fdtsmc_controller'][
         'ros__parameters'
     ]
+    # The identified model is trusted at least as much as the base file did (ident.report):
+    # 0.6 N, or the base's own smaller value (the shipped FDTSMC13 set's 0.068 N).
+    assert ctl['observer_force'] == min(0.6, base['observer_force'])
+    # The swing-up's friction compensation is this rig's, not the family's middle.
+    assert ctl['swing_up_friction_coulomb'] == pytest.approx(0.5, rel=0.1)
+    assert ctl['swing_up_friction_viscous'] == pytest.approx(1.0, rel=0.1)
     assert ctl['law'] == base['law']  # the base file's other values are kept
     assert '/**/can_bridge' in data  # the base file's keys kept
     # Loadable directly: both configurations validate what was written.
